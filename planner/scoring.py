@@ -1,0 +1,142 @@
+"""Coverage, functional coverage and fitness of view plans.
+
+A *view plan* is an array ``views`` (n, 5) of [east_m, north_m, up_m, azimuth_deg,
+elevation_deg]; a population is (P, n, 5). Rows holding NaN are absent images, so plans
+of different lengths share one array.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner import visibility as vis
+from planner.camera import Camera
+from planner.errors import PlanError
+from planner.terrain import Terrain
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Fitness f = coverage * C + functional * Fc (the paper's Eq. 1 has both 1)."""
+
+    coverage: float = 1.0
+    functional: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class PlanScore:
+    """Scores of one plan; ``mask`` (T,) uint8 and ``image_count`` (T,) are per point.
+
+    ``mask`` bits 0-3: angle bins 0-10, 10-20, 20-30, 30-40 degrees; bit 4: seen.
+    """
+
+    n_images: int
+    coverage: float
+    functional_coverage: float
+    fitness: float
+    mask: np.ndarray = field(repr=False)
+    image_count: np.ndarray = field(repr=False)
+
+    @property
+    def n_bins(self) -> np.ndarray:
+        """Angle bins reached per point (T,), 0..4."""
+        m = self.mask
+        return (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
+
+    @property
+    def functional(self) -> np.ndarray:
+        """Per point: reconstructable (seen from >= 3 bins), (T,) bool."""
+        return self.n_bins >= vis.MIN_BINS_FUNCTIONAL
+
+    @property
+    def seen(self) -> np.ndarray:
+        return (self.mask & vis.SEEN_BIT) != 0
+
+    def summary(self) -> dict:
+        """The four figures of the paper's Table 4, as fractions 0-1."""
+        return {"n_images": self.n_images, "coverage": self.coverage,
+                "functional_coverage": self.functional_coverage, "fitness": self.fitness}
+
+
+@dataclass(frozen=True, eq=False)
+class Scorer:
+    """Scores plans against one terrain with one camera.
+
+    ``max_range_m``: farthest distance at which a point still counts as seen (from
+    ``max_gsd_m``). ``occlusion``: test lines of sight against the terrain (on by
+    default; off is for benchmarks and comparisons with the paper, which had none).
+    """
+
+    terrain: Terrain
+    camera: Camera
+    max_range_m: float
+    weights: Weights = Weights()
+    occlusion: bool = True
+    occlusion_tolerance_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_range_m) and self.max_range_m > 0):
+            raise PlanError(f"max_range_m = {self.max_range_m!r}: must be > 0")
+        t = self.terrain
+        tol = self.occlusion_tolerance_m
+        object.__setattr__(self, "_tol", 0.05 * t.resolution_m if tol is None else tol)
+        nb_cells = int(2 * self.max_range_m / t.resolution_m) + 6
+        object.__setattr__(self, "_hbuf_size", nb_cells * nb_cells)
+        object.__setattr__(self, "_cos2", vis.cos2_bin_edges())
+        object.__setattr__(self, "_normal", np.ascontiguousarray(t.normal_grid))
+
+    def _args(self) -> tuple:
+        t, c = self.terrain, self.camera
+        zmin, zmax = t.z_range_m
+        return (t.height_m, self._normal, t.point_index, t.n_points, t.x0_m, t.y0_m,
+                t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
+                math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2,
+                bool(self.occlusion), float(self._tol), int(self._hbuf_size))
+
+    def fitness_of(self, coverage: np.ndarray, functional: np.ndarray) -> np.ndarray:
+        return self.weights.coverage * coverage + self.weights.functional * functional
+
+    def score_population(self, population: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Score P plans at once: ``population`` (P, n, 5) -> (coverage, fc, fitness), each (P,).
+
+        Plans are spread over the CPU cores; each image only visits the cells of its
+        own footprint.
+        """
+        population = np.asarray(population, dtype=np.float64)
+        if population.ndim != 3 or population.shape[-1] != 5:
+            raise PlanError(f"population shape {population.shape}: expected (P, n, 5)")
+        cams, valid = vis.cameras_from_views(population)
+        counts = vis._population_kernel(cams, valid, *self._args())
+        total = max(self.terrain.n_points, 1)
+        cov = counts[:, 0] / total
+        fc = counts[:, 1] / total
+        return cov, fc, self.fitness_of(cov, fc)
+
+    def score(self, views: np.ndarray) -> PlanScore:
+        """Score one plan ``views`` (n, 5) with per-point detail."""
+        views = _check_views(views)
+        cams, valid = vis.cameras_from_views(views)
+        mask, count = vis._detail_kernel(cams, valid, *self._args())
+        total = max(self.terrain.n_points, 1)
+        seen = int(np.count_nonzero(mask & vis.SEEN_BIT))
+        m = mask
+        nbins = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
+        functional = int(np.count_nonzero(nbins >= vis.MIN_BINS_FUNCTIONAL))
+        cov, fc = seen / total, functional / total
+        return PlanScore(int(valid.sum()), cov, fc, float(self.fitness_of(cov, fc)), mask, count)
+
+    def points_seen_per_image(self, views: np.ndarray) -> np.ndarray:
+        """Terrain points each image sees, (n,) int; 0 for absent (NaN) images."""
+        views = _check_views(views)
+        cams, valid = vis.cameras_from_views(views)
+        return vis._per_image_kernel(cams, valid, *self._args())
+
+
+def _check_views(views: np.ndarray) -> np.ndarray:
+    views = np.asarray(views, dtype=np.float64)
+    if views.ndim != 2 or views.shape[1] != 5:
+        raise PlanError(f"view plan shape {views.shape}: expected (n, 5)")
+    return views

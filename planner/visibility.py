@@ -1,0 +1,394 @@
+"""Visibility and scoring kernels (numba).
+
+A terrain point is seen by an image when it is (DESIGN.md, "Visibility")
+
+1. in front of the camera and inside its frustum (sensor size, focal length, pixels),
+2. within ``max_range_m`` (the distance at which the GSD equals ``max_gsd_m``),
+3. facing the camera (normal . (camera - point) > 0), and
+4. not occluded by the terrain.
+
+Occlusion is decided per camera by an XDraw line-of-sight sweep over the height grid
+(Franklin & Ray 1994): cells are visited outward from the camera's ground cell, each
+cell's line-of-sight horizon height is interpolated from the two cells one ring closer
+and projected out from the camera, and a cell is visible when it rises above it. The
+sweep only covers the bounding box of the camera's footprint (and the camera itself), so
+the cost per image is proportional to the cells it can see, not to the site.
+
+The angle between a point's normal and the direction to the camera falls into one of the
+bins with edges 0-10-20-30-40 degrees (beyond 40 degrees counts for coverage only). A
+point is *functionally covered* when its images fall into at least 3 of the 4 bins.
+
+Per-point results are packed in one byte: bits 0-3 are the four angle bins, bit 4 says
+"seen at all".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from planner.camera import camera_axes
+
+SEEN_BIT = np.uint8(16)
+BIN_EDGES_DEG = (10.0, 20.0, 30.0, 40.0)
+MIN_BINS_FUNCTIONAL = 3
+_FAR_BELOW = -1.0e20  # heights outside the grid: never occlude
+
+
+def cameras_from_views(views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kernel camera rows from views.
+
+    ``views``: (..., 5) [east_m, north_m, up_m, azimuth_deg, elevation_deg]; a row with
+    any NaN is an absent image. Returns ``cams`` (..., 12) = position, forward, right, up
+    and ``valid`` (...,) bool.
+    """
+    views = np.asarray(views, dtype=np.float64)
+    valid = np.all(np.isfinite(views), axis=-1)
+    safe = np.where(valid[..., None], views, 0.0)
+    fwd, right, up = camera_axes(np.radians(safe[..., 3]), np.radians(safe[..., 4]))
+    cams = np.concatenate([safe[..., :3], fwd, right, up], axis=-1)
+    return np.ascontiguousarray(cams), valid
+
+
+@nb.njit(cache=True, fastmath=True)
+def _footprint_hull(cam, tan_w, tan_h, rng, zmin, zmax, hull):
+    """Convex hull (in place, counter-clockwise) of the camera's ground position and the
+    points where its four corner rays cross the terrain's height slab [zmin, zmax].
+
+    Returns the hull's vertex count, 0 when a corner ray never descends to ``zmin``
+    (the footprint is then bounded by the range circle alone).
+    """
+    pts = np.empty((9, 2))
+    pts[0, 0] = cam[0]
+    pts[0, 1] = cam[1]
+    k = 1
+    for su in (-1.0, 1.0):
+        for sv in (-1.0, 1.0):
+            dx = cam[3] + su * tan_w * cam[6] + sv * tan_h * cam[9]
+            dy = cam[4] + su * tan_w * cam[7] + sv * tan_h * cam[10]
+            dz = cam[5] + su * tan_w * cam[8] + sv * tan_h * cam[11]
+            if dz >= 0.0:
+                return 0
+            t0 = max((zmax - cam[2]) / dz, 0.0)
+            t1 = (zmin - cam[2]) / dz
+            for t in (t0, t1):
+                pts[k, 0] = cam[0] + t * dx
+                pts[k, 1] = cam[1] + t * dy
+                k += 1
+    # Andrew's monotone chain on 9 points (insertion sort by x, then y).
+    for a in range(1, 9):
+        x, y = pts[a, 0], pts[a, 1]
+        b = a - 1
+        while b >= 0 and (pts[b, 0] > x or (pts[b, 0] == x and pts[b, 1] > y)):
+            pts[b + 1, 0] = pts[b, 0]
+            pts[b + 1, 1] = pts[b, 1]
+            b -= 1
+        pts[b + 1, 0] = x
+        pts[b + 1, 1] = y
+    m = 0
+    for rev in range(2):
+        start = m
+        for q in range(9):
+            a = q if rev == 0 else 8 - q
+            while m >= start + 2 and (
+                    (hull[m - 1, 0] - hull[m - 2, 0]) * (pts[a, 1] - hull[m - 2, 1])
+                    - (hull[m - 1, 1] - hull[m - 2, 1]) * (pts[a, 0] - hull[m - 2, 0])) <= 0.0:
+                m -= 1
+            hull[m, 0] = pts[a, 0]
+            hull[m, 1] = pts[a, 1]
+            m += 1
+        m -= 1  # the last point of each chain starts the other
+    return m
+
+
+@nb.njit(cache=True, fastmath=True)
+def _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
+    """Per grid row j, the cells lo[j]..hi[j] this camera may see (footprint hull of the
+    frustum over the terrain's height slab and the camera's own cell, inside the range
+    circle, one cell of margin). ``box`` gets [i0, i1, j0, j1]; False when empty.
+    """
+    cx, cy, cz = cam[0], cam[1], cam[2]
+    if cz <= zmin:
+        return False
+    hull = np.empty((20, 2))
+    m = _footprint_hull(cam, tan_w, tan_h, rng, zmin, zmax, hull)
+    ya, yb = cy - rng, cy + rng
+    if m > 0:
+        hy0, hy1 = hull[0, 1], hull[0, 1]
+        for a in range(1, m):
+            hy0 = min(hy0, hull[a, 1])
+            hy1 = max(hy1, hull[a, 1])
+        ya, yb = max(ya, hy0), min(yb, hy1)
+    j0 = max(int(math.floor((ya - y0) / res)) - 1, 0)
+    j1 = min(int(math.ceil((yb - y0) / res)) + 1, ny - 1)
+    i_min, i_max = nx, -1
+    for j in range(j0, j1 + 1):
+        y = y0 + j * res
+        dy = y - cy
+        half = rng * rng - dy * dy
+        if half < 0.0:
+            half = 0.0 if abs(dy) < rng + res else -1.0
+        if half < 0.0:
+            lo[j], hi[j] = 1, 0
+            continue
+        half = math.sqrt(half)
+        xa, xb = cx - half, cx + half
+        if m > 0:
+            # The hull's x-extent on this row, from the edges that cross it (rows just
+            # outside the hull take the extent of its nearest vertex row).
+            ha, hb = np.inf, -np.inf
+            yc = min(max(y, hy0), hy1)
+            for a in range(m):
+                b = a + 1 if a + 1 < m else 0
+                ay, by = hull[a, 1], hull[b, 1]
+                if (ay <= yc <= by) or (by <= yc <= ay):
+                    if ay == by:
+                        xs0, xs1 = hull[a, 0], hull[b, 0]
+                    else:
+                        t = (yc - ay) / (by - ay)
+                        xs0 = xs1 = hull[a, 0] + t * (hull[b, 0] - hull[a, 0])
+                    ha = min(ha, xs0, xs1)
+                    hb = max(hb, xs0, xs1)
+            xa, xb = max(xa, ha), min(xb, hb)
+        ia = max(int(math.floor((xa - x0) / res)) - 1, 0)
+        ib = min(int(math.ceil((xb - x0) / res)) + 1, nx - 1)
+        lo[j], hi[j] = ia, ib
+        if ia <= ib:
+            i_min = min(i_min, ia)
+            i_max = max(i_max, ib)
+    if i_min > i_max:
+        return False
+    box[0], box[1], box[2], box[3] = i_min, i_max, j0, j1
+    return True
+
+
+@nb.njit(cache=True, inline="always", fastmath=True)
+def _cell_bits(vx, vy, vz, fx, fy, fz, rx, ry, rz, ux, uy, uz, tan_w, tan_h, rng2, n0, n1,
+               n2, c0, c1, c2, c3):
+    """Mask bits for a terrain cell at offset v = point - camera: 0 when outside the
+    frustum or the range or facing away, else the seen bit and the angle-bin bit (none
+    beyond 40 degrees). Occlusion is the caller's.
+
+    (f, r, u) are the camera's forward, right and up axes and (c0..c3) the squared cosines
+    of the bin edges, passed as scalars: a uint8 store may alias an array, and LLVM would
+    reload every camera value after each mask update. All tests are combined with '&'
+    (no short circuit): on a footprint's edges the outcomes are unpredictable, and one
+    branch costs less than five (2.4x faster, measured).
+    """
+    depth = vx * fx + vy * fy + vz * fz
+    xr = vx * rx + vy * ry + vz * rz
+    yu = vx * ux + vy * uy + vz * uz
+    d2 = vx * vx + vy * vy + vz * vz
+    fac = -(vx * n0 + vy * n1 + vz * n2)
+    ok = ((depth > 0.0) & (abs(xr) <= tan_w * depth) & (abs(yu) <= tan_h * depth)
+          & (d2 <= rng2) & (fac > 0.0))
+    if not ok:
+        return 0
+    q = fac * fac
+    return 16 | (1 if q >= c0 * d2 else (2 if q >= c1 * d2 else (
+        4 if q >= c2 * d2 else (8 if q >= c3 * d2 else 0))))
+
+
+@nb.njit(cache=True, fastmath=True)
+def _camera_pass(cam, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                 cos2, occlusion, tol, hbuf, inv, lo, hi, mask, count, with_count):
+    """Mark every terrain point this camera sees in ``mask`` (and ``count``)."""
+    ny, nx = height.shape
+    box = np.empty(4, dtype=np.int64)
+    if not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
+        return
+    cx, cy, cz = cam[0], cam[1], cam[2]
+    oi = int(round((cx - x0) / res))
+    oj = int(round((cy - y0) / res))
+    if 0 <= oi < nx and 0 <= oj < ny and cz <= height[oj, oi]:
+        return  # a camera under the terrain sees nothing
+    if occlusion:
+        _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng * rng,
+               cos2, tol, hbuf, inv, lo, hi, mask, count, with_count)
+        return
+    rng2 = rng * rng
+    fx, fy, fz = cam[3], cam[4], cam[5]
+    rx, ry, rz = cam[6], cam[7], cam[8]
+    ux, uy, uz = cam[9], cam[10], cam[11]
+    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    for gj in range(box[2], box[3] + 1):
+        vy = y0 + gj * res - cy
+        for gi in range(lo[gj], hi[gj] + 1):
+            p = pidx[gj, gi]
+            if p < 0:
+                continue
+            bits = _cell_bits(x0 + gi * res - cx, vy, height[gj, gi] - cz, fx, fy, fz, rx,
+                              ry, rz, ux, uy, uz, tan_w, tan_h, rng2, normal[gj, gi, 0],
+                              normal[gj, gi, 1], normal[gj, gi, 2], c0, c1, c2, c3)
+            if bits:
+                mask[p] |= bits
+                if with_count:
+                    count[p] += 1
+
+
+@nb.njit(cache=True, fastmath=True)
+def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng2, cos2, tol,
+           hbuf, inv, lo, hi, mask, count, with_count):
+    """XDraw line-of-sight sweep, quadrant by quadrant outward from cell (oi, oj).
+
+    ``hbuf`` holds each visited cell's line-of-sight horizon height over the box of the
+    footprint rows and the camera's cell, so that no read needs a bounds check (every
+    cell a line of sight crosses lies between the camera and its end); cells not visited
+    keep "far below" and never occlude. ``inv[k]`` = 1/k saves two divisions per cell.
+    """
+    bi0, bi1 = min(box[0], oi), max(box[1], oi)
+    bj0, bj1 = min(box[2], oj), max(box[3], oj)
+    bw = bi1 - bi0 + 1
+    if (bj1 - bj0 + 1) * bw > hbuf.size:
+        return
+    hbuf[:(bj1 - bj0 + 1) * bw] = _FAR_BELOW
+    cx, cy, cz = cam[0], cam[1], cam[2]
+    fx, fy, fz = cam[3], cam[4], cam[5]
+    rx, ry, rz = cam[6], cam[7], cam[8]
+    ux, uy, uz = cam[9], cam[10], cam[11]
+    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    rj0, rj1 = box[2], box[3]
+    for q in range(4):
+        sy = 1 if q < 2 else -1
+        sx = 1 if q % 2 == 0 else -1
+        ja = max(oj, rj0) if sy > 0 else min(oj, rj1)
+        nrows = (rj1 - ja + 1) if sy > 0 else (ja - rj0 + 1)
+        for r in range(nrows):
+            gj = ja + sy * r
+            jj = abs(gj - oj)
+            vy = y0 + gj * res - cy
+            ia = max(oi, lo[gj]) if sx > 0 else min(oi, hi[gj])
+            ncols = (hi[gj] - ia + 1) if sx > 0 else (ia - lo[gj] + 1)
+            # Axis cells belong to two quadrants: test them in the first only.
+            skip_row = sy < 0 and gj == oj
+            row = (gj - bj0) * bw - bi0
+            prev_row = (gj - sy - bj0) * bw - bi0
+            for c in range(ncols):
+                gi = ia + sx * c
+                z = height[gj, gi]
+                ii = abs(gi - oi)
+                if ii <= 1 and jj <= 1:
+                    hproj = _FAR_BELOW
+                elif ii >= jj:
+                    # The line of sight crosses the previous column between two cells.
+                    t = jj * (ii - 1) * inv[ii]
+                    k0 = int(t)
+                    w = t - k0
+                    r0 = (oj + sy * k0 - bj0) * bw - bi0 + gi - sx
+                    ha = hbuf[r0]
+                    if w > 0.0:
+                        ha += w * (hbuf[r0 + sy * bw] - ha)
+                    hproj = cz + (ha - cz) * ii * inv[ii - 1]
+                else:
+                    t = ii * (jj - 1) * inv[jj]
+                    k0 = int(t)
+                    w = t - k0
+                    r0 = prev_row + oi + sx * k0
+                    ha = hbuf[r0]
+                    if w > 0.0:
+                        ha += w * (hbuf[r0 + sx] - ha)
+                    hproj = cz + (ha - cz) * jj * inv[jj - 1]
+                hbuf[row + gi] = z if z > hproj else hproj
+                if skip_row or (sx < 0 and gi == oi) or z < hproj - tol:
+                    continue
+                p = pidx[gj, gi]
+                if p < 0:
+                    continue
+                bits = _cell_bits(x0 + gi * res - cx, vy, z - cz, fx, fy, fz, rx, ry, rz, ux,
+                                  uy, uz, tan_w, tan_h, rng2, normal[gj, gi, 0],
+                                  normal[gj, gi, 1], normal[gj, gi, 2], c0, c1, c2, c3)
+                if bits:
+                    mask[p] |= bits
+                    if with_count:
+                        count[p] += 1
+
+
+@nb.njit(cache=True)
+def _reciprocals(n):
+    inv = np.zeros(n)
+    for k in range(1, n):
+        inv[k] = 1.0 / k
+    return inv
+
+
+@nb.njit(cache=True)
+def _plan_pass(cams, valid, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+               cos2, occlusion, tol, hbuf, mask, count, with_count):
+    """Run every valid camera of one plan (n, 12) over ``mask`` (T,) and ``count`` (T,)."""
+    lo = np.empty(height.shape[0], dtype=np.int64)
+    hi = np.empty(height.shape[0], dtype=np.int64)
+    inv = _reciprocals(int(math.sqrt(hbuf.size)) + 2)
+    for c in range(cams.shape[0]):
+        if valid[c]:
+            _camera_pass(cams[c], height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h,
+                         rng, cos2, occlusion, tol, hbuf, inv, lo, hi, mask, count, with_count)
+
+
+@nb.njit(cache=True)
+def _summarise(mask):
+    """(points seen, points functionally covered) of one plan's mask (T,)."""
+    seen = 0
+    functional = 0
+    for p in range(mask.size):
+        m = mask[p]
+        if m & 16:
+            seen += 1
+            nbins = (m & 1) + ((m >> 1) & 1) + ((m >> 2) & 1) + ((m >> 3) & 1)
+            if nbins >= 3:
+                functional += 1
+    return seen, functional
+
+
+@nb.njit(cache=True, parallel=True)
+def _population_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
+                       tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+    """(seen, functional) point counts (P, 2) for a population of plans (P, n, 12)."""
+    n_plans = cams.shape[0]
+    out = np.zeros((n_plans, 2), dtype=np.int64)
+    for q in nb.prange(n_plans):
+        mask = np.zeros(n_points, dtype=np.uint8)
+        count = np.zeros(1, dtype=np.uint16)
+        hbuf = np.empty(hbuf_size, dtype=np.float64)
+        _plan_pass(cams[q], valid[q], height, normal, pidx, x0, y0, res, zmin, zmax, tan_w,
+                   tan_h, rng, cos2, occlusion, tol, hbuf, mask, count, False)
+        s, f = _summarise(mask)
+        out[q, 0] = s
+        out[q, 1] = f
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _per_image_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
+                      tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+    """Number of terrain points each image (n, 12) sees, (n,)."""
+    n = cams.shape[0]
+    out = np.zeros(n, dtype=np.int64)
+    for c in nb.prange(n):
+        if not valid[c]:
+            continue
+        mask = np.zeros(n_points, dtype=np.uint8)
+        count = np.zeros(1, dtype=np.uint16)
+        hbuf = np.empty(hbuf_size, dtype=np.float64)
+        _plan_pass(cams[c:c + 1], valid[c:c + 1], height, normal, pidx, x0, y0, res, zmin, zmax,
+                   tan_w, tan_h, rng, cos2, occlusion, tol, hbuf, mask, count, False)
+        out[c] = np.count_nonzero(mask)
+    return out
+
+
+@nb.njit(cache=True)
+def _detail_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
+                   tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+    """Per-point mask (T,) uint8 and image count (T,) uint16 of one plan (n, 12)."""
+    mask = np.zeros(n_points, dtype=np.uint8)
+    count = np.zeros(n_points, dtype=np.uint16)
+    hbuf = np.empty(hbuf_size, dtype=np.float64)
+    _plan_pass(cams, valid, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+               cos2, occlusion, tol, hbuf, mask, count, True)
+    return mask, count
+
+
+def cos2_bin_edges() -> np.ndarray:
+    """Squared cosines of the angle-bin upper edges (4,), as the kernels compare them."""
+    return np.cos(np.radians(np.array(BIN_EDGES_DEG))) ** 2
