@@ -7,8 +7,9 @@ import math
 import numpy as np
 
 
-def points_in_polygon(xy_m: np.ndarray, polygon_m: np.ndarray) -> np.ndarray:
-    """Even-odd point-in-polygon test.
+def points_in_polygon(xy_m: np.ndarray, polygon_m: np.ndarray, tolerance_m: float = 1e-6
+                      ) -> np.ndarray:
+    """Even-odd point-in-polygon test; points within ``tolerance_m`` of an edge are inside.
 
     ``xy_m``: (n, 2) points; ``polygon_m``: (k, 2) vertices, open or closed ring.
     Returns a bool array (n,). Vectorised over points, loops over the k edges.
@@ -23,7 +24,18 @@ def points_in_polygon(xy_m: np.ndarray, polygon_m: np.ndarray) -> np.ndarray:
         crosses = (y1 > y) != (y2 > y)
         x_at = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
         inside ^= crosses & (x < x_at)
-    return inside
+    return inside | (_distance_to_ring(xy_m, polygon_m) <= tolerance_m)
+
+
+def _distance_to_ring(xy_m: np.ndarray, polygon_m: np.ndarray) -> np.ndarray:
+    """Distance (n,) from each point to the nearest edge of the closed ring."""
+    best = np.full(len(xy_m), np.inf)
+    for a, b in zip(polygon_m, np.roll(polygon_m, -1, axis=0)):
+        d = b - a
+        L2 = float(d @ d)
+        t = np.zeros(len(xy_m)) if L2 == 0 else np.clip((xy_m - a) @ d / L2, 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(xy_m - (a + t[:, None] * d), axis=1))
+    return best
 
 
 def polygon_area_m2(polygon_m: np.ndarray) -> float:

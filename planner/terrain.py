@@ -258,7 +258,7 @@ def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, 
     source = dem.height_m
     factor = resolution_m / dem.resolution_m
     if factor > 1.5:  # average before sampling so that a coarse grid does not alias
-        size = int(round(factor))
+        size = int(round(factor)) | 1  # odd, so that the average stays centred
         source = ndimage.uniform_filter(source, size=size, mode="nearest")
     xs = x0 + resolution_m * np.arange(nx) + ox
     ys = y0 + resolution_m * np.arange(ny) + oy

@@ -1,0 +1,75 @@
+"""Scoring reports over a site: the paper's Table 4 for any set of plans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mission.errors import ConfigError
+from mission.planfile import read_plans
+from mission.site import SiteBundle
+from planner import baselines
+
+BASELINES = ("grid", "noisy-grid", "arc")
+
+
+def baseline_views(bundle: SiteBundle, name: str) -> np.ndarray:
+    """Views (n, 5) of the baseline plan ``name`` (grid, noisy-grid or arc)."""
+    site = bundle.site
+    if name == "grid":
+        return baselines.grid(site)
+    if name in ("noisy-grid", "noisy_grid"):
+        return baselines.noisy_grid(site, seed=bundle.config.optimizer.seed)
+    if name == "arc":
+        return baselines.arc(site)
+    raise ConfigError(f"plan {name!r} is unknown; use {', '.join(BASELINES)} or a PLAN.json")
+
+
+def resolve_plans(bundle: SiteBundle, specs: list[str]) -> dict[str, np.ndarray]:
+    """Plan specs (baseline names or plan-file paths) -> {name: views (n, 5)}."""
+    plans: dict[str, np.ndarray] = {}
+    for spec in specs:
+        if spec in BASELINES or spec == "noisy_grid":
+            plans[spec.replace("-", "_")] = baseline_views(bundle, spec)
+        elif spec.endswith(".json") or Path(spec).exists():
+            plans.update(read_plans(spec, bundle.frame))
+        else:
+            raise ConfigError(f"--plan {spec!r}: use {', '.join(BASELINES)} or a PLAN.json file")
+    return plans
+
+
+def score_plans(bundle: SiteBundle, specs: list[str]) -> dict:
+    """Score each plan on the site: ``{"site": ..., "plans": {name: summary}}``.
+
+    Each summary holds ``n_images``, ``coverage``, ``functional_coverage`` and
+    ``fitness``, coverages as fractions 0-1.
+    """
+    scorer = bundle.site.scorer()
+    plans = resolve_plans(bundle, specs)
+    out = {}
+    for name, views in plans.items():
+        out[name] = scorer.score(views).summary()
+    return {"site": site_summary(bundle), "plans": out}
+
+
+def site_summary(bundle: SiteBundle) -> dict:
+    s, t = bundle.site, bundle.site.terrain
+    lon, lat = bundle.frame.origin_lonlat_deg
+    return {
+        "name": s.name, "terrain_points": t.n_points, "planning_resolution_m": t.resolution_m,
+        "nodata_cells": t.n_nodata_cells, "roi_nodata_cells": t.n_roi_nodata_cells,
+        "grid_agl_m": round(s.grid_agl_m, 3), "max_range_m": round(s.max_range_m, 3),
+        "max_gsd_m": s.survey.max_gsd_m, "occlusion": s.occlusion,
+        "weights": {"coverage": s.weights.coverage, "functional": s.weights.functional},
+        "origin": {"lat_deg": lat, "lon_deg": lon},
+    }
+
+
+def table4(result: dict) -> str:
+    """Plain-text table like the paper's Table 4."""
+    lines = [f"{'plan':<14}{'images':>7}{'fitness':>9}{'viewable %':>12}{'reconstructable %':>19}"]
+    for name, r in result["plans"].items():
+        lines.append(f"{name:<14}{r['n_images']:>7d}{r['fitness']:>9.4f}"
+                     f"{100 * r['coverage']:>12.2f}{100 * r['functional_coverage']:>19.2f}")
+    return "\n".join(lines)

@@ -1,0 +1,66 @@
+"""The ``fly-plan`` command line: parse, call one library function, report.
+
+Every error fly-plan raises on purpose (the roots of planner, mission and sitl) ends as
+one line on stderr and exit status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+EXIT_USAGE = 2
+
+
+def _known_errors() -> tuple[type[BaseException], ...]:
+    from mission.errors import MissionError
+    from planner.errors import PlannerError
+    from sitl.errors import SitlError
+    return (MissionError, PlannerError, SitlError)
+
+
+class FlyPlanGroup(click.Group):
+    """A click group whose known errors become one-line messages."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except _known_errors() as exc:
+            click.echo(f"fly-plan: error: {exc}", err=True)
+            ctx.exit(EXIT_USAGE)
+
+
+@click.group(cls=FlyPlanGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="fly-plan")
+def main() -> None:
+    """Plan, fly and check drone photo surveys for 3D reconstruction."""
+
+
+@main.command()
+@click.argument("site_file", type=click.Path(dir_okay=False))
+@click.option("--plan", "plans", multiple=True,
+              help="grid, noisy-grid, arc or a PLAN.json (repeatable; default: all three "
+                   "baselines).")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
+def score(site_file: str, plans: tuple[str, ...], as_json: bool) -> None:
+    """Coverage and functional coverage of plans on a site (the paper's Table 4)."""
+    from mission.report import BASELINES, score_plans, table4
+    from mission.site import load_site
+
+    bundle = load_site(site_file)
+    result = score_plans(bundle, list(plans) or list(BASELINES))
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    s = result["site"]
+    click.echo(f"site {s['name']}: {s['terrain_points']} terrain points at "
+               f"{s['planning_resolution_m']} m, grid {s['grid_agl_m']:.1f} m AGL, max range "
+               f"{s['max_range_m']:.1f} m (max GSD {s['max_gsd_m']} m), occlusion "
+               f"{'on' if s['occlusion'] else 'off'}")
+    click.echo(table4(result))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

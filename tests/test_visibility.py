@@ -1,0 +1,149 @@
+"""Scoring kernel: visibility rules, coverage invariants, occlusion against a reference."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from planner.scoring import Scorer
+from tests.conftest import terrain_from_heights
+
+VIEW = st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(8, 60), st.floats(0, 360),
+                 st.floats(-90, -20))
+PLAN = st.lists(VIEW, min_size=1, max_size=8)
+SETTINGS = settings(max_examples=40, deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def scorer(terrain, camera, rng=60.0, **kw):
+    return Scorer(terrain, camera, rng, **kw)
+
+
+def test_nadir_over_flat_sees_its_footprint(flat_terrain, canon):
+    sc = scorer(flat_terrain, canon, rng=1000.0)
+    s = sc.score(np.array([[0.0, 0.0, 20.0, 0.0, -90.0]]))
+    w, h = canon.footprint_m(20.0)
+    p = flat_terrain.point_enu_m
+    inside = (np.abs(p[:, 0]) < w / 2 - 0.3) & (np.abs(p[:, 1]) < h / 2 - 0.3)
+    outside = (np.abs(p[:, 0]) > w / 2 + 0.3) | (np.abs(p[:, 1]) > h / 2 + 0.3)
+    assert s.seen[inside].all()
+    assert not s.seen[outside].any()
+    # Angle from the normal under a nadir camera: 0 at the centre, growing outward.
+    r = np.hypot(p[:, 0], p[:, 1])
+    centre = r < 20 * math.tan(math.radians(9))
+    assert np.all(s.mask[centre] & 1)
+
+
+def test_max_range_limits_visibility(flat_terrain, canon):
+    s = scorer(flat_terrain, canon, rng=21.0).score(np.array([[0, 0, 20.0, 0, -90.0]]))
+    p = flat_terrain.point_enu_m
+    d = np.linalg.norm(p - [0, 0, 20.0], axis=1)
+    assert not s.seen[d > 21.0 + 1e-9].any()
+    assert s.seen[(d < 20.9) & (np.abs(p[:, 1]) < 5)].all()
+
+
+def test_camera_turned_away_sees_nothing(flat_terrain, canon):
+    sc = scorer(flat_terrain, canon)
+    assert sc.score(np.array([[0, 0, 20.0, 0, 60.0]])).coverage == 0.0  # looking up
+    assert sc.score(np.array([[0, 0, -5.0, 0, -90.0]])).coverage == 0.0  # under the ground
+
+
+def test_back_faces_are_not_seen(canon):
+    # A ridge: from the east, only the east-facing slope is visible.
+    x = (np.arange(121) - 60) * 0.5
+    h = np.tile(np.maximum(0.0, 15.0 - np.abs(x)), (121, 1))
+    t = terrain_from_heights(h, 0.5, 25.0)
+    s = scorer(t, canon, rng=200.0, occlusion=False).score(np.array([[40, 0, 30.0, 270, -45.0]]))
+    p = t.point_enu_m
+    west_slope = (p[:, 0] < -1) & (p[:, 0] > -14)
+    assert not s.seen[west_slope].any()
+
+
+def test_wall_hides_what_is_behind_it(wall_terrain, canon):
+    views = np.array([[-20.0, 0.0, 12.0, 90.0, -20.0]])
+    p = wall_terrain.point_enu_m
+    with_occ = scorer(wall_terrain, canon, rng=200.0).score(views)
+    without = scorer(wall_terrain, canon, rng=200.0, occlusion=False).score(views)
+    behind = p[:, 0] > 2.0
+    assert without.seen[behind].sum() > 1000
+    assert with_occ.seen[behind].sum() == 0
+    front = (p[:, 0] < -1.5)
+    assert np.array_equal(with_occ.seen[front], without.seen[front])
+
+
+def test_occlusion_agrees_with_ray_marching(rough_terrain, canon):
+    """XDraw sweep vs a line-of-sight march on random cameras over fractal relief."""
+    rng = np.random.default_rng(3)
+    sc_occ = scorer(rough_terrain, canon, rng=80.0)
+    sc_free = scorer(rough_terrain, canon, rng=80.0, occlusion=False)
+    disagree = total = 0
+    for _ in range(6):
+        v = np.array([[*rng.uniform(-25, 25, 2), rng.uniform(12, 30), rng.uniform(0, 360),
+                       rng.uniform(-70, -25)]])
+        occ, free = sc_occ.score(v).seen, sc_free.score(v).seen
+        cam = v[0, :3]
+        idx = np.nonzero(free)[0]
+        for p in rng.choice(idx, size=min(150, len(idx)), replace=False):
+            los = rough_terrain.line_of_sight(cam, rough_terrain.point_enu_m[p], 0.05)
+            disagree += los != occ[p]
+            total += 1
+    assert total > 500
+    assert disagree / total < 0.03, f"{disagree}/{total} points disagree"
+
+
+@SETTINGS
+@given(PLAN)
+def test_functional_coverage_never_exceeds_coverage(rough_terrain, canon, plan):
+    s = scorer(rough_terrain, canon).score(np.array(plan))
+    assert 0.0 <= s.functional_coverage <= s.coverage <= 1.0
+    assert np.all(s.functional <= s.seen)
+
+
+@SETTINGS
+@given(PLAN, VIEW)
+def test_adding_an_image_never_lowers_coverage(rough_terrain, canon, plan, extra):
+    sc = scorer(rough_terrain, canon)
+    a = sc.score(np.array(plan))
+    b = sc.score(np.array(plan + [extra]))
+    assert b.coverage >= a.coverage
+    assert b.functional_coverage >= a.functional_coverage
+    assert np.all(b.image_count >= a.image_count)
+
+
+@SETTINGS
+@given(st.lists(PLAN, min_size=1, max_size=5))
+def test_population_matches_single_scores(rough_terrain, canon, plans):
+    sc = scorer(rough_terrain, canon)
+    n = max(len(p) for p in plans)
+    pop = np.full((len(plans), n, 5), np.nan)  # NaN rows = absent images
+    for k, p in enumerate(plans):
+        pop[k, :len(p)] = p
+    cov, fc, fit = sc.score_population(pop)
+    for k, p in enumerate(plans):
+        s = sc.score(np.array(p))
+        assert cov[k] == pytest.approx(s.coverage)
+        assert fc[k] == pytest.approx(s.functional_coverage)
+        assert fit[k] == pytest.approx(s.coverage + s.functional_coverage)
+
+
+def test_functional_needs_three_bins(flat_terrain, canon):
+    sc = scorer(flat_terrain, canon, rng=1000.0)
+    centre = np.argmin(np.linalg.norm(flat_terrain.point_enu_m[:, :2], axis=1))
+    # Three images at 0, 15, 25 degrees from the normal of the centre point.
+    views = []
+    for ang in (0.0, 15.0, 25.0):
+        d = 20.0
+        x = -d * math.sin(math.radians(ang))
+        views.append([x, 0.0, d * math.cos(math.radians(ang)), 90.0, -90.0 + ang])
+    s2 = sc.score(np.array(views[:2]))
+    s3 = sc.score(np.array(views))
+    assert s2.n_bins[centre] == 2 and not s2.functional[centre]
+    assert s3.n_bins[centre] == 3 and s3.functional[centre]
+
+
+def test_points_seen_per_image(flat_terrain, canon):
+    sc = scorer(flat_terrain, canon)
+    v = np.array([[0, 0, 20.0, 0, -90.0], [0, 0, 20.0, 0, 80.0], [np.nan] * 5])
+    n = sc.points_seen_per_image(v)
+    assert n[0] > 0 and n[1] == 0 and n[2] == 0
