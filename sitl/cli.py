@@ -62,5 +62,35 @@ def score(site_file: str, plans: tuple[str, ...], as_json: bool) -> None:
     click.echo(table4(result))
 
 
+@main.command()
+@click.argument("site_file", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="Folder for plan.json, report.json, report.md, maps and terrain.tif.")
+@click.option("--json", "as_json", is_flag=True, help="Print report.json instead of a table.")
+def plan(site_file: str, out_dir: str, as_json: bool) -> None:
+    """Grid, noisy-grid, arc and optimised plans with the same image count."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mission.planning import plan_site, report_markdown
+    from mission.site import load_site
+
+    bundle = load_site(site_file)
+    generations = bundle.config.optimizer.max_generations
+    with Progress(TextColumn("optimising"), BarColumn(), TextColumn("gen {task.completed}/"
+                  "{task.total}"), TextColumn("{task.fields[fit]}"), TimeElapsedColumn(),
+                  transient=True, disable=as_json or not sys.stderr.isatty()) as bar:
+        task = bar.add_task("ga", total=generations, fit="")
+
+        def progress(g: int, best: float, mean: float) -> None:
+            bar.update(task, completed=g, fit=f"best {best:.4f} mean {mean:.4f}")
+
+        report = plan_site(bundle, out_dir, progress)
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        click.echo(report_markdown(bundle, report), nl=False)
+        click.echo(f"written to {out_dir}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
