@@ -38,10 +38,25 @@ def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], No
     result = ga.optimise(site, ga_params(bundle), n_images=n, progress=progress)
     views = {"grid": grid, "noisy_grid": baselines.noisy_grid(site, seed),
              "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
+    tours = {}
+    for name in PLAN_ORDER:
+        views[name], tours[name] = order_by_tour(site.home_enu_m, views[name])
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     rob = robustness(scorer, result.views, seed=seed)
-    return {"views": views, "scores": scores, "ga": result, "robustness": rob}
+    return {"views": views, "scores": scores, "ga": result, "robustness": rob, "tours": tours}
+
+
+def order_by_tour(home_enu_m: np.ndarray, views: np.ndarray, time_limit_s: float = 60.0):
+    """Views (n, 5) reordered along the shortest closed 3D tour from home, and the tour.
+
+    Node 0 is home (on the ground); the tour's length is in metres.
+    """
+    from planner.tsp import euclidean_matrix, solve_tsp
+
+    pts = np.vstack([np.asarray(home_enu_m, float)[None, :3], views[:, :3]])
+    tour = solve_tsp(euclidean_matrix(pts), start=0, time_limit_s=time_limit_s)
+    return views[tour.order[1:] - 1], tour
 
 
 def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
@@ -60,7 +75,11 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
     }
     report = {
         "site": site_summary(bundle), "home": home,
-        "plans": {name: scores[name].summary() for name in PLAN_ORDER},
+        "plans": {name: {**scores[name].summary(),
+                         "tour_length_m": round(computed["tours"][name].length, 3),
+                         "tour_optimal": computed["tours"][name].optimal,
+                         "tour_gap": round(computed["tours"][name].gap, 6)}
+                  for name in PLAN_ORDER},
         "optimizer": {"generations": res.generations, "converged": res.converged,
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
                       "history_best": [round(x, 6) for x in res.history_best],
@@ -94,13 +113,14 @@ def report_markdown(bundle: SiteBundle, report: dict) -> str:
              f"{s['max_range_m']:.1f} m (max GSD {s['max_gsd_m']} m); occlusion "
              f"{'on' if s['occlusion'] else 'off'}; fitness = {s['weights']['coverage']} C + "
              f"{s['weights']['functional']} Fc.", "",
-             "| Image set | Images | Fitness | Percent viewable | Percent reconstructable |",
-             "| --- | ---: | ---: | ---: | ---: |"]
+             "| Image set | Images | Fitness | Percent viewable | Percent reconstructable "
+             "| Tour (m) |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
     names = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
              "optimized": "Optimized"}
     for key, r in report["plans"].items():
         lines.append(f"| {names[key]} | {r['n_images']} | {r['fitness']:.4f} | "
-                     f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} |")
+                     f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
+                     f"{r['tour_length_m']:.0f}{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} |")
     lines += ["", f"Optimiser: {opt['generations']} generations, "
                   f"{'converged (Eq. 8)' if opt['converged'] else 'stopped at the cap'}, "
                   f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",

@@ -92,5 +92,23 @@ def plan(site_file: str, out_dir: str, as_json: bool) -> None:
         click.echo(f"written to {out_dir}")
 
 
+@main.command()
+@click.argument("tsp_file", type=click.Path(dir_okay=False))
+@click.option("--time-limit", "time_limit_s", default=300.0, show_default=True,
+              help="Seconds for the exact solver before it returns its best tour and gap.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+def tsp(tsp_file: str, time_limit_s: float, as_json: bool) -> None:
+    """Solve a TSPLIB instance (EUC_2D, ATT, GEO) and say whether the tour is optimal."""
+    from mission.tsplib import solve_tsplib
+
+    result = solve_tsplib(tsp_file, time_limit_s)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        click.echo(f"{result['name']}: n = {result['n']}, length = {result['length']:g}, "
+                   f"{'optimal' if result['optimal'] else 'not proven optimal'}, lower bound "
+                   f"{result['lower_bound']:g}, {result['seconds']:.2f} s")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

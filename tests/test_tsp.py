@@ -1,0 +1,117 @@
+"""TSP: exact on TSPLIB (<= 100 nodes) against the documented optima, heuristic quality."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mission.errors import ConfigError
+from mission.tsplib import best_known, read_tour, read_tsplib, solve_tsplib, tsplib_distances
+from planner.tsp import euclidean_matrix, heuristic_tour, solve_tsp, tour_length
+from tests.conftest import REPO, SHARED_DATA, shared
+
+TSP_DIR = SHARED_DATA / "tsp"
+SMALL = sorted(p.stem for p in TSP_DIR.glob("*.tsp")
+               if int(next(l for l in p.read_text().splitlines()
+                           if l.startswith("DIMENSION")).split(":")[1]) <= 100) \
+    if TSP_DIR.is_dir() else []
+
+
+@pytest.mark.parametrize("name", SMALL or ["(no shared data)"])
+def test_tsplib_optimum_proven(name):
+    d = shared("tsp")
+    best = best_known(d / "bestSolutions.txt")
+    r = solve_tsplib(d / f"{name}.tsp", time_limit_s=120)
+    assert r["optimal"] and r["length"] == best[name]
+    assert r["lower_bound"] == pytest.approx(best[name])
+    assert sorted(r["tour"]) == list(range(1, r["n"] + 1))
+
+
+def test_distance_rules_reproduce_official_tours():
+    d = shared("tsp")
+    best = best_known(d / "bestSolutions.txt")
+    for tour_file in sorted(d.glob("*.opt.tour")):
+        name = tour_file.name.split(".")[0]
+        inst = read_tsplib(d / f"{name}.tsp")
+        assert tour_length(inst.distance_matrix(), read_tour(tour_file)) == best[name], name
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_heuristic_within_5_percent_of_optimum(seed):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 1000, (60, 3))
+    d = euclidean_matrix(pts)
+    exact = solve_tsp(d, time_limit_s=120)
+    assert exact.optimal
+    h = heuristic_tour(d, seed=seed)
+    assert sorted(h) == list(range(60)) and h[0] == 0
+    assert tour_length(d, h) <= 1.05 * exact.length
+    assert tour_length(d, exact.order) == pytest.approx(exact.length)
+
+
+def test_tour_visits_every_node_once_from_start():
+    rng = np.random.default_rng(1)
+    d = euclidean_matrix(rng.uniform(0, 100, (25, 2)))
+    for start in (0, 7):
+        t = solve_tsp(d, start=start)
+        assert t.order[0] == start and sorted(t.order) == list(range(25))
+
+
+def test_fallback_above_size_limit_reports_gap():
+    rng = np.random.default_rng(2)
+    d = euclidean_matrix(rng.uniform(0, 100, (40, 2)))
+    t = solve_tsp(d, exact_max_nodes=20)
+    assert not t.optimal and t.method == "heuristic"
+    assert 0 < t.lower_bound <= t.length and 0 <= t.gap < 0.2
+
+
+def test_tiny_and_bad_matrices():
+    assert solve_tsp(np.zeros((1, 1))).length == 0.0
+    assert solve_tsp(euclidean_matrix(np.array([[0, 0], [3, 4]]))).length == 10.0
+    from planner.errors import PlanError
+    with pytest.raises(PlanError):
+        solve_tsp(np.array([[0, 1], [2, 0]]))
+
+
+def test_geo_and_att_rules():
+    c = np.array([[38.24, 20.42], [39.57, 26.15]])  # ulysses16 nodes 1, 2
+    assert tsplib_distances(c, "GEO")[0, 1] == 509
+    a = tsplib_distances(np.array([[0, 0], [10, 0]]), "ATT")
+    assert a[0, 1] == 4  # sqrt(10) = 3.16 -> nint 3 < r -> 4
+
+
+BAD = [
+    ("NAME: x\nTYPE: ATSP\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EUC_2D\nNODE_COORD_SECTION\n"
+     "1 0 0\n2 1 1\nEOF\n", "only symmetric TSP"),
+    ("NAME: x\nTYPE: TSP\nDIMENSION: 3\nEDGE_WEIGHT_TYPE: EUC_2D\nNODE_COORD_SECTION\n"
+     "1 0 0\n2 1 1\nEOF\n", "DIMENSION = 3 but 2 nodes"),
+    ("NAME: x\nTYPE: TSP\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: MAN_3D\nNODE_COORD_SECTION\n"
+     "1 0 0\n2 1 1\nEOF\n", "EDGE_WEIGHT_TYPE = 'MAN_3D'"),
+    ("NAME: x\nTYPE: TSP\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EUC_2D\nNODE_COORD_SECTION\n"
+     "1 0 zero\n2 1 1\nEOF\n", "bad node line"),
+    ("NAME: x\nTYPE: TSP\nDIMENSION: 2\nEDGE_WEIGHT_TYPE: EXPLICIT\nEDGE_WEIGHT_SECTION\n"
+     "0 1\n1 0\nEOF\n", "EDGE_WEIGHT_SECTION is not supported"),
+]
+
+
+@pytest.mark.parametrize("text,needle", BAD)
+def test_bad_tsplib_files(tmp_path, text, needle):
+    f = tmp_path / "bad.tsp"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=needle):
+        read_tsplib(f)
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "tsp", str(f)], capture_output=True,
+                       text=True, cwd=REPO)
+    assert r.returncode == 2 and needle.split("=")[0].strip() in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_tsp_cli_json():
+    f = shared("tsp", "ulysses16.tsp")
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "tsp", str(f), "--json"],
+                       capture_output=True, text=True, cwd=REPO)
+    import json
+    doc = json.loads(r.stdout)  # nothing but JSON on stdout (HiGHS' banner silenced)
+    assert {"name", "n", "length", "optimal", "lower_bound", "seconds"} <= set(doc)
+    assert doc["optimal"] and doc["length"] == 6859
