@@ -83,6 +83,7 @@ class OptimizerConfig:
     max_generations: int
     seed: int
     weights: WeightsConfig
+    tsp_time_limit_s: float
 
 
 @dataclass(frozen=True)
@@ -357,7 +358,7 @@ def _survey(top: _Reader) -> SurveyConfig:
 
 def _optimizer(top: _Reader) -> OptimizerConfig:
     o = top.sub("optimizer", ("population", "crossover", "mutation", "dynamic_alpha",
-                              "max_generations", "seed", "weights"), {})
+                              "max_generations", "seed", "weights", "tsp_time_limit_s"), {})
     w = o.sub("weights", ("coverage", "functional"), {})
     return OptimizerConfig(
         population=o.number("population", 30, integer=True, lo=4),
@@ -366,7 +367,8 @@ def _optimizer(top: _Reader) -> OptimizerConfig:
         dynamic_alpha=o.number("dynamic_alpha", 1.0, lo=0),
         max_generations=o.number("max_generations", 200, integer=True, lo=1),
         seed=o.number("seed", 1, integer=True, lo=0),
-        weights=WeightsConfig(w.number("coverage", 1.0, lo=0), w.number("functional", 1.0, lo=0)))
+        weights=WeightsConfig(w.number("coverage", 1.0, lo=0), w.number("functional", 1.0, lo=0)),
+        tsp_time_limit_s=o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True))
 
 
 def _scoring(top: _Reader) -> ScoringConfig:

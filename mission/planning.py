@@ -40,7 +40,8 @@ def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], No
              "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
     tours = {}
     for name in PLAN_ORDER:
-        views[name], tours[name] = order_by_tour(site.home_enu_m, views[name])
+        views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
+                                                 bundle.config.optimizer.tsp_time_limit_s)
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     rob = robustness(scorer, result.views, seed=seed)

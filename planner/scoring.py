@@ -86,7 +86,7 @@ class Scorer:
         nb_cells = int(2 * self.max_range_m / t.resolution_m) + 6
         object.__setattr__(self, "_hbuf_size", nb_cells * nb_cells)
         object.__setattr__(self, "_cos2", vis.cos2_bin_edges())
-        object.__setattr__(self, "_normal", np.ascontiguousarray(t.normal_grid))
+        object.__setattr__(self, "_normal", np.ascontiguousarray(np.moveaxis(t.normal_grid, -1, 0)))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera

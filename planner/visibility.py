@@ -164,79 +164,92 @@ def _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi,
     return True
 
 
-@nb.njit(cache=True, inline="always", fastmath=True)
-def _cell_bits(vx, vy, vz, fx, fy, fz, rx, ry, rz, ux, uy, uz, tan_w, tan_h, rng2, n0, n1,
-               n2, c0, c1, c2, c3):
-    """Mask bits for a terrain cell at offset v = point - camera: 0 when outside the
-    frustum or the range or facing away, else the seen bit and the angle-bin bit (none
-    beyond 40 degrees). Occlusion is the caller's.
-
-    (f, r, u) are the camera's forward, right and up axes and (c0..c3) the squared cosines
-    of the bin edges, passed as scalars: a uint8 store may alias an array, and LLVM would
-    reload every camera value after each mask update. All tests are combined with '&'
-    (no short circuit): on a footprint's edges the outcomes are unpredictable, and one
-    branch costs less than five (2.4x faster, measured).
-    """
-    depth = vx * fx + vy * fy + vz * fz
-    xr = vx * rx + vy * ry + vz * rz
-    yu = vx * ux + vy * uy + vz * uz
-    d2 = vx * vx + vy * vy + vz * vz
-    fac = -(vx * n0 + vy * n1 + vz * n2)
-    ok = ((depth > 0.0) & (abs(xr) <= tan_w * depth) & (abs(yu) <= tan_h * depth)
-          & (d2 <= rng2) & (fac > 0.0))
-    if not ok:
-        return 0
-    q = fac * fac
-    return 16 | (1 if q >= c0 * d2 else (2 if q >= c1 * d2 else (
-        4 if q >= c2 * d2 else (8 if q >= c3 * d2 else 0))))
-
-
 @nb.njit(cache=True, fastmath=True)
-def _camera_pass(cam, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-                 cos2, occlusion, tol, hbuf, inv, lo, hi, mask, count, with_count):
-    """Mark every terrain point this camera sees in ``mask`` (and ``count``)."""
-    ny, nx = height.shape
-    box = np.empty(4, dtype=np.int64)
-    if not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
-        return
+def _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2, c0, c1, c2, c3,
+              bits):
+    """Mask bits of the n cells (gj, ia..ia+n-1) into ``bits[:n]``: 0 when outside the
+    frustum or the range or facing away, else the seen bit (16) plus the angle-bin bit
+    (1, 2, 4, 8; none beyond 40 degrees). Occlusion is the caller's. Branch-free, so
+    that LLVM can vectorise it; normals are planes (3, ny, nx).
+    """
     cx, cy, cz = cam[0], cam[1], cam[2]
-    oi = int(round((cx - x0) / res))
-    oj = int(round((cy - y0) / res))
-    if 0 <= oi < nx and 0 <= oj < ny and cz <= height[oj, oi]:
-        return  # a camera under the terrain sees nothing
-    if occlusion:
-        _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng * rng,
-               cos2, tol, hbuf, inv, lo, hi, mask, count, with_count)
-        return
-    rng2 = rng * rng
     fx, fy, fz = cam[3], cam[4], cam[5]
     rx, ry, rz = cam[6], cam[7], cam[8]
     ux, uy, uz = cam[9], cam[10], cam[11]
-    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
-    for gj in range(box[2], box[3] + 1):
-        vy = y0 + gj * res - cy
-        for gi in range(lo[gj], hi[gj] + 1):
-            p = pidx[gj, gi]
-            if p < 0:
-                continue
-            bits = _cell_bits(x0 + gi * res - cx, vy, height[gj, gi] - cz, fx, fy, fz, rx,
-                              ry, rz, ux, uy, uz, tan_w, tan_h, rng2, normal[gj, gi, 0],
-                              normal[gj, gi, 1], normal[gj, gi, 2], c0, c1, c2, c3)
-            if bits:
-                mask[p] |= bits
+    vy = y0 + gj * res - cy
+    for c in range(n):
+        i = ia + c
+        vx = x0 + i * res - cx
+        vz = height[gj, i] - cz
+        depth = vx * fx + vy * fy + vz * fz
+        xr = vx * rx + vy * ry + vz * rz
+        yu = vx * ux + vy * uy + vz * uz
+        d2 = vx * vx + vy * vy + vz * vz
+        fac = -(vx * normal[0, gj, i] + vy * normal[1, gj, i] + vz * normal[2, gj, i])
+        ok = ((depth > 0.0) & (abs(xr) <= tan_w * depth) & (abs(yu) <= tan_h * depth)
+              & (d2 <= rng2) & (fac > 0.0))
+        q = fac * fac
+        v = np.int32(16)
+        if q >= c3 * d2:
+            v = np.int32(24)
+        if q >= c2 * d2:
+            v = np.int32(20)
+        if q >= c1 * d2:
+            v = np.int32(18)
+        if q >= c0 * d2:
+            v = np.int32(17)
+        bits[c] = v if ok else np.int32(0)
+
+
+@nb.njit(cache=True, inline="always")
+def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
+    """OR a row's bits into the per-point mask where the cell is a point (and visible)."""
+    for c in range(n):
+        b = bits[c]
+        if b and keep[c]:
+            p = pidx[gj, ia + c]
+            if p >= 0:
+                mask[p] |= np.uint8(b)
                 if with_count:
                     count[p] += 1
 
 
 @nb.njit(cache=True, fastmath=True)
-def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng2, cos2, tol,
-           hbuf, inv, lo, hi, mask, count, with_count):
+def _camera_pass(cam, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                 cos2, occlusion, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count):
+    """Mark every terrain point this camera sees in ``mask`` (and ``count``)."""
+    ny, nx = height.shape
+    box = np.empty(4, dtype=np.int64)
+    if not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
+        return
+    oi = int(round((cam[0] - x0) / res))
+    oj = int(round((cam[1] - y0) / res))
+    if 0 <= oi < nx and 0 <= oj < ny and cam[2] <= height[oj, oi]:
+        return  # a camera under the terrain sees nothing
+    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    if occlusion:
+        _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng * rng,
+               c0, c1, c2, c3, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count)
+        return
+    keep[:] = True
+    for gj in range(box[2], box[3] + 1):
+        n = hi[gj] - lo[gj] + 1
+        if n > 0:
+            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng * rng,
+                      c0, c1, c2, c3, bits)
+            _merge_row(gj, lo[gj], n, pidx, bits, keep, mask, count, with_count)
+
+
+@nb.njit(cache=True, fastmath=True)
+def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng2, c0, c1,
+           c2, c3, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count):
     """XDraw line-of-sight sweep, quadrant by quadrant outward from cell (oi, oj).
 
     ``hbuf`` holds each visited cell's line-of-sight horizon height over the box of the
     footprint rows and the camera's cell, so that no read needs a bounds check (every
     cell a line of sight crosses lies between the camera and its end); cells not visited
     keep "far below" and never occlude. ``inv[k]`` = 1/k saves two divisions per cell.
+    Each half row is swept (scalar: a recurrence), then tested at once (vectorised).
     """
     bi0, bi1 = min(box[0], oi), max(box[1], oi)
     bj0, bj1 = min(box[2], oj), max(box[3], oj)
@@ -244,11 +257,7 @@ def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rn
     if (bj1 - bj0 + 1) * bw > hbuf.size:
         return
     hbuf[:(bj1 - bj0 + 1) * bw] = _FAR_BELOW
-    cx, cy, cz = cam[0], cam[1], cam[2]
-    fx, fy, fz = cam[3], cam[4], cam[5]
-    rx, ry, rz = cam[6], cam[7], cam[8]
-    ux, uy, uz = cam[9], cam[10], cam[11]
-    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    cz = cam[2]
     rj0, rj1 = box[2], box[3]
     for q in range(4):
         sy = 1 if q < 2 else -1
@@ -258,13 +267,13 @@ def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rn
         for r in range(nrows):
             gj = ja + sy * r
             jj = abs(gj - oj)
-            vy = y0 + gj * res - cy
             ia = max(oi, lo[gj]) if sx > 0 else min(oi, hi[gj])
             ncols = (hi[gj] - ia + 1) if sx > 0 else (ia - lo[gj] + 1)
-            # Axis cells belong to two quadrants: test them in the first only.
-            skip_row = sy < 0 and gj == oj
+            if ncols <= 0:
+                continue
             row = (gj - bj0) * bw - bi0
             prev_row = (gj - sy - bj0) * bw - bi0
+            west = ia if sx > 0 else ia - ncols + 1
             for c in range(ncols):
                 gi = ia + sx * c
                 z = height[gj, gi]
@@ -272,7 +281,6 @@ def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rn
                 if ii <= 1 and jj <= 1:
                     hproj = _FAR_BELOW
                 elif ii >= jj:
-                    # The line of sight crosses the previous column between two cells.
                     t = jj * (ii - 1) * inv[ii]
                     k0 = int(t)
                     w = t - k0
@@ -291,18 +299,14 @@ def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rn
                         ha += w * (hbuf[r0 + sx] - ha)
                     hproj = cz + (ha - cz) * jj * inv[jj - 1]
                 hbuf[row + gi] = z if z > hproj else hproj
-                if skip_row or (sx < 0 and gi == oi) or z < hproj - tol:
-                    continue
-                p = pidx[gj, gi]
-                if p < 0:
-                    continue
-                bits = _cell_bits(x0 + gi * res - cx, vy, z - cz, fx, fy, fz, rx, ry, rz, ux,
-                                  uy, uz, tan_w, tan_h, rng2, normal[gj, gi, 0],
-                                  normal[gj, gi, 1], normal[gj, gi, 2], c0, c1, c2, c3)
-                if bits:
-                    mask[p] |= bits
-                    if with_count:
-                        count[p] += 1
+                keep[gi - west] = z >= hproj - tol
+            if sy < 0 and gj == oj:
+                continue
+            if sx < 0:
+                keep[ncols - 1] = False
+            _row_bits(gj, west, ncols, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
+                      c0, c1, c2, c3, bits)
+            _merge_row(gj, west, ncols, pidx, bits, keep, mask, count, with_count)
 
 
 @nb.njit(cache=True)
@@ -320,10 +324,13 @@ def _plan_pass(cams, valid, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w
     lo = np.empty(height.shape[0], dtype=np.int64)
     hi = np.empty(height.shape[0], dtype=np.int64)
     inv = _reciprocals(int(math.sqrt(hbuf.size)) + 2)
+    bits = np.empty(height.shape[1], dtype=np.int32)
+    keep = np.empty(height.shape[1], dtype=np.bool_)
     for c in range(cams.shape[0]):
         if valid[c]:
             _camera_pass(cams[c], height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h,
-                         rng, cos2, occlusion, tol, hbuf, inv, lo, hi, mask, count, with_count)
+                         rng, cos2, occlusion, tol, hbuf, inv, lo, hi, bits, keep, mask, count,
+                         with_count)
 
 
 @nb.njit(cache=True)
