@@ -86,12 +86,16 @@ class Scorer:
         nb_cells = int(2 * self.max_range_m / t.resolution_m) + 6
         object.__setattr__(self, "_hbuf_size", nb_cells * nb_cells)
         object.__setattr__(self, "_cos2", vis.cos2_bin_edges())
-        object.__setattr__(self, "_normal", np.ascontiguousarray(np.moveaxis(t.normal_grid, -1, 0)))
+        normal = np.ascontiguousarray(np.moveaxis(t.normal_grid, -1, 0))  # (3, ny, nx)
+        normal_t = np.ascontiguousarray(normal[[1, 0, 2]].transpose(0, 2, 1))
+        object.__setattr__(self, "_grid", (
+            t.height_m, normal, t.point_index, np.ascontiguousarray(t.height_m.T), normal_t,
+            np.ascontiguousarray(t.point_index.T)))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera
         zmin, zmax = t.z_range_m
-        return (t.height_m, self._normal, t.point_index, t.n_points, t.x0_m, t.y0_m,
+        return (self._grid, t.n_points, t.x0_m, t.y0_m,
                 t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
                 math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2,
                 bool(self.occlusion), float(self._tol), int(self._hbuf_size))

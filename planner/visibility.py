@@ -215,9 +215,17 @@ def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
 
 
 @nb.njit(cache=True, fastmath=True)
-def _camera_pass(cam, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-                 cos2, occlusion, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count):
-    """Mark every terrain point this camera sees in ``mask`` (and ``count``)."""
+def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
+                 tol, scratch, mask, count, with_count):
+    """Mark every terrain point this camera sees in ``mask`` (and ``count``).
+
+    ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T): the transposed copies
+    let the occlusion sweep run row by row in both halves (see :func:`_half_sweep`);
+    ``camt`` is the camera with x and y swapped. ``scratch`` = (hbuf, hbuf_t, inv, lo, hi,
+    lo_t, hi_t, bits, keep) per thread.
+    """
+    height, normal, pidx, height_t, normal_t, pidx_t = grid
+    hbuf, hbuf_t, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
     ny, nx = height.shape
     box = np.empty(4, dtype=np.int64)
     if not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
@@ -227,86 +235,95 @@ def _camera_pass(cam, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_
     if 0 <= oi < nx and 0 <= oj < ny and cam[2] <= height[oj, oi]:
         return  # a camera under the terrain sees nothing
     c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    rng2 = rng * rng
     if occlusion:
-        _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng * rng,
-               c0, c1, c2, c3, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count)
+        # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
+        # transposed grid (columns of the original) for |dx| > |dy|.
+        _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
+                    rng2, c0, c1, c2, c3, tol, hbuf, inv, bits, keep, mask, count, with_count,
+                    False)
+        boxt = np.empty(4, dtype=np.int64)
+        if _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t, hi_t,
+                       boxt):
+            _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, y0, x0,
+                        res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hbuf_t, inv, bits, keep,
+                        mask, count, with_count, True)
         return
     keep[:] = True
     for gj in range(box[2], box[3] + 1):
         n = hi[gj] - lo[gj] + 1
         if n > 0:
-            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng * rng,
+            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
                       c0, c1, c2, c3, bits)
             _merge_row(gj, lo[gj], n, pidx, bits, keep, mask, count, with_count)
 
 
 @nb.njit(cache=True, fastmath=True)
-def _sweep(cam, oi, oj, box, height, normal, pidx, x0, y0, res, tan_w, tan_h, rng2, c0, c1,
-           c2, c3, tol, hbuf, inv, lo, hi, bits, keep, mask, count, with_count):
-    """XDraw line-of-sight sweep, quadrant by quadrant outward from cell (oi, oj).
+def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
+                rng2, c0, c1, c2, c3, tol, hbuf, inv, bits, keep, mask, count, with_count,
+                strict):
+    """XDraw line-of-sight sweep over the cells with |dy| >= |dx| from the camera's cell
+    (oi, oj), row by row outward (Franklin & Ray 1994).
 
-    ``hbuf`` holds each visited cell's line-of-sight horizon height over the box of the
-    footprint rows and the camera's cell, so that no read needs a bounds check (every
-    cell a line of sight crosses lies between the camera and its end); cells not visited
-    keep "far below" and never occlude. ``inv[k]`` = 1/k saves two divisions per cell.
-    Each half row is swept (scalar: a recurrence), then tested at once (vectorised).
+    A cell's horizon height is interpolated on the previous row where the line of sight
+    from the camera crosses it, and projected out from the camera; the cell is visible
+    when it rises above it (within ``tol``). Each row depends only on the previous one,
+    so the inner loop carries no dependency. ``hbuf`` holds the horizon heights over the
+    box of the footprint rows and the camera's cell (padded by a column): no read needs
+    a bounds check, and cells not visited keep "far below" and never occlude. With
+    ``strict``, diagonal cells (|dy| == |dx|) are swept but not tested: the other half
+    tests them.
     """
     bi0, bi1 = min(box[0], oi), max(box[1], oi)
     bj0, bj1 = min(box[2], oj), max(box[3], oj)
-    bw = bi1 - bi0 + 1
+    bw = bi1 - bi0 + 2
     if (bj1 - bj0 + 1) * bw > hbuf.size:
         return
     hbuf[:(bj1 - bj0 + 1) * bw] = _FAR_BELOW
     cz = cam[2]
     rj0, rj1 = box[2], box[3]
-    for q in range(4):
-        sy = 1 if q < 2 else -1
-        sx = 1 if q % 2 == 0 else -1
+    for half in range(2):
+        sy = 1 if half == 0 else -1
         ja = max(oj, rj0) if sy > 0 else min(oj, rj1)
         nrows = (rj1 - ja + 1) if sy > 0 else (ja - rj0 + 1)
         for r in range(nrows):
             gj = ja + sy * r
             jj = abs(gj - oj)
-            ia = max(oi, lo[gj]) if sx > 0 else min(oi, hi[gj])
-            ncols = (hi[gj] - ia + 1) if sx > 0 else (ia - lo[gj] + 1)
-            if ncols <= 0:
+            if jj == 0 and sy < 0:
+                continue  # the camera's row belongs to the northern half
+            ia = max(lo[gj], oi - jj)
+            ib = min(hi[gj], oi + jj)
+            n = ib - ia + 1
+            if n <= 0:
                 continue
             row = (gj - bj0) * bw - bi0
-            prev_row = (gj - sy - bj0) * bw - bi0
-            west = ia if sx > 0 else ia - ncols + 1
-            for c in range(ncols):
-                gi = ia + sx * c
-                z = height[gj, gi]
-                ii = abs(gi - oi)
-                if ii <= 1 and jj <= 1:
-                    hproj = _FAR_BELOW
-                elif ii >= jj:
-                    t = jj * (ii - 1) * inv[ii]
-                    k0 = int(t)
-                    w = t - k0
-                    r0 = (oj + sy * k0 - bj0) * bw - bi0 + gi - sx
-                    ha = hbuf[r0]
-                    if w > 0.0:
-                        ha += w * (hbuf[r0 + sy * bw] - ha)
-                    hproj = cz + (ha - cz) * ii * inv[ii - 1]
-                else:
-                    t = ii * (jj - 1) * inv[jj]
-                    k0 = int(t)
-                    w = t - k0
-                    r0 = prev_row + oi + sx * k0
-                    ha = hbuf[r0]
-                    if w > 0.0:
-                        ha += w * (hbuf[r0 + sx] - ha)
-                    hproj = cz + (ha - cz) * jj * inv[jj - 1]
-                hbuf[row + gi] = z if z > hproj else hproj
-                keep[gi - west] = z >= hproj - tol
-            if sy < 0 and gj == oj:
-                continue
-            if sx < 0:
-                keep[ncols - 1] = False
-            _row_bits(gj, west, ncols, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
+            prev = (gj - sy - bj0) * bw - bi0
+            if jj <= 1:
+                for c in range(n):
+                    hbuf[row + ia + c] = height[gj, ia + c]
+                    keep[c] = True
+            else:
+                f = (jj - 1) * inv[jj]
+                g = jj * inv[jj - 1]
+                for c in range(n):
+                    gi = ia + c
+                    col = oi + (gi - oi) * f
+                    k0 = int(math.floor(col))
+                    w = col - k0
+                    ha = hbuf[prev + k0]
+                    hprev = ha + w * (hbuf[prev + k0 + 1] - ha)
+                    hproj = cz + (hprev - cz) * g
+                    z = height[gj, gi]
+                    hbuf[row + gi] = z if z > hproj else hproj
+                    keep[c] = z >= hproj - tol
+            if strict and jj > 0:
+                if oi - jj >= ia:
+                    keep[oi - jj - ia] = False
+                if oi + jj <= ib:
+                    keep[oi + jj - ia] = False
+            _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
                       c0, c1, c2, c3, bits)
-            _merge_row(gj, west, ncols, pidx, bits, keep, mask, count, with_count)
+            _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count)
 
 
 @nb.njit(cache=True)
@@ -318,19 +335,32 @@ def _reciprocals(n):
 
 
 @nb.njit(cache=True)
-def _plan_pass(cams, valid, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-               cos2, occlusion, tol, hbuf, mask, count, with_count):
+def _scratch(grid, hbuf_size):
+    """Per-thread work arrays of the camera pass (see :func:`_camera_pass`)."""
+    height = grid[0]
+    ny, nx = height.shape
+    side = int(math.sqrt(hbuf_size)) + 4
+    return (np.empty(hbuf_size + 2 * side, dtype=np.float64),
+            np.empty(hbuf_size + 2 * side, dtype=np.float64), _reciprocals(side),
+            np.empty(ny, dtype=np.int64), np.empty(ny, dtype=np.int64),
+            np.empty(nx, dtype=np.int64), np.empty(nx, dtype=np.int64),
+            np.empty(max(nx, ny), dtype=np.int32), np.empty(max(nx, ny), dtype=np.bool_))
+
+
+@nb.njit(cache=True)
+def _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
+               tol, scratch, mask, count, with_count):
     """Run every valid camera of one plan (n, 12) over ``mask`` (T,) and ``count`` (T,)."""
-    lo = np.empty(height.shape[0], dtype=np.int64)
-    hi = np.empty(height.shape[0], dtype=np.int64)
-    inv = _reciprocals(int(math.sqrt(hbuf.size)) + 2)
-    bits = np.empty(height.shape[1], dtype=np.int32)
-    keep = np.empty(height.shape[1], dtype=np.bool_)
+    camt = np.empty(12)
     for c in range(cams.shape[0]):
         if valid[c]:
-            _camera_pass(cams[c], height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h,
-                         rng, cos2, occlusion, tol, hbuf, inv, lo, hi, bits, keep, mask, count,
-                         with_count)
+            cam = cams[c]
+            for k in range(4):
+                camt[3 * k] = cam[3 * k + 1]
+                camt[3 * k + 1] = cam[3 * k]
+                camt[3 * k + 2] = cam[3 * k + 2]
+            _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
+                         occlusion, tol, scratch, mask, count, with_count)
 
 
 @nb.njit(cache=True)
@@ -349,17 +379,17 @@ def _summarise(mask):
 
 
 @nb.njit(cache=True, parallel=True)
-def _population_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
-                       tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+def _population_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                       cos2, occlusion, tol, hbuf_size):
     """(seen, functional) point counts (P, 2) for a population of plans (P, n, 12)."""
     n_plans = cams.shape[0]
     out = np.zeros((n_plans, 2), dtype=np.int64)
     for q in nb.prange(n_plans):
         mask = np.zeros(n_points, dtype=np.uint8)
         count = np.zeros(1, dtype=np.uint16)
-        hbuf = np.empty(hbuf_size, dtype=np.float64)
-        _plan_pass(cams[q], valid[q], height, normal, pidx, x0, y0, res, zmin, zmax, tan_w,
-                   tan_h, rng, cos2, occlusion, tol, hbuf, mask, count, False)
+        scratch = _scratch(grid, hbuf_size)
+        _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
+                   occlusion, tol, scratch, mask, count, False)
         s, f = _summarise(mask)
         out[q, 0] = s
         out[q, 1] = f
@@ -367,8 +397,8 @@ def _population_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res,
 
 
 @nb.njit(cache=True, parallel=True)
-def _per_image_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
-                      tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+def _per_image_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                      cos2, occlusion, tol, hbuf_size):
     """Number of terrain points each image (n, 12) sees, (n,)."""
     n = cams.shape[0]
     out = np.zeros(n, dtype=np.int64)
@@ -377,22 +407,22 @@ def _per_image_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, 
             continue
         mask = np.zeros(n_points, dtype=np.uint8)
         count = np.zeros(1, dtype=np.uint16)
-        hbuf = np.empty(hbuf_size, dtype=np.float64)
-        _plan_pass(cams[c:c + 1], valid[c:c + 1], height, normal, pidx, x0, y0, res, zmin, zmax,
-                   tan_w, tan_h, rng, cos2, occlusion, tol, hbuf, mask, count, False)
+        scratch = _scratch(grid, hbuf_size)
+        _plan_pass(cams[c:c + 1], valid[c:c + 1], grid, x0, y0, res, zmin, zmax, tan_w, tan_h,
+                   rng, cos2, occlusion, tol, scratch, mask, count, False)
         out[c] = np.count_nonzero(mask)
     return out
 
 
 @nb.njit(cache=True)
-def _detail_kernel(cams, valid, height, normal, pidx, n_points, x0, y0, res, zmin, zmax,
-                   tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+def _detail_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                   cos2, occlusion, tol, hbuf_size):
     """Per-point mask (T,) uint8 and image count (T,) uint16 of one plan (n, 12)."""
     mask = np.zeros(n_points, dtype=np.uint8)
     count = np.zeros(n_points, dtype=np.uint16)
-    hbuf = np.empty(hbuf_size, dtype=np.float64)
-    _plan_pass(cams, valid, height, normal, pidx, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-               cos2, occlusion, tol, hbuf, mask, count, True)
+    scratch = _scratch(grid, hbuf_size)
+    _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
+               tol, scratch, mask, count, True)
     return mask, count
 
 
