@@ -104,6 +104,7 @@ class SiteConfig:
     survey: SurveyConfig
     optimizer: OptimizerConfig
     scoring: ScoringConfig
+    vehicle: "object" = None  # mission.mission.VehicleConfig
 
 
 class _Reader:
@@ -221,7 +222,8 @@ def load_site_config(path: str | Path) -> SiteConfig:
     return parse_site_config(data, path)
 
 
-_TOP = ("name", "terrain", "roi", "home", "camera", "survey", "optimizer", "scoring")
+_TOP = ("name", "terrain", "roi", "home", "camera", "survey", "optimizer", "scoring",
+        "vehicle")
 
 
 def parse_site_config(data: Any, path: Path) -> SiteConfig:
@@ -231,7 +233,7 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
     return SiteConfig(
         path=path, name=name, terrain=_terrain(top), roi=_roi(top), home=_home(top),
         camera=_camera(top), survey=_survey(top), optimizer=_optimizer(top),
-        scoring=_scoring(top))
+        scoring=_scoring(top), vehicle=_vehicle(top))
 
 
 def _terrain(top: _Reader) -> TerrainConfig:
@@ -374,3 +376,39 @@ def _optimizer(top: _Reader) -> OptimizerConfig:
 def _scoring(top: _Reader) -> ScoringConfig:
     s = top.sub("scoring", ("occlusion",), {})
     return ScoringConfig(occlusion=s.boolean("occlusion", True))
+
+
+def _vehicle(top: _Reader):
+    from mission.mission import VehicleConfig
+    d = VehicleConfig()
+    v = top.sub("vehicle", ("autopilot", "cruise_speed_m_s", "climb_rate_m_s",
+                            "descent_rate_m_s", "yaw_rate_deg_s", "gimbal_rate_deg_s",
+                            "settle_time_s", "photo_time_s", "battery_minutes",
+                            "reserve_fraction", "min_clearance_m", "max_agl_m", "rtl_alt_m",
+                            "acceptance_radius_m", "gimbal", "geofence", "lift_legs"), {})
+    pos = dict(lo=0, lo_open=True)
+    g = v.sub("geofence", ("buffer_m", "polygon_lonlat_deg"), {})
+    poly = g.raw("polygon_lonlat_deg", None)
+    if poly is not None:
+        poly = check_lonlat_polygon(poly, f"{g.file}: vehicle.geofence.polygon_lonlat_deg")
+    return VehicleConfig(
+        autopilot=v.string("autopilot", d.autopilot, choices=("px4", "ardupilot")),
+        cruise_speed_m_s=v.number("cruise_speed_m_s", d.cruise_speed_m_s, hi=30, **pos),
+        climb_rate_m_s=v.number("climb_rate_m_s", d.climb_rate_m_s, hi=15, **pos),
+        descent_rate_m_s=v.number("descent_rate_m_s", d.descent_rate_m_s, hi=15, **pos),
+        yaw_rate_deg_s=v.number("yaw_rate_deg_s", d.yaw_rate_deg_s, hi=360, **pos),
+        gimbal_rate_deg_s=v.number("gimbal_rate_deg_s", d.gimbal_rate_deg_s, hi=720, **pos),
+        settle_time_s=v.number("settle_time_s", d.settle_time_s, lo=0, hi=60),
+        photo_time_s=v.number("photo_time_s", d.photo_time_s, lo=0, hi=60),
+        battery_minutes=v.number("battery_minutes", d.battery_minutes, hi=600, **pos),
+        reserve_fraction=v.number("reserve_fraction", d.reserve_fraction, lo=0, hi=1,
+                                  hi_open=True),
+        min_clearance_m=v.number("min_clearance_m", d.min_clearance_m, lo=0, hi=500),
+        max_agl_m=v.number("max_agl_m", d.max_agl_m, hi=2000, **pos),
+        rtl_alt_m=v.number("rtl_alt_m", d.rtl_alt_m, lo=0, hi=2000),
+        acceptance_radius_m=v.number("acceptance_radius_m", d.acceptance_radius_m, hi=100,
+                                     **pos),
+        gimbal=v.string("gimbal", d.gimbal, choices=("pitch", "three_axis")),
+        geofence_buffer_m=g.number("buffer_m", None, lo=0, hi=10000),
+        geofence_polygon_lonlat_deg=poly,
+        lift_legs=v.boolean("lift_legs", d.lift_legs))

@@ -35,7 +35,8 @@ def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], No
     seed = bundle.config.optimizer.seed
     grid = baselines.grid(site)
     n = site.survey.n_images or len(grid)
-    result = ga.optimise(site, ga_params(bundle), n_images=n, progress=progress)
+    result = ga.optimise(site, ga_params(bundle), n_images=n, progress=progress,
+                         min_clearance_m=bundle.config.vehicle.min_clearance_m)
     views = {"grid": grid, "noisy_grid": baselines.noisy_grid(site, seed),
              "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
     tours = {}
@@ -45,7 +46,32 @@ def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], No
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     rob = robustness(scorer, result.views, seed=seed)
-    return {"views": views, "scores": scores, "ga": result, "robustness": rob, "tours": tours}
+    missions = {name: make_mission(bundle, views[name]) for name in PLAN_ORDER}
+    return {"views": views, "scores": scores, "ga": result, "robustness": rob, "tours": tours,
+            "missions": missions}
+
+
+def make_mission(bundle: SiteBundle, views: np.ndarray):
+    """The safety-checked mission of views (n, 5) in tour order, or the refusal
+    (:class:`mission.mission.MissionSafetyError`) when it is unsafe."""
+    from mission.mission import MissionSafetyError, build_mission
+    s = bundle.site
+    try:
+        return build_mission(views, bundle.frame, s.terrain, s.home_enu_m,
+                             bundle.home_alt_amsl_m, bundle.config.vehicle, s.bounds()[:2])
+    except MissionSafetyError as exc:
+        return exc
+
+
+def mission_summary(m) -> dict:
+    from mission.encode import raw_items
+    if isinstance(m, Exception):
+        return {"refused": str(m), "mission_items": 0, "sorties": 0, "flight_time_s": None,
+                "min_clearance_m": None, "max_agl_m": None}
+    return {"refused": None, "mission_items": sum(len(raw_items(m, srt)) for srt in m.sorties),
+            "sorties": len(m.sorties), "flight_time_s": round(m.flight_time_s, 1),
+            "min_clearance_m": round(m.min_clearance_found_m, 2),
+            "max_agl_m": round(m.max_agl_found_m, 2), "autopilot": m.vehicle.autopilot}
 
 
 def order_by_tour(home_enu_m: np.ndarray, views: np.ndarray, time_limit_s: float = 60.0):
@@ -76,10 +102,12 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
     }
     report = {
         "site": site_summary(bundle), "home": home,
+        "autopilot": bundle.config.vehicle.autopilot,
         "plans": {name: {**scores[name].summary(),
                          "tour_length_m": round(computed["tours"][name].length, 3),
                          "tour_optimal": computed["tours"][name].optimal,
-                         "tour_gap": round(computed["tours"][name].gap, 6)}
+                         "tour_gap": round(computed["tours"][name].gap, 6),
+                         "mission": mission_summary(computed["missions"][name])}
                   for name in PLAN_ORDER},
         "optimizer": {"generations": res.generations, "converged": res.converged,
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
@@ -92,6 +120,10 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
     _write_bytes(out_dir / "coverage.png", png_cov)
     _write_bytes(out_dir / "robustness.png", png_rob)
     _write_terrain_tif(bundle, out_dir / "terrain.tif")
+    from mission.exports import write_exports
+    roi_ll = np.stack(frame.enu2lonlat(*bundle.site.terrain.roi_enu_m.T), axis=1)
+    if not isinstance(computed["missions"]["optimized"], Exception):
+        write_exports(computed["missions"]["optimized"], out_dir, bundle.site.name, roi_ll)
     write_json_atomic(out_dir / "plan.json", plan_doc)
     (out_dir / "report.md.tmp").write_text(report_markdown(bundle, report), encoding="utf-8")
     (out_dir / "report.md.tmp").replace(out_dir / "report.md")
@@ -115,14 +147,25 @@ def report_markdown(bundle: SiteBundle, report: dict) -> str:
              f"{'on' if s['occlusion'] else 'off'}; fitness = {s['weights']['coverage']} C + "
              f"{s['weights']['functional']} Fc.", "",
              "| Image set | Images | Fitness | Percent viewable | Percent reconstructable "
-             "| Tour (m) |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+             "| Tour (m) | Items | Sorties | Flight (min) | Min clearance (m) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     names = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
              "optimized": "Optimized"}
     for key, r in report["plans"].items():
         lines.append(f"| {names[key]} | {r['n_images']} | {r['fitness']:.4f} | "
                      f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
-                     f"{r['tour_length_m']:.0f}{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} |")
-    lines += ["", f"Optimiser: {opt['generations']} generations, "
+                     f"{r['tour_length_m']:.0f}"
+                     f"{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} | "
+                     + (f"refused: {r['mission']['refused']} | | | |" if r['mission']['refused']
+                        else f"{r['mission']['mission_items']} | {r['mission']['sorties']} | "
+                        f"{r['mission']['flight_time_s'] / 60:.1f} | "
+                        f"{r['mission']['min_clearance_m']:.1f} |"))
+    om = report["plans"]["optimized"]["mission"]
+    lines += ["", "Mission files (mission.plan, mission.waypoints, mission.kml, plan.geojson) "
+                  f"are for the optimised plan, autopilot {report['autopilot']}." if
+              not om["refused"] else
+              f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
+              "", f"Optimiser: {opt['generations']} generations, "
                   f"{'converged (Eq. 8)' if opt['converged'] else 'stopped at the cap'}, "
                   f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",
               "", "Robustness of the optimised plan (uniform +-k m and +-k deg):", "",

@@ -149,17 +149,22 @@ def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Gene
     return pop
 
 
-def clean_up(site: Site, views: np.ndarray) -> np.ndarray:
-    """Drop images that see no terrain point or sit under the terrain."""
+def clean_up(site: Site, views: np.ndarray, min_clearance_m: float = 0.0) -> np.ndarray:
+    """Drop images that see no terrain point or sit under the terrain (or closer to it
+    than ``min_clearance_m``, the vehicle's flyable margin)."""
     t = site.terrain
-    under = views[:, 2] <= t.height_at(views[:, 0], views[:, 1])
+    under = views[:, 2] <= t.height_at(views[:, 0], views[:, 1]) + min_clearance_m
     seen = site.scorer().points_seen_per_image(views) > 0
     return views[seen & ~under]
 
 
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
-             progress: Callable[[int, float, float], None] | None = None) -> GAResult:
-    """Run the genetic algorithm on ``site``; ``progress(g, best, mean)`` per generation."""
+             progress: Callable[[int, float, float], None] | None = None,
+             min_clearance_m: float = 0.0) -> GAResult:
+    """Run the genetic algorithm on ``site``; ``progress(g, best, mean)`` per generation.
+
+    ``min_clearance_m``: the clean-up also drops images closer than this to the terrain.
+    """
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
     bounds = site.bounds()
@@ -197,7 +202,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
             done = True
             break
     best = pop[int(np.argmax(fit))]
-    cleaned = clean_up(site, best)
+    cleaned = clean_up(site, best, min_clearance_m)
     s = scorer.score(cleaned)
     return GAResult(cleaned, s.fitness, s.coverage, s.functional_coverage,
                     np.array(best_hist), np.array(mean_hist), g, done,

@@ -12,6 +12,7 @@ import sys
 import click
 
 EXIT_USAGE = 2
+EXIT_UNSAFE = 3  # plans written, but the mission to fly is not safe
 
 
 def _known_errors() -> tuple[type[BaseException], ...]:
@@ -90,6 +91,10 @@ def plan(site_file: str, out_dir: str, as_json: bool) -> None:
     else:
         click.echo(report_markdown(bundle, report), nl=False)
         click.echo(f"written to {out_dir}")
+    refused = report["plans"]["optimized"]["mission"]["refused"]
+    if refused:
+        click.echo(f"fly-plan: error: the optimised mission is refused: {refused}", err=True)
+        sys.exit(EXIT_UNSAFE)
 
 
 @main.command()
@@ -108,6 +113,25 @@ def tsp(tsp_file: str, time_limit_s: float, as_json: bool) -> None:
         click.echo(f"{result['name']}: n = {result['n']}, length = {result['length']:g}, "
                    f"{'optimal' if result['optimal'] else 'not proven optimal'}, lower bound "
                    f"{result['lower_bound']:g}, {result['seconds']:.2f} s")
+
+
+@main.command()
+@click.argument("plan_file", type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", required=True,
+              type=click.Choice(["plan", "waypoints", "kml", "geojson"]),
+              help="QGroundControl .plan, QGC WPL 110 .waypoints, KML or GeoJSON.")
+@click.option("-o", "--output", "out", required=True, type=click.Path(dir_okay=False),
+              help="File to write (FILE_1, FILE_2, ... for several sorties).")
+@click.option("--plan-name", default="optimized", show_default=True,
+              help="Which plan of the file: grid, noisy_grid, arc, optimized.")
+@click.option("--site", "site_file", type=click.Path(dir_okay=False),
+              help="Site file (default: the one the plan file names).")
+def export(plan_file: str, fmt: str, out: str, plan_name: str, site_file: str | None) -> None:
+    """Re-export a plan of a plan.json as a mission file, after the safety check."""
+    from mission.exports import export_plan_file
+
+    for path in export_plan_file(plan_file, fmt, out, site_file, plan_name):
+        click.echo(f"written {path}")
 
 
 if __name__ == "__main__":  # pragma: no cover

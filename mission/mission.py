@@ -1,0 +1,345 @@
+"""From a tour of camera poses to a safe autopilot mission.
+
+A :class:`Mission` is: take off vertically at home to the first photo's altitude, fly to
+each photo waypoint (vehicle yaw = azimuth, gimbal pitch = elevation), hold there until
+yaw and gimbal have settled, take the photo, and return to home and land. Long missions
+are split into battery-sized sorties that each start and end at home.
+
+Before anything leaves the laptop, :func:`check_mission` proves that every waypoint and
+every straight leg (take-off and return included), sampled at the terrain's resolution,
+keeps ``min_clearance_m`` above the terrain and at most ``max_agl_m`` above it, and stays
+inside the geofence; an unsafe mission is refused with a message naming the leg or
+waypoint, the value found and the limit. Lifting a leg over terrain is done only when
+``lift_legs`` is set, by inserting transit waypoints above both ends.
+
+Altitudes: waypoints carry ``alt_amsl_m`` (the DEM's datum) and ``alt_rel_m`` (above
+home, as MAVLink's GLOBAL_RELATIVE_ALT frame wants). Yaw is from true north.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from mission.errors import MissionError
+from mission.frames import LocalFrame
+from planner.geometry import points_in_polygon
+from planner.terrain import Terrain
+
+
+class MissionSafetyError(MissionError, ValueError):
+    """A mission that would break a safety limit; the message says where and by how much."""
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Vehicle and safety settings (site file ``vehicle:``)."""
+
+    autopilot: str = "px4"
+    cruise_speed_m_s: float = 5.0
+    climb_rate_m_s: float = 2.5
+    descent_rate_m_s: float = 1.5
+    yaw_rate_deg_s: float = 45.0
+    gimbal_rate_deg_s: float = 60.0
+    settle_time_s: float = 1.0
+    photo_time_s: float = 1.0
+    battery_minutes: float = 20.0
+    reserve_fraction: float = 0.25
+    min_clearance_m: float = 5.0
+    max_agl_m: float = 120.0
+    rtl_alt_m: float = 30.0
+    acceptance_radius_m: float = 1.0
+    gimbal: str = "pitch"
+    geofence_buffer_m: float | None = None
+    geofence_polygon_lonlat_deg: tuple[tuple[float, float], ...] | None = None
+    lift_legs: bool = False
+
+    @property
+    def usable_time_s(self) -> float:
+        return 60.0 * self.battery_minutes * (1.0 - self.reserve_fraction)
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One mission waypoint; ``photo`` is the plan's image index, or -1 for transit."""
+
+    photo: int
+    east_m: float
+    north_m: float
+    alt_amsl_m: float
+    alt_rel_m: float
+    lat_deg: float
+    lon_deg: float
+    yaw_deg: float
+    gimbal_pitch_deg: float
+    gimbal_yaw_deg: float
+    loiter_time_s: float
+
+    @property
+    def enu_m(self) -> np.ndarray:
+        return np.array([self.east_m, self.north_m, self.alt_amsl_m])
+
+
+@dataclass(frozen=True)
+class Sortie:
+    """Waypoints flown on one battery, from home and back."""
+
+    waypoints: tuple[Waypoint, ...]
+    flight_time_s: float
+    distance_m: float
+
+    @property
+    def n_photos(self) -> int:
+        return sum(1 for w in self.waypoints if w.photo >= 0)
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A mission ready to encode: home, sorties, fence, and what the safety check found."""
+
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_amsl_m: float
+    home_enu_m: tuple[float, float, float]
+    sorties: tuple[Sortie, ...]
+    geofence_lonlat_deg: tuple[tuple[float, float], ...]
+    vehicle: VehicleConfig
+    min_clearance_found_m: float = math.nan
+    max_agl_found_m: float = math.nan
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def flight_time_s(self) -> float:
+        return sum(s.flight_time_s for s in self.sorties)
+
+    @property
+    def n_photos(self) -> int:
+        return sum(s.n_photos for s in self.sorties)
+
+
+def _angle_diff_deg(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def settle_time_s(prev_yaw: float, prev_pitch: float, yaw: float, pitch: float,
+                  v: VehicleConfig, gimbal_yaw_delta: float = 0.0) -> float:
+    """Hold time at a photo waypoint: the slower of the yaw turn and the gimbal move,
+    plus ``settle_time_s``, so that the photo is taken steady."""
+    turn = _angle_diff_deg(prev_yaw, yaw) / v.yaw_rate_deg_s
+    tilt = max(abs(prev_pitch - pitch), gimbal_yaw_delta) / v.gimbal_rate_deg_s
+    return round(max(turn, tilt) + v.settle_time_s, 2)
+
+
+def leg_time_s(a_enu_m: np.ndarray, b_enu_m: np.ndarray, v: VehicleConfig) -> float:
+    """Time of a straight leg: horizontal at cruise speed, climb or descent at their rates,
+    the slower deciding (a multicopter does both at once)."""
+    horiz = float(np.hypot(*(b_enu_m[:2] - a_enu_m[:2])))
+    dz = float(b_enu_m[2] - a_enu_m[2])
+    vert = dz / v.climb_rate_m_s if dz > 0 else -dz / v.descent_rate_m_s
+    return max(horiz / v.cruise_speed_m_s, vert)
+
+
+def build_waypoints(views: np.ndarray, frame: LocalFrame, home_enu_m: np.ndarray,
+                    home_alt_amsl_m: float, v: VehicleConfig) -> list[Waypoint]:
+    """Photo waypoints for views (n, 5) in flight order."""
+    views = np.asarray(views, float)
+    lon, lat = frame.enu2lonlat(views[:, 0], views[:, 1])
+    yaw_true = frame.grid2true_azimuth_deg(views[:, 3], views[:, 0], views[:, 1])
+    out = []
+    prev_yaw, prev_pitch, prev_gyaw = float(yaw_true[0]), -90.0, 0.0
+    for k, row in enumerate(views):
+        yaw = float(yaw_true[k])
+        pitch = float(row[4])
+        # With a 3-axis gimbal the vehicle keeps its heading and the gimbal yaws
+        # absolutely; with a pitch-only gimbal the vehicle turns and gimbal yaw is 0.
+        gyaw = yaw if v.gimbal == "three_axis" else 0.0
+        body_yaw = prev_yaw if v.gimbal == "three_axis" else yaw
+        loiter = settle_time_s(prev_yaw, prev_pitch, body_yaw, pitch, v,
+                               _angle_diff_deg(prev_gyaw, gyaw))
+        out.append(Waypoint(k, float(row[0]), float(row[1]), float(row[2]),
+                            float(row[2] - home_alt_amsl_m), float(lat[k]), float(lon[k]),
+                            round(body_yaw % 360.0, 3), round(pitch, 3), round(gyaw, 3),
+                            loiter))
+        prev_yaw, prev_pitch, prev_gyaw = body_yaw, pitch, gyaw
+    return out
+
+
+def _path_points(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> list[np.ndarray]:
+    """Positions the vehicle flies through: home, above home, the waypoints, the return
+    at max(last altitude, RTL altitude), above home, home."""
+    first = wps[0].enu_m
+    climb = np.array([home[0], home[1], first[2]])
+    last = wps[-1].enu_m
+    rtl_z = max(last[2], home[2] + v.rtl_alt_m)
+    pts = [home, climb] + [w.enu_m for w in wps]
+    if rtl_z > last[2] + 1e-9:
+        pts.append(np.array([last[0], last[1], rtl_z]))
+    pts += [np.array([home[0], home[1], rtl_z]), home]
+    return pts
+
+
+def sortie_time_s(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> tuple[float, float]:
+    """(flight time s, distance m) of one sortie through ``wps``."""
+    pts = _path_points(home, wps, v)
+    t = sum(leg_time_s(a, b, v) for a, b in zip(pts, pts[1:]))
+    t += sum(w.loiter_time_s + (v.photo_time_s if w.photo >= 0 else 0.0) for w in wps)
+    dist = sum(float(np.linalg.norm(b - a)) for a, b in zip(pts, pts[1:]))
+    return t, dist
+
+
+def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> list[Sortie]:
+    """Greedy split into sorties whose flight time fits the usable battery."""
+    sorties, current = [], []
+    for w in wps:
+        trial = current + [w]
+        t, _ = sortie_time_s(home, trial, v)
+        if t > v.usable_time_s and current:
+            t0, d0 = sortie_time_s(home, current, v)
+            sorties.append(Sortie(tuple(current), t0, d0))
+            current = [w]
+            t, _ = sortie_time_s(home, current, v)
+        else:
+            current = trial
+        if t > v.usable_time_s:
+            raise MissionSafetyError(
+                f"photo {w.photo}: a sortie to it and back takes {t / 60:.1f} min, more than "
+                f"the battery allows ({v.battery_minutes:g} min less "
+                f"{100 * v.reserve_fraction:.0f} % reserve = {v.usable_time_s / 60:.1f} min)")
+    if current:
+        t, d = sortie_time_s(home, current, v)
+        sorties.append(Sortie(tuple(current), t, d))
+    return sorties
+
+
+FENCE_MARGIN_M = 10.0
+
+
+def geofence_polygon_enu(frame: LocalFrame, roi_enu_m: np.ndarray, v: VehicleConfig,
+                         search_box_enu_m: np.ndarray | None = None) -> np.ndarray:
+    """The fence (k, 2) in ENU: the explicit polygon; else the ROI grown by
+    ``geofence_buffer_m``; else (default) the planner's search box (``search_box_enu_m``,
+    [[xmin, xmax], [ymin, ymax]]) grown by 10 m, so that every optimised image fits."""
+    if v.geofence_polygon_lonlat_deg:
+        ll = np.array(v.geofence_polygon_lonlat_deg)
+        e, n = frame.lonlat2enu(ll[:, 0], ll[:, 1])
+        return np.stack([e, n], axis=1)
+    if v.geofence_buffer_m is None:
+        if search_box_enu_m is None:
+            lo, hi = roi_enu_m.min(axis=0), roi_enu_m.max(axis=0)
+        else:
+            lo, hi = search_box_enu_m[:, 0], search_box_enu_m[:, 1]
+        lo, hi = lo - FENCE_MARGIN_M, hi + FENCE_MARGIN_M
+        return np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    from scipy.spatial import ConvexHull
+    # Buffer = hull of the ROI's vertices moved out along 16 directions.
+    ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ring = np.stack([np.cos(ang), np.sin(ang)], axis=1) * (v.geofence_buffer_m / math.cos(
+        math.pi / 16))
+    pts = (roi_enu_m[:, None, :] + ring[None]).reshape(-1, 2)
+    return pts[ConvexHull(pts).vertices]
+
+
+def _leg_names(wps: list[Waypoint], n_path: int, rtl_extra: bool) -> list[str]:
+    names = ["take-off climb", f"leg to photo {wps[0].photo}"]
+    names += [f"leg photo {a.photo} -> photo {b.photo}" for a, b in zip(wps, wps[1:])]
+    if rtl_extra:
+        names.append(f"return climb after photo {wps[-1].photo}")
+    names += ["return leg to home", "landing descent"]
+    return names[:n_path - 1]
+
+
+def check_sortie(terrain: Terrain, fence_enu: np.ndarray, home: np.ndarray,
+                 wps: list[Waypoint], v: VehicleConfig) -> tuple[float, float]:
+    """Raise :class:`MissionSafetyError` at the first violation; else (min clearance, max AGL).
+
+    The take-off and landing segments start at the ground, so the clearance test begins
+    ``min_clearance_m`` above home and the AGL test covers the whole path.
+    """
+    for w in wps:
+        agl = w.alt_amsl_m - float(terrain.height_at(w.east_m, w.north_m))
+        if agl < v.min_clearance_m:
+            raise MissionSafetyError(
+                f"photo waypoint {w.photo}: {agl:.1f} m above the terrain, below "
+                f"min_clearance_m = {v.min_clearance_m:g} m")
+        if agl > v.max_agl_m:
+            raise MissionSafetyError(
+                f"photo waypoint {w.photo}: {agl:.1f} m above the terrain, above "
+                f"max_agl_m = {v.max_agl_m:g} m")
+        if not points_in_polygon(np.array([[w.east_m, w.north_m]]), fence_enu)[0]:
+            raise MissionSafetyError(f"photo waypoint {w.photo} lies outside the geofence")
+    pts = _path_points(home, wps, v)
+    rtl_extra = len(pts) == len(wps) + 5
+    names = _leg_names(wps, len(pts), rtl_extra)
+    min_clear, max_agl = math.inf, -math.inf
+    ground_legs = {0, len(pts) - 2}  # take-off climb and landing descent
+    for k, (a, b) in enumerate(zip(pts, pts[1:])):
+        clear = terrain.clearance_along_m(a, b)
+        if k in ground_legs:
+            # Vertical over home: only the part above min_clearance counts.
+            top = max(a[2], b[2]) - float(terrain.height_at(a[0], a[1]))
+            clear = clear[clear >= min(v.min_clearance_m, top)]
+            if clear.size == 0:
+                continue
+        if clear.min() < v.min_clearance_m - 1e-6:
+            raise MissionSafetyError(
+                f"{names[k]}: clearance {clear.min():.1f} m above the terrain, below "
+                f"min_clearance_m = {v.min_clearance_m:g} m")
+        if clear.max() > v.max_agl_m + 1e-6:
+            raise MissionSafetyError(
+                f"{names[k]}: {clear.max():.1f} m above the terrain, above max_agl_m = "
+                f"{v.max_agl_m:g} m")
+        xy = np.linspace(a[:2], b[:2], 16)
+        if not points_in_polygon(xy, fence_enu).all():
+            raise MissionSafetyError(f"{names[k]} leaves the geofence")
+        min_clear, max_agl = min(min_clear, clear.min()), max(max_agl, clear.max())
+    return float(min_clear), float(max_agl)
+
+
+def lift_legs(terrain: Terrain, home: np.ndarray, wps: list[Waypoint], frame: LocalFrame,
+              home_alt_amsl_m: float, v: VehicleConfig) -> tuple[list[Waypoint], list[str]]:
+    """Insert transit waypoints above both ends of each photo leg that is too low."""
+    out, notes = [wps[0]], []
+    for a, b in zip(wps, wps[1:]):
+        clear = terrain.clearance_along_m(a.enu_m, b.enu_m)
+        if clear.min() < v.min_clearance_m:
+            need = float(max(a.alt_amsl_m, b.alt_amsl_m) + v.min_clearance_m - clear.min())
+            for src in (a, b):
+                lon, lat = frame.enu2lonlat(src.east_m, src.north_m)
+                out.append(replace(src, photo=-1, alt_amsl_m=need,
+                                   alt_rel_m=need - home_alt_amsl_m, loiter_time_s=0.0,
+                                   lat_deg=float(lat), lon_deg=float(lon)))
+            notes.append(f"leg photo {a.photo} -> photo {b.photo} lifted to {need:.1f} m AMSL "
+                         f"(clearance was {clear.min():.1f} m)")
+        out.append(b)
+    return out, notes
+
+
+def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
+                  home_enu_m: np.ndarray, home_alt_amsl_m: float, v: VehicleConfig,
+                  search_box_enu_m: np.ndarray | None = None) -> Mission:
+    """Waypoints, sorties and the safety check for views (n, 5) already in tour order.
+
+    ``search_box_enu_m`` (2, 2): the planner's horizontal bounds, for the default fence.
+    """
+    if len(views) == 0:
+        raise MissionError("the plan has no images to fly")
+    home = np.asarray(home_enu_m, float)
+    wps = build_waypoints(views, frame, home, home_alt_amsl_m, v)
+    notes: list[str] = []
+    if v.lift_legs:
+        wps, notes = lift_legs(terrain, home, wps, frame, home_alt_amsl_m, v)
+    fence = geofence_polygon_enu(frame, terrain.roi_enu_m, v, search_box_enu_m)
+    if not points_in_polygon(home[None, :2], fence)[0]:
+        raise MissionSafetyError("home lies outside the geofence")
+    sorties = split_sorties(home, wps, v)
+    clear, agl = math.inf, -math.inf
+    for s in sorties:
+        c, a = check_sortie(terrain, fence, home, list(s.waypoints), v)
+        clear, agl = min(clear, c), max(agl, a)
+    hlon, hlat = frame.enu2lonlat(home[0], home[1])
+    flon, flat = frame.enu2lonlat(fence[:, 0], fence[:, 1])
+    return Mission(float(hlat), float(hlon), float(home_alt_amsl_m), tuple(map(float, home)),
+                   tuple(sorties), tuple(zip(map(float, flon), map(float, flat))), v,
+                   clear, agl, tuple(notes))
