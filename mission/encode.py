@@ -150,25 +150,30 @@ def photo_item_count(items: list[RawItem]) -> int:
 def mavsdk_mission_plan(m: Mission, s: Sortie):
     """A ``mavsdk`` MissionPlan of one sortie (PX4, generic), keyword arguments only.
 
-    Both gimbal angles are always set (PX4 mishandles NaN). The first item takes off;
-    return-to-launch after the mission is set on the mission plugin by the flyer.
+    Item 0 takes off at home to the first waypoint's altitude; then one item per
+    waypoint. Both gimbal angles are always set (PX4 mishandles NaN). Return-to-launch
+    after the mission is set on the mission plugin by the flyer.
     """
     from mavsdk.plugins.mission import MissionItem, MissionPlan
 
-    items = []
-    for k, w in enumerate(s.waypoints):
-        photo = w.photo >= 0
-        items.append(MissionItem(
-            latitude_deg=w.lat_deg, longitude_deg=w.lon_deg, relative_altitude_m=w.alt_rel_m,
-            speed_m_s=m.vehicle.cruise_speed_m_s, is_fly_through=not photo,
+    v = m.vehicle
+    first = s.waypoints[0]
+
+    def item(lat, lon, alt, w, photo, action):
+        return MissionItem(
+            latitude_deg=lat, longitude_deg=lon, relative_altitude_m=alt,
+            speed_m_s=v.cruise_speed_m_s, is_fly_through=not photo,
             gimbal_pitch_deg=w.gimbal_pitch_deg, gimbal_yaw_deg=w.gimbal_yaw_deg,
             camera_action=(MissionItem.CameraAction.TAKE_PHOTO if photo
                            else MissionItem.CameraAction.NONE),
             loiter_time_s=w.loiter_time_s if photo else 0.0, camera_photo_interval_s=1.0,
-            acceptance_radius_m=m.vehicle.acceptance_radius_m, yaw_deg=w.yaw_deg,
-            camera_photo_distance_m=0.0,
-            vehicle_action=(MissionItem.VehicleAction.TAKEOFF if k == 0
-                            else MissionItem.VehicleAction.NONE)))
+            acceptance_radius_m=v.acceptance_radius_m, yaw_deg=w.yaw_deg,
+            camera_photo_distance_m=0.0, vehicle_action=action)
+
+    items = [item(m.home_lat_deg, m.home_lon_deg, first.alt_rel_m, first, False,
+                  MissionItem.VehicleAction.TAKEOFF)]
+    items += [item(w.lat_deg, w.lon_deg, w.alt_rel_m, w, w.photo >= 0,
+                   MissionItem.VehicleAction.NONE) for w in s.waypoints]
     return MissionPlan(mission_items=items)
 
 

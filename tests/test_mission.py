@@ -206,8 +206,9 @@ def test_timing_model():
 def test_mavsdk_plan_sets_both_gimbal_angles(flat, frame):
     m = mission(flat, frame)
     plan = encode.mavsdk_mission_plan(m, m.sorties[0])
-    assert len(plan.mission_items) == 3
-    for it, w in zip(plan.mission_items, m.sorties[0].waypoints):
+    assert len(plan.mission_items) == 4  # take-off, then the photos
+    assert plan.mission_items[0].vehicle_action == 1  # TAKEOFF
+    for it, w in zip(plan.mission_items[1:], m.sorties[0].waypoints):
         assert it.gimbal_pitch_deg == w.gimbal_pitch_deg and it.gimbal_yaw_deg == 0.0
         assert not math.isnan(it.yaw_deg) and it.loiter_time_s == w.loiter_time_s
         assert it.relative_altitude_m == pytest.approx(w.alt_rel_m)

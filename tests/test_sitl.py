@@ -1,0 +1,265 @@
+"""The built-in SITL over real UDP: MAVSDK as PX4, pymavlink as ArduPilot, faults."""
+
+from __future__ import annotations
+
+import asyncio
+import gc
+import math
+import time
+
+import pytest
+
+from mission import encode
+from sitl.vehicle import Faults
+from tests.sitl_helpers import HOME_ALT, small_mission, start_vehicle, wait_for
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+def angle_err(a, b):
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+async def _mavsdk_connect(port: int):
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await m.add_any_connection(f"udpin://0.0.0.0:{port}")
+    system = await m.first_autopilot(timeout_s=10)
+    assert system is not None, "MAVSDK found no autopilot"
+    return m, system
+
+
+def test_mavsdk_flies_a_mission_like_px4():
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.camera import CameraAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+
+    mission, views, frame = small_mission("px4", n=4)
+    sortie = mission.sorties[0]
+    plan = encode.mavsdk_mission_plan(mission, sortie)
+    v = start_vehicle(speedup=10.0)
+
+    async def fly():
+        m, system = await _mavsdk_connect(v.cfg.api_port)
+        mis, act, cam = MissionAsync(system), ActionAsync(system), CameraAsync(system)
+        try:
+            return await _fly(mis, act, cam)
+        finally:
+            # MAVSDK aborts if the Mavsdk instance dies before what it handed out.
+            del mis, act, cam, system
+            gc.collect()
+            del m
+
+    async def _fly(mis, act, cam):
+        await mis.set_return_to_launch_after_mission(True)
+        await asyncio.wait_for(mis.upload_mission(plan), 20)
+        down = await asyncio.wait_for(mis.download_mission(), 20)
+        assert len(down.mission_items) == len(plan.mission_items)
+        for k, (a, b) in enumerate(zip(plan.mission_items, down.mission_items)):
+            assert a.latitude_deg == pytest.approx(b.latitude_deg, abs=1e-7)
+            assert a.longitude_deg == pytest.approx(b.longitude_deg, abs=1e-7)
+            assert a.relative_altitude_m == pytest.approx(b.relative_altitude_m, abs=1e-3)
+            assert a.gimbal_pitch_deg == pytest.approx(b.gimbal_pitch_deg)
+            if k > 0:  # NAV_TAKEOFF carries no yaw back
+                assert a.yaw_deg == pytest.approx(b.yaw_deg, abs=1e-3)
+            assert a.camera_action == b.camera_action
+        captures = []
+
+        async def grab():
+            async for c in cam.subscribe_capture_info():
+                captures.append(c)
+        task = asyncio.create_task(grab())
+        await act.arm()
+        await mis.start_mission()
+        async for p in mis.subscribe_mission_progress():
+            if p.total and p.current == p.total:
+                break
+        await asyncio.sleep(0.5)
+        task.cancel()
+        return captures
+
+    try:
+        captures = asyncio.run(asyncio.wait_for(fly(), 90))
+    finally:
+        v.stop()
+    assert [c.index for c in captures] == list(range(4))
+    for c, w in zip(captures, sortie.waypoints):
+        e, n = frame.lonlat2enu(c.position.longitude_deg, c.position.latitude_deg)
+        err = math.hypot(float(e) - w.east_m, float(n) - w.north_m)
+        assert err < 3.0, f"photo {w.photo}: {err:.2f} m from its waypoint"
+        assert c.position.absolute_altitude_m == pytest.approx(w.alt_amsl_m, abs=1.5)
+        assert c.attitude_euler_angle.pitch_deg == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        assert angle_err(c.attitude_euler_angle.yaw_deg, w.yaw_deg) < 2.0
+    assert not v.errors
+
+
+def _pymavlink(port: int):
+    from pymavlink import mavutil
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                      source_component=190, dialect="ardupilotmega")
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None
+    return conn
+
+
+def _upload_raw(conn, items):
+    conn.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                              blocking=True, timeout=10)
+        assert msg is not None, "no mission request"
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        it = items[msg.seq]
+        conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
+                                       it.autocontinue, it.param1, it.param2, it.param3,
+                                       it.param4, int(round(it.x * 1e7)),
+                                       int(round(it.y * 1e7)), it.z, 0)
+
+
+def _download_raw(conn):
+    conn.mav.mission_request_list_send(1, 1, 0)
+    count = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=10).count
+    out = []
+    for seq in range(count):
+        conn.mav.mission_request_int_send(1, 1, seq, 0)
+        out.append(conn.recv_match(type="MISSION_ITEM_INT", blocking=True, timeout=10))
+    conn.mav.mission_ack_send(1, 1, 0, 0)
+    return out
+
+
+def test_pymavlink_flies_a_mission_like_arducopter():
+    from pymavlink import mavutil
+    M = mavutil.mavlink
+    mission, views, frame = small_mission("ardupilot", n=3)
+    sortie = mission.sorties[0]
+    items = encode.ardupilot_items(mission, sortie)
+    v = start_vehicle(autopilot="ardupilot", speedup=10.0)
+    try:
+        conn = _pymavlink(v.cfg.gcs_port)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
+        assert _upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
+        down = _download_raw(conn)
+        assert len(down) == len(items)
+        assert down[0].frame == 0 and down[0].z == pytest.approx(HOME_ALT)  # home is item 0
+        for a, b in zip(items[1:], down[1:]):
+            assert (a.command, a.frame) == (b.command, b.frame)
+            assert b.x == int(round(a.x * 1e7)) and b.z == pytest.approx(a.z, abs=1e-3)
+            assert [b.param1, b.param2, b.param3, b.param4] == pytest.approx(a.params[:4])
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
+        feedback, reached = [], set()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60 and len(feedback) < 3:
+            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED"],
+                                  blocking=True, timeout=5)
+            if msg is None:
+                continue
+            if msg.get_type() == "CAMERA_FEEDBACK":
+                feedback.append(msg)
+            else:
+                reached.add(msg.seq)
+    finally:
+        v.stop()
+    assert [f.img_idx for f in feedback] == [1, 2, 3]
+    photo_wps = [w for w in sortie.waypoints if w.photo >= 0]
+    for f, w in zip(feedback, photo_wps):
+        e, n = frame.lonlat2enu(f.lng / 1e7, f.lat / 1e7)
+        assert math.hypot(float(e) - w.east_m, float(n) - w.north_m) < 3.0
+        assert f.alt_msl == pytest.approx(w.alt_amsl_m, abs=1.5)
+        assert f.pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        assert angle_err(f.yaw, w.yaw_deg) < 2.0
+    nav_seqs = [it.seq for it in items if it.command == encode.NAV_WAYPOINT and it.seq > 0]
+    assert set(nav_seqs[:2]) <= reached
+
+
+def test_rejected_upload_is_reported_to_mavsdk():
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.plugins.mission import MissionError
+    mission, _, _ = small_mission("px4", n=2)
+    plan = encode.mavsdk_mission_plan(mission, mission.sorties[0])
+    v = start_vehicle(faults=Faults(reject_mission_upload=True))
+
+    async def go():
+        m, system = await _mavsdk_connect(v.cfg.api_port)
+        mis = MissionAsync(system)
+        try:
+            with pytest.raises(MissionError):
+                await asyncio.wait_for(mis.upload_mission(plan), 20)
+        finally:
+            del mis, system
+            gc.collect()
+            del m
+    try:
+        asyncio.run(asyncio.wait_for(go(), 40))
+    finally:
+        v.stop()
+
+
+def test_upload_survives_packet_loss_and_latency():
+    mission, _, _ = small_mission("ardupilot", n=4)
+    items = encode.ardupilot_items(mission, mission.sorties[0])
+    from pymavlink import mavutil
+    v = start_vehicle(autopilot="ardupilot", faults=Faults(packet_loss=0.15, latency_s=0.05))
+    try:
+        conn = _pymavlink(v.cfg.gcs_port)
+        result = None
+        for _ in range(5):  # a lost MISSION_COUNT or ACK: the ground station tries again
+            try:
+                result = _upload_raw(conn, items)
+                break
+            except (AssertionError, AttributeError):
+                continue
+        assert result == mavutil.mavlink.MAV_MISSION_ACCEPTED
+        wait_for(lambda: len(v.missions[0]) == len(items), 5, "the stored mission")
+    finally:
+        v.stop()
+    assert [it["command"] for it in v.missions[0]][1:] == [it.command for it in items][1:]
+
+
+def test_low_battery_returns_to_launch():
+    from pymavlink import mavutil
+    M = mavutil.mavlink
+    v = start_vehicle(faults=Faults(battery_start_percent=16.0), battery_minutes=0.5)
+    try:
+        conn = _pymavlink(v.cfg.gcs_port)
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10)
+        text = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=20,
+                               condition="'battery' in STATUSTEXT.text.lower()")
+        assert text is not None and "returning" in text.text.lower()
+        wait_for(lambda: v.mode == "AUTO.RTL" or v.landed, 10, "RTL")
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        assert (hb.custom_mode >> 24) & 0xFF in (5, 3)  # AUTO.RTL (or loiter after landing)
+    finally:
+        v.stop()
+
+
+def test_link_drop_and_gps_glitch_are_visible():
+    v = start_vehicle(speedup=2.0, faults=Faults(link_drop_at_s=12.0, gps_glitch_at_s=4.0,
+                                                 gps_glitch_m=40.0, gps_glitch_for_s=4.0))
+    try:
+        conn = _pymavlink(v.cfg.gcs_port)
+        jumps = []
+        last = None
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 5.0 and not (jumps and max(jumps) > 20.0):
+            msg = conn.recv_match(type="GPS_RAW_INT", blocking=True, timeout=1)
+            if msg is not None:
+                if last is not None:
+                    jumps.append(abs(msg.lon - last.lon) * 1e-7 * 111_320 * 0.76)
+                last = msg
+        assert jumps and max(jumps) > 20.0, f"GPS glitch not seen: {jumps}"
+        wait_for(lambda: v.t_s > 12.5, 10, "link drop time")
+        time.sleep(0.3)
+        while conn.recv_match(blocking=False) is not None:
+            pass
+        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=2.5) is None
+    finally:
+        v.stop()
