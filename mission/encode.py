@@ -41,6 +41,14 @@ GIMBAL_FLAGS_ROLL_PITCH_LOCK = 4 | 8
 GIMBAL_FLAG_YAW_LOCK = 16
 
 NAV_COMMANDS = {NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, NAV_DELAY}
+# Frames whose x/y are latitude/longitude (sent x 1e7 in MISSION_ITEM_INT); in the others
+# (MISSION, local) params 5 and 6 travel as they are.
+GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}
+
+
+def xy_scale(frame: int) -> float:
+    """Factor between a raw item's x/y and MISSION_ITEM_INT's int32 x/y."""
+    return 1e7 if frame in GLOBAL_FRAMES else 1.0
 
 
 @dataclass(frozen=True)

@@ -134,5 +134,73 @@ def export(plan_file: str, fmt: str, out: str, plan_name: str, site_file: str | 
         click.echo(f"written {path}")
 
 
+def _home_option(value: str | None) -> tuple[float, float, float] | None:
+    if value is None:
+        return None
+    try:
+        lat, lon, alt = (float(x) for x in value.split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: expected LAT,LON,ALT (degrees, degrees, "
+                                 f"metres AMSL)") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise click.BadParameter(f"{value!r}: latitude in [-90, 90], longitude in [-180, 180]")
+    return lat, lon, alt
+
+
+@main.command()
+@click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]), default="px4",
+              show_default=True, help="Personality: PX4 SITL or ArduCopter SITL.")
+@click.option("--speedup", type=click.FloatRange(min=0.1, max=200), default=1.0,
+              show_default=True, help="Simulated seconds per wall-clock second.")
+@click.option("--home", "home", help="LAT,LON,ALT of home (default: PX4's Zurich home).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Wind, GPS error seed.")
+@click.option("--api-port", type=click.IntRange(1, 65535), default=14540, show_default=True)
+@click.option("--gcs-port", type=click.IntRange(1, 65535), default=14550, show_default=True)
+@click.option("--duration", type=click.FloatRange(min=0), help="Stop after S wall seconds.")
+@click.option("--packet-loss", type=click.FloatRange(0, 1), default=0.0, help="Fraction lost.")
+@click.option("--latency-s", type=click.FloatRange(min=0), default=0.0, help="Added delay.")
+@click.option("--link-drop-at-s", type=click.FloatRange(min=0), help="Links die then (sim s).")
+@click.option("--gps-glitch-at-s", type=click.FloatRange(min=0), help="GPS jumps then.")
+@click.option("--low-battery", is_flag=True, help="Start at 16 %: the vehicle returns.")
+@click.option("--reject-upload", is_flag=True, help="Refuse mission uploads.")
+@click.option("--real", is_flag=True, help="Launch real PX4 SIH / ArduCopter SITL instead.")
+def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_loss, latency_s,
+         link_drop_at_s, gps_glitch_at_s, low_battery, reject_upload, real) -> None:
+    """Run a simulated vehicle that MAVSDK, MAVProxy and QGroundControl can fly."""
+    import time
+
+    from sitl.vehicle import Faults, SimConfig, run_sitl
+
+    home_t = _home_option(home)
+    if real:
+        from sitl.launchers import launch
+        proc, spec = launch(autopilot, home_t or (47.397742, 8.545594, 488.0), speedup)
+        click.echo(f"{autopilot} SITL running (pid {proc.pid}); connect with {spec.connect_url}")
+        try:
+            proc.wait(timeout=duration)
+        except KeyboardInterrupt:
+            pass
+        except Exception:
+            pass
+        finally:
+            proc.terminate()
+        return
+    cfg = SimConfig(autopilot=autopilot, speedup=speedup, seed=seed, api_port=api_port,
+                    gcs_port=gcs_port, faults=Faults(
+                        packet_loss=packet_loss, latency_s=latency_s,
+                        link_drop_at_s=link_drop_at_s, gps_glitch_at_s=gps_glitch_at_s,
+                        battery_start_percent=16.0 if low_battery else 100.0,
+                        reject_mission_upload=reject_upload))
+    if home_t:
+        cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m = home_t
+    click.echo(f"built-in {autopilot} SITL: sysid 1, sending to udp 127.0.0.1:{api_port} "
+               f"(MAVSDK: udpin://0.0.0.0:{api_port}) and 127.0.0.1:{gcs_port} (ground "
+               f"station), speed-up {speedup:g}; Ctrl-C stops it")
+    t0 = time.monotonic()
+    v = run_sitl(cfg, duration)
+    click.echo(f"stopped after {time.monotonic() - t0:.1f} s: {v.stats['sent']} messages sent, "
+               f"{v.stats['received']} received, {len(v.captures)} photos")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

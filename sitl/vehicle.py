@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from mission.encode import xy_scale  # noqa: E402
 from sitl.errors import SitlError  # noqa: E402
 
 M = mavlink
@@ -512,7 +513,8 @@ class SimVehicle:
         if msg.seq != link.up_seq or mtype != link.up_type:
             self._request_item(link)
             return
-        x, y = (msg.x / 1e7, msg.y / 1e7) if not legacy else (msg.x, msg.y)
+        scale = 1.0 if legacy else xy_scale(msg.frame)
+        x, y = msg.x / scale, msg.y / scale
         link.up_items[msg.seq] = dict(
             seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
             autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2,
@@ -574,8 +576,8 @@ class SimVehicle:
             out = M.MAVLink_mission_item_int_message(
                 msg.get_srcSystem(), msg.get_srcComponent(), it["seq"], it["frame"],
                 it["command"], current, it["autocontinue"], it["param1"], it["param2"],
-                it["param3"], it["param4"], int(round(it["x"] * 1e7)), int(round(it["y"] * 1e7)),
-                it["z"], mtype)
+                it["param3"], it["param4"], int(round(it["x"] * xy_scale(it["frame"]))),
+                int(round(it["y"] * xy_scale(it["frame"]))), it["z"], mtype)
         self._send(link, out)
 
     def _on_mission_request(self, link, msg):
@@ -621,7 +623,8 @@ class SimVehicle:
     def _on_command_int(self, link, msg):
         if not self._for_me(msg):
             return
-        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z]
+        scale = xy_scale(msg.frame)
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x / scale, msg.y / scale, msg.z]
         self._ack(link, msg, self.command(msg.command, p, link))
 
     def _on_set_mode(self, link, msg):

@@ -111,10 +111,11 @@ def _upload_raw(conn, items):
         if msg.get_type() == "MISSION_ACK":
             return msg.type
         it = items[msg.seq]
+        k = encode.xy_scale(it.frame)
         conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
                                        it.autocontinue, it.param1, it.param2, it.param3,
-                                       it.param4, int(round(it.x * 1e7)),
-                                       int(round(it.y * 1e7)), it.z, 0)
+                                       it.param4, int(round(it.x * k)), int(round(it.y * k)),
+                                       it.z, 0)
 
 
 def _download_raw(conn):
@@ -145,7 +146,8 @@ def test_pymavlink_flies_a_mission_like_arducopter():
         assert down[0].frame == 0 and down[0].z == pytest.approx(HOME_ALT)  # home is item 0
         for a, b in zip(items[1:], down[1:]):
             assert (a.command, a.frame) == (b.command, b.frame)
-            assert b.x == int(round(a.x * 1e7)) and b.z == pytest.approx(a.z, abs=1e-3)
+            assert b.x == int(round(a.x * encode.xy_scale(a.frame)))
+            assert b.z == pytest.approx(a.z, abs=1e-3)
             assert [b.param1, b.param2, b.param3, b.param4] == pytest.approx(a.params[:4])
         conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
         ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
@@ -263,3 +265,54 @@ def test_link_drop_and_gps_glitch_are_visible():
         assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=2.5) is None
     finally:
         v.stop()
+
+
+def test_mavproxy_lists_the_uploaded_mission(tmp_path):
+    """MAVProxy (an independent ground station) downloads what was uploaded."""
+    import os
+    import pty
+    import select
+    import shutil
+    import subprocess
+    exe = shutil.which("mavproxy.py")
+    if exe is None:
+        pytest.skip("MAVProxy is not installed (pip install MAVProxy)")
+    mission, _, _ = small_mission("ardupilot", n=3)
+    items = encode.ardupilot_items(mission, mission.sorties[0])
+    v = start_vehicle(autopilot="ardupilot")
+    saved = tmp_path / "saved.waypoints"
+    try:
+        conn = _pymavlink(v.cfg.api_port)
+        assert _upload_raw(conn, items) == 0
+        conn.close()
+        master, slave = pty.openpty()  # MAVProxy reads commands from a terminal
+        proc = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{v.cfg.gcs_port}",
+                                 f"--state-basedir={tmp_path}"], stdin=slave, stdout=slave,
+                                stderr=slave, close_fds=True)
+        os.close(slave)
+        out = b""
+
+        def pump(seconds, until=None):
+            nonlocal out
+            end = time.monotonic() + seconds
+            while time.monotonic() < end and not (until and until in out):
+                if select.select([master], [], [], 0.1)[0]:
+                    try:
+                        out += os.read(master, 65536)
+                    except OSError:
+                        return
+        pump(15, b"online system 1")
+        os.write(master, f"wp save {saved}\r\n".encode())
+        pump(15, b"Saved")
+        proc.kill()  # MAVProxy ignores SIGTERM while its console thread waits
+        proc.wait(timeout=10)
+        os.close(master)
+    finally:
+        v.stop()
+    assert saved.exists(), out.decode(errors="replace")[-2000:]
+    from pymavlink import mavwp
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(saved)) == len(items)
+    for it in items[1:]:
+        wp = loader.wp(it.seq)
+        assert wp.command == it.command and wp.x == pytest.approx(it.x, abs=1e-6)
