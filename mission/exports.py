@@ -16,6 +16,7 @@ import numpy as np
 
 from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, NAV_COMMANDS, RawItem, raw_items
 from mission.mission import Mission, Sortie
+from mission.planfile import write_text_atomic
 
 FORMATS = ("plan", "waypoints", "kml", "geojson")
 _FIRMWARE = {"px4": 12, "ardupilot": 3}  # MAV_AUTOPILOT_PX4, MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -206,10 +207,7 @@ def write_exports(m: Mission, out_dir: Path, name: str, roi_lonlat_deg=None,
         for k, s in enumerate(m.sorties, start=1):
             fname = f"{prefix}{stem}{f'_{k}' if many else ''}.{ext}"
             path = out_dir / fname
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text(render(m, s, fmt, f"{name} sortie {k}", roi_lonlat_deg),
-                           encoding="utf-8")
-            tmp.replace(path)
+            write_text_atomic(path, render(m, s, fmt, f"{name} sortie {k}", roi_lonlat_deg))
             paths.append(path)
     return paths
 
@@ -253,9 +251,6 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     for k, srt in enumerate(m.sorties, start=1):
         path = out_path if len(m.sorties) == 1 else out_path.with_name(
             f"{out_path.stem}_{k}{out_path.suffix}")
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(render(m, srt, fmt, f"{s.name} {plan_name} sortie {k}", roi_ll),
-                       encoding="utf-8")
-        tmp.replace(path)
+        write_text_atomic(path, render(m, srt, fmt, f"{s.name} {plan_name} sortie {k}", roi_ll))
         paths.append(path)
     return paths

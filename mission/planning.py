@@ -12,7 +12,8 @@ from typing import Callable
 
 import numpy as np
 
-from mission.planfile import images_to_json, write_json_atomic
+from mission.planfile import (images_to_json, write_bytes_atomic, write_json_atomic,
+                              write_text_atomic)
 from mission.report import site_summary
 from mission.site import SiteBundle
 from planner import baselines, ga
@@ -117,16 +118,15 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
     }
     png_cov = _coverage_png(bundle, views["optimized"], scores["optimized"])
     png_rob = _robustness_png(computed["robustness"])
-    _write_bytes(out_dir / "coverage.png", png_cov)
-    _write_bytes(out_dir / "robustness.png", png_rob)
+    write_bytes_atomic(out_dir / "coverage.png", png_cov)
+    write_bytes_atomic(out_dir / "robustness.png", png_rob)
     _write_terrain_tif(bundle, out_dir / "terrain.tif")
     from mission.exports import write_exports
     roi_ll = np.stack(frame.enu2lonlat(*bundle.site.terrain.roi_enu_m.T), axis=1)
     if not isinstance(computed["missions"]["optimized"], Exception):
         write_exports(computed["missions"]["optimized"], out_dir, bundle.site.name, roi_ll)
     write_json_atomic(out_dir / "plan.json", plan_doc)
-    (out_dir / "report.md.tmp").write_text(report_markdown(bundle, report), encoding="utf-8")
-    (out_dir / "report.md.tmp").replace(out_dir / "report.md")
+    write_text_atomic(out_dir / "report.md", report_markdown(bundle, report))
     write_json_atomic(out_dir / "report.json", report)
     return report
 
@@ -174,12 +174,6 @@ def report_markdown(bundle: SiteBundle, report: dict) -> str:
         lines.append(f"| {r['noise_m']:g} | {100 * r['functional_coverage_mean']:.2f} | "
                      f"{100 * r['p5']:.2f} | {100 * r['p95']:.2f} |")
     return "\n".join(lines) + "\n"
-
-
-def _write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 
 
 def _figure_png(fig) -> bytes:
