@@ -105,6 +105,7 @@ class SiteConfig:
     optimizer: OptimizerConfig
     scoring: ScoringConfig
     vehicle: "object" = None  # mission.mission.VehicleConfig
+    mqtt: "object" = None  # mission.mqtt.MqttConfig or None
 
 
 class _Reader:
@@ -223,7 +224,7 @@ def load_site_config(path: str | Path) -> SiteConfig:
 
 
 _TOP = ("name", "terrain", "roi", "home", "camera", "survey", "optimizer", "scoring",
-        "vehicle")
+        "vehicle", "mqtt")
 
 
 def parse_site_config(data: Any, path: Path) -> SiteConfig:
@@ -233,7 +234,7 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
     return SiteConfig(
         path=path, name=name, terrain=_terrain(top), roi=_roi(top), home=_home(top),
         camera=_camera(top), survey=_survey(top), optimizer=_optimizer(top),
-        scoring=_scoring(top), vehicle=_vehicle(top))
+        scoring=_scoring(top), vehicle=_vehicle(top), mqtt=_mqtt(top))
 
 
 def _terrain(top: _Reader) -> TerrainConfig:
@@ -412,3 +413,15 @@ def _vehicle(top: _Reader):
         geofence_buffer_m=g.number("buffer_m", None, lo=0, hi=10000),
         geofence_polygon_lonlat_deg=poly,
         lift_legs=v.boolean("lift_legs", d.lift_legs))
+
+
+def _mqtt(top: _Reader):
+    if not top.has("mqtt"):
+        return None
+    from mission.mqtt import MqttConfig
+    m = top.sub("mqtt", ("host", "port", "topic_prefix", "username", "password", "tls"))
+    return MqttConfig(host=m.string("host"), port=m.number("port", 1883, integer=True, lo=1,
+                                                           hi=65535),
+                      topic_prefix=m.string("topic_prefix", "fly-plan"),
+                      username=m.string("username", None), password=m.string("password", None),
+                      tls=m.boolean("tls", False))

@@ -23,7 +23,13 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 
 class FlyPlanGroup(click.Group):
-    """A click group whose known errors become one-line messages."""
+    """A click group whose known errors become one-line messages, and where
+    ``fly-plan SITE.yaml ...`` means ``fly-plan fly SITE.yaml ...``."""
+
+    def resolve_command(self, ctx: click.Context, args: list[str]):
+        if args and args[0] not in self.commands and args[0].endswith((".yaml", ".yml")):
+            args = ["fly"] + list(args)
+        return super().resolve_command(ctx, args)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -200,6 +206,108 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
     v = run_sitl(cfg, duration)
     click.echo(f"stopped after {time.monotonic() - t0:.1f} s: {v.stats['sent']} messages sent, "
                f"{v.stats['received']} received, {len(v.captures)} photos")
+
+
+@main.command()
+@click.argument("site_file", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="Output folder (default: out/<site name>).")
+@click.option("--connect", help="Fly a vehicle at this URL (udpin://0.0.0.0:14540 for PX4 "
+              "SITL, serial:///dev/ttyACM0:57600) instead of the built-in SITL.")
+@click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]),
+              help="Override the site file's vehicle.autopilot.")
+@click.option("--speedup", type=click.FloatRange(min=0.1, max=200), default=25.0,
+              show_default=True, help="Built-in SITL speed-up.")
+@click.option("--mqtt", "mqtt_url", help="Publish telemetry to mqtt://host:port[/prefix].")
+@click.option("--rerun", "rerun_mode", type=click.Choice(["save", "spawn", "connect", "off"]),
+              default="save", show_default=True,
+              help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")
+@click.option("--sitl-link-drop-at-s", type=click.FloatRange(min=0),
+              help="Fault drill: the built-in vehicle goes silent at this simulated time.")
+@click.option("--json", "as_json", is_flag=True, help="Print rescore.json.")
+def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
+        sitl_link_drop_at_s, as_json) -> None:
+    """Plan, fly in the built-in SITL (or --connect), record, re-score."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sitl.runner import check_connect_url, run_flight
+
+    if connect:
+        check_connect_url(connect)
+    console = Console(stderr=True)
+    show = not as_json and sys.stderr.isatty()
+    with Progress(TextColumn("{task.description}"), BarColumn(),
+                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console,
+                  transient=True, disable=not show) as bar:
+        plan_task = bar.add_task("optimising", total=None, info="")
+        fly_task = bar.add_task("flying", total=None, info="", visible=False)
+
+        def progress(g, best, mean):
+            bar.update(plan_task, completed=g, info=f"gen {g} best {best:.4f}")
+
+        def on_status(s):
+            bar.update(plan_task, visible=False)
+            bar.update(fly_task, visible=True, total=max(s.total, 1), completed=s.current,
+                       info=f"sortie {s.sortie}/{s.sorties} {s.phase}, {s.photos} photos, "
+                            f"battery {s.battery_percent if s.battery_percent is not None else '?'} %")
+
+        faults = None
+        if sitl_link_drop_at_s is not None:
+            from sitl.vehicle import Faults
+            faults = Faults(link_drop_at_s=sitl_link_drop_at_s)
+        result = run_flight(site_file, out_dir, connect, autopilot, speedup, on_status,
+                            progress, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
+                            sitl_faults=faults)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    p, e = result["planned"], result["executed"]
+    pe = result["pose_errors"]
+    click.echo(f"flown in {result['flight_seconds']:.1f} s: {result['photos_taken']} of "
+               f"{result['photos_planned']} photos")
+    click.echo(f"planned : coverage {100 * p['coverage']:.2f} %, reconstructable "
+               f"{100 * p['functional_coverage']:.2f} %")
+    click.echo(f"executed: coverage {100 * e['coverage']:.2f} %, reconstructable "
+               f"{100 * e['functional_coverage']:.2f} %")
+    if pe["matched"]:
+        click.echo(f"pose error: position median {pe['position_m']['median']:.2f} m "
+                   f"(p95 {pe['position_m']['p95']:.2f}), azimuth median "
+                   f"{pe['azimuth_deg']['median']:.2f} deg, elevation median "
+                   f"{pe['elevation_deg']['median']:.2f} deg")
+
+
+@main.command()
+@click.argument("captures", type=click.Path(dir_okay=False))
+@click.option("--site", "site_file", required=True, type=click.Path(dir_okay=False))
+@click.option("--plan", "plan_file", type=click.Path(dir_okay=False),
+              help="Plan file (default: plan.json beside the flight folder).")
+@click.option("--plan-name", default="optimized", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the re-score as JSON.")
+def rescore(captures, site_file, plan_file, plan_name, as_json) -> None:
+    """Re-score an earlier flight's captures.jsonl against its plan."""
+    from pathlib import Path
+
+    from mission.errors import ConfigError, InputFileError
+    from mission.planfile import read_plans
+    from mission.record import read_captures
+    from mission.rescore import rescore as do_rescore
+    from mission.rescore import rescore_markdown
+    from mission.site import load_site
+
+    cap = Path(captures)
+    if not cap.is_file():
+        raise InputFileError(f"{cap}: captures file not found")
+    bundle = load_site(site_file)
+    plan_path = Path(plan_file) if plan_file else cap.resolve().parent.parent / "plan.json"
+    plans = read_plans(plan_path, bundle.frame)
+    if plan_name not in plans:
+        raise ConfigError(f"{plan_path}: no plan {plan_name!r}; it has {', '.join(plans)}")
+    records = read_captures(cap)
+    if not records:
+        raise ConfigError(f"{cap}: no capture records")
+    result = do_rescore(bundle, plans[plan_name], records)
+    click.echo(json.dumps(result, indent=2) if as_json else rescore_markdown(result))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -775,6 +775,10 @@ class SimVehicle:
         e, n, u = self.estimate()
         lat, lon, alt = self.enu2lla(e, n, u)
         az, el, roll = self.camera_attitude_deg()
+        # Gimbal and heading jitter at the shutter instant (seeded).
+        az += self.rng.gauss(0.0, 0.3)
+        el = max(-90.0, el + self.rng.gauss(0.0, 0.2))
+        roll += self.rng.gauss(0.0, 0.2)
         t_utc_us = int((time.time()) * 1e6)
         idx = self.image_index
         self.image_index += 1

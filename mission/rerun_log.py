@@ -1,0 +1,88 @@
+"""The flight in Rerun: terrain, planned and executed cameras, tour, track, coverage maps.
+
+ENU with Z up (``rr.ViewCoordinates.RIGHT_HAND_Z_UP``), metres, at the site's origin.
+Entities: ``world/terrain`` (mesh coloured by planned reconstructability: green
+reconstructable, red seen only, grey unseen), ``world/terrain_executed`` (the same for the
+executed poses), ``world/plan/camera_k`` (pinhole frustums), ``world/plan/tour``,
+``world/flight/track`` (over the ``flight_time`` timeline), ``world/flight/camera_k``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.camera import camera_axes
+
+_COLOURS = np.array([[40, 170, 60], [220, 40, 30], [150, 150, 150]], dtype=np.uint8)
+
+
+def _point_colours(score) -> np.ndarray:
+    idx = np.where(score.functional, 0, np.where(score.seen, 1, 2))
+    return _COLOURS[idx]
+
+
+def _terrain_mesh(terrain, colours_points: np.ndarray, step: int = 1):
+    """Vertices (V, 3), triangles (F, 3) and vertex colours of the height grid."""
+    h = terrain.height_m[::step, ::step]
+    ny, nx = h.shape
+    r = terrain.resolution_m * step
+    xs = terrain.x0_m + r * np.arange(nx)
+    ys = terrain.y0_m + r * np.arange(ny)
+    gx, gy = np.meshgrid(xs, ys)
+    verts = np.column_stack([gx.ravel(), gy.ravel(), h.ravel()]).astype(np.float32)
+    cols = np.full((ny, nx, 3), 200, dtype=np.uint8)
+    pidx = terrain.point_index[::step, ::step]
+    has = pidx >= 0
+    cols[has] = colours_points[pidx[has]]
+    i = np.arange(ny * nx).reshape(ny, nx)
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
+    tris = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    return verts, tris.astype(np.uint32), cols.reshape(-1, 3)
+
+
+def _camera_transform(view: np.ndarray):
+    """Rerun transform of a camera: its pose in ENU (camera x right, y down, z forward)."""
+    import rerun as rr
+    f, r, u = camera_axes(np.radians(view[3]), np.radians(view[4]))
+    rot = np.column_stack([r, -u, f])  # columns: camera axes in the world
+    return rr.Transform3D(translation=view[:3], mat3x3=rot)
+
+
+def log_flight(path, bundle, planned_views: np.ndarray, planned_score,
+               executed_views: np.ndarray | None, executed_score, track: list[dict]) -> None:
+    """Write ``path`` (.rrd) with everything above."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("fly-plan", recording_id=f"{bundle.site.name}")
+    rec.save(str(path))
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    t = bundle.site.terrain
+    step = max(1, int(np.ceil(np.sqrt(t.height_m.size / 250_000))))
+    cam = bundle.site.camera
+    pin = dict(focal_length=cam.focal_length_px, width=cam.image_width_px,
+               height=cam.image_height_px, image_plane_distance=3.0)
+    for name, score in (("terrain", planned_score), ("terrain_executed", executed_score)):
+        if score is None:
+            continue
+        v, f, c = _terrain_mesh(t, _point_colours(score), step)
+        rec.log(f"world/{name}", rr.Mesh3D(vertex_positions=v, triangle_indices=f,
+                                           vertex_colors=c), static=True)
+    for k, view in enumerate(planned_views):
+        rec.log(f"world/plan/camera_{k}", _camera_transform(view), static=True)
+        rec.log(f"world/plan/camera_{k}/frustum", rr.Pinhole(**pin), static=True)
+    tour = np.vstack([bundle.site.home_enu_m[None], planned_views[:, :3],
+                      bundle.site.home_enu_m[None]])
+    rec.log("world/plan/tour", rr.LineStrips3D([tour], colors=[[255, 220, 0]]), static=True)
+    if executed_views is not None:
+        for k, view in enumerate(executed_views):
+            rec.log(f"world/flight/camera_{k}", _camera_transform(view), static=True)
+            rec.log(f"world/flight/camera_{k}/frustum", rr.Pinhole(**pin), static=True)
+    if track:
+        pts = np.array([[p["east_m"], p["north_m"], p["alt_amsl_m"]] for p in track])
+        for k, p in enumerate(pts):
+            rec.set_time("flight_time", duration=k * 0.2)
+            rec.log("world/flight/vehicle", rr.Points3D([p], radii=0.5, colors=[[0, 120, 255]]))
+        rec.log("world/flight/track", rr.LineStrips3D([pts], colors=[[0, 120, 255]]),
+                static=True)
+    rec.flush()
+    rec.disconnect()

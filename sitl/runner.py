@@ -1,0 +1,182 @@
+"""The main job, ``fly-plan SITE.yaml``: plan, fly (built-in SITL unless told otherwise),
+record every executed camera pose, and re-score the flight against the plan."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import socket
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from mission.errors import MissionError
+from mission.mqtt import MqttPublisher, mqtt_from_url
+from mission.planfile import read_plans, write_json_atomic, write_text_atomic
+from sitl.errors import SitlError
+
+CODE_VERSION = "0.1.0"
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def site_fingerprint(site_path: Path) -> str:
+    """Hash of the site file and the code version: a plan is re-used while it is equal."""
+    h = hashlib.sha256(Path(site_path).read_bytes())
+    h.update(CODE_VERSION.encode())
+    return h.hexdigest()
+
+
+def plan_or_reuse(bundle, out_dir: Path, progress=None) -> tuple[np.ndarray, dict, bool]:
+    """The optimised views (tour order) and report, re-using ``out_dir`` when it is current."""
+    from mission.planning import plan_site
+    fp = site_fingerprint(bundle.config.path)
+    report_path, plan_path = out_dir / "report.json", out_dir / "plan.json"
+    if report_path.is_file() and plan_path.is_file():
+        try:
+            report = json.loads(report_path.read_text())
+            if report.get("fingerprint") == fp:
+                return read_plans(plan_path, bundle.frame)["optimized"], report, True
+        except (ValueError, KeyError, MissionError):
+            pass  # an unreadable old plan is planned again
+    report = plan_site(bundle, out_dir, progress)
+    report["fingerprint"] = fp
+    write_json_atomic(report_path, report)
+    return read_plans(plan_path, bundle.frame)["optimized"], report, False
+
+
+def run_flight(site_file: str, out_dir: str | None = None, connect: str | None = None,
+               autopilot: str | None = None, speedup: float = 25.0,
+               on_status: Callable = lambda s: None, progress=None,
+               listeners: list | None = None, vehicle_hook: Callable | None = None,
+               mqtt_url: str | None = None, rerun_mode: str = "save",
+               record_url: str | None = None, sitl_faults=None) -> dict:
+    """Plan (or re-use the plan), fly it, record, re-score; returns the re-score dict.
+
+    ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; the flight
+    record then listens on udpin:127.0.0.1:14550, where PX4 SITL sends its ground-station
+    stream. ``vehicle_hook(vehicle)`` sees the built-in vehicle once started (tests use it
+    to inject faults).
+    """
+    from mission.fly import fly_mission
+    from mission.planning import make_mission
+    from mission.record import FlightRecord, LinkRecorder
+    from mission.rescore import rescore, rescore_markdown
+    from mission.site import load_site
+    from sitl.vehicle import SimConfig, SimVehicle
+
+    bundle = load_site(site_file)
+    if autopilot is not None:
+        bundle = replace(bundle, config=replace(
+            bundle.config, vehicle=replace(bundle.config.vehicle, autopilot=autopilot)))
+    out = Path(out_dir or Path("out") / bundle.site.name)
+    out.mkdir(parents=True, exist_ok=True)
+    views, report, reused = plan_or_reuse(bundle, out, progress)
+    mission = make_mission(bundle, views)
+    if isinstance(mission, Exception):
+        raise mission
+    lon, lat = bundle.frame.enu2lonlat(*bundle.site.home_enu_m[:2])
+    home = (float(lat), float(lon), float(bundle.home_alt_amsl_m))
+    report["home"] = {"lat_deg": home[0], "lon_deg": home[1], "alt_amsl_m": home[2]}
+    write_json_atomic(out / "report.json", report)
+    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
+    record.listeners.extend(listeners or [])
+    publisher = None
+    mqtt_cfg = mqtt_from_url(mqtt_url) if mqtt_url else bundle.config.mqtt
+    if mqtt_cfg is not None:
+        publisher = MqttPublisher(mqtt_cfg, bundle.site.name,
+                                  warn=lambda text: record.event("mqtt", text)).start()
+        record.listeners.append(publisher.listener)
+        user_status = on_status
+
+        def on_status(s):  # noqa: F811 - wraps the caller's
+            publisher.put("progress", {"sortie": s.sortie, "sorties": s.sorties,
+                                       "current": s.current, "total": s.total,
+                                       "photos": s.photos, "battery_percent":
+                                       s.battery_percent, "phase": s.phase})
+            user_status(s)
+    vehicle = None
+    ap = bundle.config.vehicle.autopilot
+    if connect is None:
+        api, gcs = _free_udp_port(), _free_udp_port()
+        vehicle = SimVehicle(SimConfig(autopilot=ap, home_lat_deg=home[0], home_lon_deg=home[1],
+                                       home_alt_amsl_m=home[2], speedup=speedup, seed=1,
+                                       api_port=api, gcs_port=gcs,
+                                       battery_minutes=bundle.config.vehicle.battery_minutes))
+        if sitl_faults is not None:
+            vehicle.cfg.faults = sitl_faults
+        url = f"udpin://0.0.0.0:{api}"
+        rec_url = f"udpin:127.0.0.1:{gcs}"
+    else:
+        url, rec_url = connect, record_url or "udpin:127.0.0.1:14550"
+    recorder = LinkRecorder(rec_url, record).start()
+    t0 = time.monotonic()
+    try:
+        if vehicle is not None:
+            vehicle.start()
+            if vehicle_hook is not None:
+                vehicle_hook(vehicle)
+        record.event("start", f"flying {bundle.site.name}: {mission.n_photos} photos in "
+                     f"{len(mission.sorties)} sortie(s), autopilot {ap}",
+                     plan_reused=reused)
+
+        def battery_change(k: int) -> None:
+            record.event("battery", f"battery change before sortie {k}")
+            if vehicle is not None:
+                vehicle.battery = 100.0  # the pilot swaps the pack
+        fly_mission(mission, url, recorder, on_status, battery_change=battery_change)
+        time.sleep(0.5)  # the last capture and track lines
+    finally:
+        recorder.stop()
+        if vehicle is not None:
+            vehicle.stop()
+        if publisher is not None:
+            publisher.stop()
+        record.close()
+    result = rescore(bundle, views, record.captures)
+    if rerun_mode != "off":
+        _rerun(bundle, views, record, out, rerun_mode)
+    result["flight_seconds"] = round(time.monotonic() - t0, 2)
+    result["home"] = report["home"]
+    write_json_atomic(out / "flight" / "rescore.json", result)
+    md = (out / "report.md").read_text() if (out / "report.md").exists() else ""
+    marker = "\n## Flight re-score"
+    md = md.split(marker)[0] + rescore_markdown(result)
+    write_text_atomic(out / "report.md", md)
+    return result
+
+
+def _rerun(bundle, views, record, out: Path, mode: str) -> None:
+    import json as _json
+
+    from mission.rerun_log import log_flight
+    from mission.rescore import captures_to_views
+    sc = bundle.site.scorer()
+    ev = captures_to_views(record.captures, bundle)
+    track = [_json.loads(line) for line in (out / "flight" / "track.jsonl").read_text()
+             .splitlines() if line.strip()]
+    log_flight(out / "flight" / "flight.rrd", bundle, views, sc.score(views),
+               ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
+    if mode in ("spawn", "connect"):
+        import rerun as rr
+        if mode == "spawn":
+            rr.spawn(connect=False)
+        rec = rr.RecordingStream("fly-plan")
+        rec.connect_grpc()
+        rec.log_file_from_path(out / "flight" / "flight.rrd")
+
+
+def check_connect_url(url: str) -> str:
+    ok = url.startswith(("udpin://", "udpout://", "tcpout://", "tcpin://", "serial://"))
+    if not ok:
+        raise SitlError(f"--connect {url!r}: use udpin://, udpout://, tcpout:// or serial://")
+    return url
