@@ -120,8 +120,19 @@ def _quiet_mavsdk(recorder: LinkRecorder) -> None:
     log_subscribe(handler)
 
 
+async def _first_valid_home(tel):
+    async for h in tel.subscribe_home():
+        if math.isfinite(h.latitude_deg) and math.isfinite(h.longitude_deg) and \
+                (h.latitude_deg, h.longitude_deg) != (0.0, 0.0):
+            return h
+
+
 async def _check_home(m: Mission, tel) -> None:
-    home = await asyncio.wait_for(tel.home(), 15)
+    try:
+        home = await asyncio.wait_for(_first_valid_home(tel), 15)
+    except asyncio.TimeoutError:
+        raise FlightError("the vehicle reported no home position within 15 s: nothing was "
+                          "uploaded") from None
     d = _distance_m(m.home_lat_deg, m.home_lon_deg, home.latitude_deg, home.longitude_deg)
     if d > HOME_TOLERANCE_M:
         raise FlightError(

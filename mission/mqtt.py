@@ -83,6 +83,8 @@ class MqttPublisher:
 
     async def _main(self) -> None:
         import aiomqtt
+        # aiomqtt leaves a failed future behind when the broker vanishes; it is handled here.
+        asyncio.get_running_loop().set_exception_handler(lambda loop, ctx: None)
         warned = False
         while not self._stop.is_set():
             try:

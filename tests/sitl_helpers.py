@@ -25,9 +25,10 @@ def free_udp_port() -> int:
 
 def start_vehicle(**kw) -> SimVehicle:
     faults = kw.pop("faults", None)
-    cfg = SimConfig(home_lat_deg=HOME_LAT, home_lon_deg=HOME_LON, home_alt_amsl_m=HOME_ALT,
-                    api_port=free_udp_port(), gcs_port=free_udp_port(),
-                    **{"speedup": 10.0, "seed": 3, **kw})
+    args = dict(home_lat_deg=HOME_LAT, home_lon_deg=HOME_LON, home_alt_amsl_m=HOME_ALT,
+                api_port=free_udp_port(), gcs_port=free_udp_port(), speedup=10.0, seed=3)
+    args.update(kw)
+    cfg = SimConfig(**args)
     if faults is not None:
         cfg.faults = faults
     return SimVehicle(cfg).start()
