@@ -51,8 +51,14 @@ def _distance_m(lat1, lon1, lat2, lon2) -> float:
 
 
 async def _watch(recorder: LinkRecorder, timeout_s: float, status: FlightStatus):
+    t0 = time.monotonic()
     while True:
         await asyncio.sleep(0.2)
+        if not recorder.heard.is_set():
+            if time.monotonic() - t0 > 20.0:
+                raise FlightError("the flight record hears no MAVLink from the vehicle "
+                                  "after 20 s")
+            continue
         if recorder.silence_s > timeout_s:
             raise FlightError(
                 f"lost the vehicle: no MAVLink for {recorder.silence_s:.1f} s during "
@@ -62,15 +68,22 @@ async def _watch(recorder: LinkRecorder, timeout_s: float, status: FlightStatus)
 
 async def _fly_px4(m: Mission, url: str, recorder: LinkRecorder, status: FlightStatus,
                    on_status: Callable[[FlightStatus], None], timeout_s: float,
-                   battery_change: Callable[[int], None] | None) -> None:
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+                   battery_change: Callable[[int], None] | None,
+                   forward_to: str | None = None) -> None:
+    from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.mission import MissionAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     _quiet_mavsdk(recorder)
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await mav.add_any_connection(url)
+    if forward_to:
+        # The vehicle's whole stream is forwarded to the recorder (serial links have no
+        # second ground-station port to listen to).
+        await mav.add_any_connection(url, ForwardingOption.ON)
+        await mav.add_any_connection(forward_to, ForwardingOption.ON)
+    else:
+        await mav.add_any_connection(url)
     system = await mav.first_autopilot(timeout_s=15)
     if system is None:
         raise FlightError(f"no autopilot answered on {url} within 15 s")
@@ -239,8 +252,13 @@ def _upload(conn, items) -> None:
 def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
                 on_status: Callable[[FlightStatus], None] = lambda s: None,
                 link_timeout_s: float = 3.0,
-                battery_change: Callable[[int], None] | None = None) -> FlightStatus:
-    """Fly every sortie of ``m`` on the vehicle at ``api_url``; returns the last status."""
+                battery_change: Callable[[int], None] | None = None,
+                forward_to: str | None = None) -> FlightStatus:
+    """Fly every sortie of ``m`` on the vehicle at ``api_url``; returns the last status.
+
+    ``forward_to`` (PX4/MAVSDK only): a MAVSDK URL where MAVSDK forwards the vehicle's
+    stream for the recorder, when the recorder cannot listen to the vehicle itself.
+    """
     status = FlightStatus(sorties=len(m.sorties))
     if m.vehicle.autopilot == "ardupilot":
         _fly_ardupilot(m, api_url, recorder, status, on_status, link_timeout_s,
@@ -250,7 +268,7 @@ def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
     async def main():
         watch = asyncio.create_task(_watch(recorder, link_timeout_s, status))
         fly = asyncio.create_task(_fly_px4(m, api_url, recorder, status, on_status,
-                                           link_timeout_s, battery_change))
+                                           link_timeout_s, battery_change, forward_to))
         done, _ = await asyncio.wait({watch, fly}, return_when=asyncio.FIRST_COMPLETED)
         for t in (watch, fly):
             if t not in done:

@@ -62,9 +62,9 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
                record_url: str | None = None, sitl_faults=None) -> dict:
     """Plan (or re-use the plan), fly it, record, re-score; returns the re-score dict.
 
-    ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; the flight
-    record then listens on udpin:127.0.0.1:14550, where PX4 SITL sends its ground-station
-    stream. ``vehicle_hook(vehicle)`` sees the built-in vehicle once started (tests use it
+    ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; MAVSDK then
+    forwards the vehicle's stream to the flight recorder (ArduPilot, flown over pymavlink:
+    the record listens on ``record_url``, default udpin:127.0.0.1:14550). ``vehicle_hook(vehicle)`` sees the built-in vehicle once started (tests use it
     to inject faults).
     """
     from mission.fly import fly_mission
@@ -116,8 +116,15 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
             vehicle.cfg.faults = sitl_faults
         url = f"udpin://0.0.0.0:{api}"
         rec_url = f"udpin:127.0.0.1:{gcs}"
+        forward_to = None
+    elif record_url is not None or ap == "ardupilot":
+        # ArduPilot over pymavlink: the record listens where the ground-station stream goes.
+        url, rec_url, forward_to = connect, record_url or "udpin:127.0.0.1:14550", None
     else:
-        url, rec_url = connect, record_url or "udpin:127.0.0.1:14550"
+        # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
+        port = _free_udp_port()
+        url, rec_url = connect, f"udpin:127.0.0.1:{port}"
+        forward_to = f"udpout://127.0.0.1:{port}"
     recorder = LinkRecorder(rec_url, record).start()
     t0 = time.monotonic()
     try:
@@ -133,7 +140,8 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
             record.event("battery", f"battery change before sortie {k}")
             if vehicle is not None:
                 vehicle.battery = 100.0  # the pilot swaps the pack
-        fly_mission(mission, url, recorder, on_status, battery_change=battery_change)
+        fly_mission(mission, url, recorder, on_status, battery_change=battery_change,
+                    forward_to=forward_to)
         time.sleep(0.5)  # the last capture and track lines
     finally:
         recorder.stop()

@@ -203,3 +203,20 @@ def test_rescore_cli_reproduces_the_flight(tmp_path):
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["executed"] == result["executed"] and doc["planned"] == result["planned"]
+
+
+def test_connect_to_an_external_vehicle_records_through_mavsdk(tmp_path):
+    """--connect: the vehicle is another program's; MAVSDK forwards its stream to the record."""
+    from sitl.runner import run_flight
+    from tests.sitl_helpers import start_vehicle
+    import yaml as _yaml
+    site = small_demo(tmp_path)
+    doc = _yaml.safe_load(site.read_text())
+    lon, lat = doc["roi"]["polygon_lonlat_deg"][0]
+    v = start_vehicle(home_lat_deg=lat, home_lon_deg=lon, home_alt_amsl_m=1460.0, speedup=30.0)
+    try:
+        result = run_flight(str(site), str(tmp_path / "out"),
+                            connect=f"udpin://0.0.0.0:{v.cfg.api_port}", rerun_mode="off")
+    finally:
+        v.stop()
+    assert result["photos_taken"] == result["photos_planned"] == len(v.captures)
