@@ -18,7 +18,7 @@ survey:
   gsd_m: 0.01
   max_gsd_m: 0.015
   n_images: auto
-  agl_m: [20, 150]
+  agl_m: [20, 110]                 # highest optimised image stays under max_agl_m = 120
   elevation_deg: [-90, -30]
 optimizer: {population: 30, crossover: 0.7, mutation: 0.05, dynamic_alpha: 1.0,
             max_generations: 200, seed: 1}

@@ -220,3 +220,19 @@ def test_connect_to_an_external_vehicle_records_through_mavsdk(tmp_path):
     finally:
         v.stop()
     assert result["photos_taken"] == result["photos_planned"] == len(v.captures)
+
+
+def test_sorties_are_flown_one_after_another(tmp_path):
+    """A battery too small for the mission: sorties from home and back, battery changes."""
+    from sitl.runner import run_flight
+    site = small_demo(tmp_path, vehicle={"autopilot": "px4", "battery_minutes": 3.0})
+    out = tmp_path / "out"
+    result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off")
+    report = json.loads((out / "report.json").read_text())
+    sorties = report["plans"]["optimized"]["mission"]["sorties"]
+    assert sorties >= 2
+    assert result["photos_taken"] == result["photos_planned"]
+    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
+    assert sum(e["kind"] == "sortie" for e in events) == sorties
+    assert sum(e["kind"] == "battery" for e in events) == sorties - 1
+    assert (out / "mission_1.plan").exists() and (out / f"mission_{sorties}.plan").exists()
