@@ -14,7 +14,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
-from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, NAV_COMMANDS, RawItem, raw_items
+from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, RawItem, raw_items
 from mission.mission import Mission, Sortie
 from mission.planfile import write_text_atomic
 
@@ -210,10 +210,6 @@ def write_exports(m: Mission, out_dir: Path, name: str, roi_lonlat_deg=None,
             write_text_atomic(path, render(m, s, fmt, f"{name} sortie {k}", roi_lonlat_deg))
             paths.append(path)
     return paths
-
-
-def nav_item_count(items: list[RawItem]) -> int:
-    return sum(1 for it in items if it.command in NAV_COMMANDS)
 
 
 def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,

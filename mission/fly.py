@@ -50,6 +50,14 @@ def _distance_m(lat1, lon1, lat2, lon2) -> float:
     return math.hypot(dx, dy)
 
 
+def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
+    """Announce sortie k; before every sortie but the first, the battery is changed."""
+    status.sortie, status.phase = k, "upload"
+    on_status(status)
+    if k > 1 and battery_change is not None:
+        battery_change(k)
+
+
 async def _watch(recorder: LinkRecorder, timeout_s: float, status: FlightStatus):
     t0 = time.monotonic()
     while True:
@@ -91,10 +99,7 @@ async def _fly_px4(m: Mission, url: str, recorder: LinkRecorder, status: FlightS
     try:
         await _check_home(m, tel)
         for k, sortie in enumerate(m.sorties, start=1):
-            status.sortie, status.phase = k, "upload"
-            on_status(status)
-            if k > 1 and battery_change is not None:
-                battery_change(k)
+            _begin_sortie(k, status, on_status, battery_change)
             plan = encode.mavsdk_mission_plan(m, sortie)
             await mis.set_return_to_launch_after_mission(True)
             await asyncio.wait_for(mis.upload_mission(plan), 60)
@@ -165,7 +170,6 @@ def _fly_ardupilot(m: Mission, url: str, recorder: LinkRecorder, status: FlightS
     try:
         if conn.wait_heartbeat(timeout=15) is None:
             raise FlightError(f"no autopilot answered on {url} within 15 s")
-        hp = None
         conn.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
         hp = conn.recv_match(type="HOME_POSITION", blocking=True, timeout=10)
         if hp is not None:
@@ -175,10 +179,7 @@ def _fly_ardupilot(m: Mission, url: str, recorder: LinkRecorder, status: FlightS
                 raise FlightError(f"the vehicle's home is {d:.0f} m from the site's home; "
                                   f"the limit is {HOME_TOLERANCE_M:g} m: nothing was uploaded")
         for k, sortie in enumerate(m.sorties, start=1):
-            status.sortie, status.phase = k, "upload"
-            on_status(status)
-            if k > 1 and battery_change is not None:
-                battery_change(k)
+            _begin_sortie(k, status, on_status, battery_change)
             items = encode.ardupilot_items(m, sortie)
             _upload(conn, items)
             recorder.record.event("upload", f"sortie {k}: {len(items)} items")

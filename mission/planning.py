@@ -6,7 +6,6 @@ that an error or an interrupt leaves no half-written output.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Callable
 
@@ -263,7 +262,3 @@ def _write_terrain_tif(bundle: SiteBundle, path: Path) -> None:
                        transform=from_origin(west, north, r, r)) as ds:
         ds.write(t.height_m[::-1].astype("float32"), 1)
     tmp.replace(path)
-
-
-def load_report(path: Path) -> dict:
-    return json.loads(Path(path).read_text(encoding="utf-8"))

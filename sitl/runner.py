@@ -21,7 +21,8 @@ from sitl.errors import SitlError
 CODE_VERSION = "0.1.0"
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
@@ -107,7 +108,7 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
     vehicle = None
     ap = bundle.config.vehicle.autopilot
     if connect is None:
-        api, gcs = _free_udp_port(), _free_udp_port()
+        api, gcs = free_udp_port(), free_udp_port()
         vehicle = SimVehicle(SimConfig(autopilot=ap, home_lat_deg=home[0], home_lon_deg=home[1],
                                        home_alt_amsl_m=home[2], speedup=speedup, seed=1,
                                        api_port=api, gcs_port=gcs,
@@ -122,7 +123,7 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
         url, rec_url, forward_to = connect, record_url or "udpin:127.0.0.1:14550", None
     else:
         # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
-        port = _free_udp_port()
+        port = free_udp_port()
         url, rec_url = connect, f"udpin:127.0.0.1:{port}"
         forward_to = f"udpout://127.0.0.1:{port}"
     recorder = LinkRecorder(rec_url, record).start()

@@ -2,25 +2,17 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import numpy as np
 
 from mission.frames import LocalFrame, utm_crs_wkt
 from mission.mission import VehicleConfig, build_mission
+from sitl.runner import free_udp_port
 from sitl.vehicle import SimConfig, SimVehicle
 from tests.conftest import terrain_from_heights
 
 HOME_LAT, HOME_LON, HOME_ALT = 40.27, -111.63, 1400.0
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def start_vehicle(**kw) -> SimVehicle:

@@ -15,7 +15,7 @@ import yaml
 
 from mission.errors import MissionError
 from tests.conftest import REPO
-from tests.sitl_helpers import free_udp_port, wait_for
+from tests.sitl_helpers import wait_for
 
 DEMO = REPO / "configs" / "demo.yaml"
 
@@ -110,7 +110,7 @@ def test_demo_flies_end_to_end(tmp_path, broker):
     # The tlog holds the raw stream, photos included.
     log = mavutil.mavlink_connection(str(out / "flight" / "mavlink.tlog"))
     n_cap = 0
-    while (m := log.recv_match(type="CAMERA_IMAGE_CAPTURED")) is not None:
+    while log.recv_match(type="CAMERA_IMAGE_CAPTURED") is not None:
         n_cap += 1
     assert n_cap == len(caps)
     track = (out / "flight" / "track.jsonl").read_text().splitlines()

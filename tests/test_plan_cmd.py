@@ -6,7 +6,6 @@ import sys
 
 import numpy as np
 import pytest
-import yaml
 
 from tests.conftest import REPO
 from tests.test_cli import small_site
