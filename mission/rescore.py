@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from mission.site import SiteBundle
 
 
 def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
-    """Executed views (n, 5) in the local frame from capture records (WGS84, true azimuth)."""
+    """Executed views (n, 5) in the local frame from capture records (WGS84, true azimuth).
+
+    A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead.
+    """
     if not captures:
         return np.zeros((0, 5))
     lon = np.array([c["lon_deg"] for c in captures])
@@ -16,8 +21,30 @@ def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     e, n = bundle.frame.lonlat2enu(lon, lat)
     az = bundle.frame.true2grid_azimuth_deg(np.array([c["azimuth_deg"] for c in captures]),
                                             e, n)
-    return np.column_stack([e, n, [c["alt_amsl_m"] for c in captures], az,
-                            [c["elevation_deg"] for c in captures]])
+    up = [c["alt_amsl_m"] if c.get("alt_amsl_m") is not None
+          else c["alt_rel_m"] + bundle.home_alt_amsl_m for c in captures]
+    return np.column_stack([e, n, up, az, [c["elevation_deg"] for c in captures]])
+
+
+def match_poses(executed: np.ndarray, planned: np.ndarray, max_distance_m: float = 25.0,
+                deg_as_m: float = 0.2) -> list[tuple[int, int]]:
+    """(executed index, planned index) pairs of one-to-one nearest matches.
+
+    Cost: position distance + ``deg_as_m`` metres per degree of azimuth and elevation
+    error (a photo that is in the right place looking the wrong way is a worse match);
+    pairs farther apart than ``max_distance_m`` stay unmatched.
+    """
+    from scipy.optimize import linear_sum_assignment
+    if len(executed) == 0 or len(planned) == 0:
+        return []
+    d = np.linalg.norm(executed[:, None, :3] - planned[None, :, :3], axis=2)
+    daz = np.abs((executed[:, None, 3] - planned[None, :, 3] + 180.0) % 360.0 - 180.0)
+    # Near nadir the azimuth hardly changes what a photo sees.
+    daz *= np.cos(np.radians(np.maximum(executed[:, None, 4], planned[None, :, 4])))
+    del_ = np.abs(executed[:, None, 4] - planned[None, :, 4])
+    cost = d + deg_as_m * (daz + del_)
+    rows, cols = linear_sum_assignment(cost)
+    return [(int(r), int(c)) for r, c in zip(rows, cols) if d[r, c] <= max_distance_m]
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -27,32 +54,46 @@ def _stats(x: np.ndarray) -> dict:
             "p95": round(float(np.percentile(x, 95)), 4), "max": round(float(np.max(x)), 4)}
 
 
-def rescore(bundle: SiteBundle, planned_views: np.ndarray, captures: list[dict]) -> dict:
+def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list[dict],
+            match: str = "order") -> dict:
     """Planned vs executed coverage and functional coverage, per-photo pose errors.
 
-    Captures are matched to planned photos in flight order (the i-th photo taken is the
-    i-th photo of the tour); surplus or missing photos are reported, not matched.
+    ``match="order"``: the i-th photo taken is the i-th photo of the tour (a flight of
+    our own mission); ``"nearest"``: one-to-one nearest matching (any other source).
+    Surplus or missing photos are reported, not matched. ``planned_views`` None: the
+    executed poses are scored alone.
     """
     scorer = bundle.site.scorer()
     executed = captures_to_views(captures, bundle)
-    planned = scorer.score(planned_views)
     done = scorer.score(executed) if len(executed) else None
-    k = min(len(executed), len(planned_views))
-    d = executed[:k, :3] - planned_views[:k, :3]
-    az_err = np.abs((executed[:k, 3] - planned_views[:k, 3] + 180.0) % 360.0 - 180.0)
-    el_err = np.abs(executed[:k, 4] - planned_views[:k, 4])
-    photos = [{"image_index": captures[i]["image_index"], "planned_index": i,
-               "position_error_m": round(float(np.linalg.norm(d[i])), 3),
-               "azimuth_error_deg": round(float(az_err[i]), 3),
-               "elevation_error_deg": round(float(el_err[i]), 3)} for i in range(k)]
+    empty = {"n_images": 0, "coverage": 0.0, "functional_coverage": 0.0, "fitness": 0.0}
+    result = {"executed": done.summary() if done is not None else empty,
+              "photos_taken": int(len(executed))}
+    if planned_views is None:
+        return result
+    planned = scorer.score(planned_views)
+    if match == "order":
+        pairs = [(i, i) for i in range(min(len(executed), len(planned_views)))]
+    else:
+        pairs = match_poses(executed, planned_views)
+    ei = np.array([p[0] for p in pairs], int)
+    pi = np.array([p[1] for p in pairs], int)
+    d = executed[ei, :3] - planned_views[pi, :3]
+    az_err = np.abs((executed[ei, 3] - planned_views[pi, 3] + 180.0) % 360.0 - 180.0)
+    el_err = np.abs(executed[ei, 4] - planned_views[pi, 4])
+    photos = [{"image_index": captures[e].get("image_index", int(e)),
+               "name": captures[e].get("name"), "planned_index": int(p),
+               "position_error_m": round(float(np.linalg.norm(d[k])), 3),
+               "azimuth_error_deg": round(float(az_err[k]), 3),
+               "elevation_error_deg": round(float(el_err[k]), 3)}
+              for k, (e, p) in enumerate(pairs)]
     return {
-        "planned": planned.summary(),
-        "executed": (done.summary() if done is not None else
-                     {"n_images": 0, "coverage": 0.0, "functional_coverage": 0.0,
-                      "fitness": 0.0}),
-        "photos_planned": int(len(planned_views)), "photos_taken": int(len(executed)),
+        "planned": planned.summary(), **result,
+        "photos_planned": int(len(planned_views)),
         "pose_errors": {
-            "matched": k,
+            "matched": len(pairs), "match": match,
+            "unmatched_planned": sorted(set(range(len(planned_views))) - set(pi.tolist())),
+            "unmatched_executed": sorted(set(range(len(executed))) - set(ei.tolist())),
             "position_m": _stats(np.linalg.norm(d, axis=1)),
             "horizontal_m": _stats(np.linalg.norm(d[:, :2], axis=1)),
             "vertical_m": _stats(np.abs(d[:, 2])),
@@ -61,19 +102,40 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray, captures: list[dict])
     }
 
 
+def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray, out_dir: Path,
+                  planned_views: np.ndarray | None = None) -> None:
+    """rescore.json, rescore.md and coverage.png (the executed poses' Fig. 9) in out_dir."""
+    from mission.planfile import write_bytes_atomic, write_json_atomic, write_text_atomic
+    from mission.planning import _coverage_png
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if len(executed):
+        score = bundle.site.scorer().score(executed)
+        write_bytes_atomic(out_dir / "coverage.png", _coverage_png(bundle, executed, score))
+    write_text_atomic(out_dir / "rescore.md", rescore_markdown(result))
+    write_json_atomic(out_dir / "rescore.json", result)
+
+
 def rescore_markdown(result: dict) -> str:
-    p, e = result["planned"], result["executed"]
-    pe = result["pose_errors"]
+    e = result["executed"]
     lines = ["", "## Flight re-score", "",
              "| | Images | Percent viewable | Percent reconstructable |",
-             "| --- | ---: | ---: | ---: |",
-             f"| Planned | {p['n_images']} | {100 * p['coverage']:.2f} | "
-             f"{100 * p['functional_coverage']:.2f} |",
-             f"| Executed | {e['n_images']} | {100 * e['coverage']:.2f} | "
-             f"{100 * e['functional_coverage']:.2f} |", "",
-             f"Photos taken {result['photos_taken']} of {result['photos_planned']} planned."]
-    if pe["matched"]:
-        lines += ["", "| Pose error | mean | median | p95 | max |",
+             "| --- | ---: | ---: | ---: |"]
+    p = result.get("planned")
+    if p is not None:
+        lines.append(f"| Planned | {p['n_images']} | {100 * p['coverage']:.2f} | "
+                     f"{100 * p['functional_coverage']:.2f} |")
+    lines += [f"| Executed | {e['n_images']} | {100 * e['coverage']:.2f} | "
+              f"{100 * e['functional_coverage']:.2f} |", ""]
+    if p is None:
+        lines.append(f"Photos taken {result['photos_taken']} (no plan to compare with).")
+    else:
+        lines.append(f"Photos taken {result['photos_taken']} of {result['photos_planned']} "
+                     f"planned.")
+    pe = result.get("pose_errors")
+    if pe and pe["matched"]:
+        lines += ["", f"Matched {pe['matched']} photos ({pe['match']}).", "",
+                  "| Pose error | mean | median | p95 | max |",
                   "| --- | ---: | ---: | ---: | ---: |"]
         for key, label in (("position_m", "position (m)"), ("horizontal_m", "horizontal (m)"),
                            ("vertical_m", "vertical (m)"), ("azimuth_deg", "azimuth (deg)"),
@@ -81,4 +143,8 @@ def rescore_markdown(result: dict) -> str:
             s = pe[key]
             lines.append(f"| {label} | {s['mean']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
                          f"{s['max']:.3f} |")
+    src = result.get("source")
+    if src:
+        lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
+                  f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
     return "\n".join(lines) + "\n"

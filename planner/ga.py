@@ -135,9 +135,11 @@ def random_plan(site: Site, n: int, rng: np.random.Generator, bounds: np.ndarray
 
 
 def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Generator,
-                       bounds: np.ndarray) -> np.ndarray:
-    """(P, n, 5): half perturbed grids, half random plans (the paper's seeding)."""
-    grid = _fit_count(baselines.grid(site), n, rng)
+                       bounds: np.ndarray, seed_views: np.ndarray | None = None) -> np.ndarray:
+    """(P, n, 5): half perturbed grids (or perturbed ``seed_views``), half random plans
+    (the paper's seeding)."""
+    base = baselines.grid(site) if seed_views is None or not len(seed_views) else seed_views
+    grid = _fit_count(base, n, rng)
     pop = np.empty((params.population, n, 5))
     n_grid = params.population // 2
     for k in range(params.population):
@@ -149,21 +151,43 @@ def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Gene
     return pop
 
 
-def clean_up(site: Site, views: np.ndarray, min_clearance_m: float = 0.0) -> np.ndarray:
+def clean_up(site: Site, views: np.ndarray, min_clearance_m: float = 0.0,
+             fixed_views: np.ndarray | None = None) -> np.ndarray:
     """Drop images that see no terrain point or sit under the terrain (or closer to it
-    than ``min_clearance_m``, the vehicle's flyable margin)."""
+    than ``min_clearance_m``, the vehicle's flyable margin). With ``fixed_views``, also
+    drop images whose removal does not lower the combined fitness (they add nothing)."""
     t = site.terrain
     under = views[:, 2] <= t.height_at(views[:, 0], views[:, 1]) + min_clearance_m
     seen = site.scorer().points_seen_per_image(views) > 0
-    return views[seen & ~under]
+    views = views[seen & ~under]
+    if fixed_views is None or not len(views):
+        return views
+    sc = site.scorer()
+    full = sc.score(np.concatenate([fixed_views, views])).fitness
+    # Each image's marginal value: the plans with one image left out, scored at once.
+    loo = np.stack([np.concatenate([fixed_views, np.delete(views, k, axis=0),
+                                    np.full((1, 5), np.nan)]) for k in range(len(views))])
+    worth = full - sc.score_population(loo)[2]
+    return views[worth > 1e-12]
+
+
+def _with_fixed(pop: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
+    """(P, n, 5) plans with the fixed views (m, 5) before each: (P, m + n, 5)."""
+    if fixed is None or not len(fixed):
+        return pop
+    return np.concatenate([np.broadcast_to(fixed, (len(pop),) + fixed.shape), pop], axis=1)
 
 
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
              progress: Callable[[int, float, float], None] | None = None,
-             min_clearance_m: float = 0.0) -> GAResult:
+             min_clearance_m: float = 0.0, fixed_views: np.ndarray | None = None,
+             seed_views: np.ndarray | None = None) -> GAResult:
     """Run the genetic algorithm on ``site``; ``progress(g, best, mean)`` per generation.
 
     ``min_clearance_m``: the clean-up also drops images closer than this to the terrain.
+    ``fixed_views`` (m, 5): photos already taken; each plan is scored together with them,
+    so only what they leave uncovered earns fitness (a re-fly of the gaps). The result's
+    scores are then the combined ones. ``seed_views``: replaces the grid in the seeding.
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
@@ -171,8 +195,9 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     bounds[3] = (0.0, 360.0 - 1e-9)
     n = n_images or site.survey.n_images or len(baselines.grid(site))
     scorer = site.scorer()
-    pop = initial_population(site, n, params, rng, bounds)
-    fit = scorer.score_population(pop)[2]
+    fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)
+    pop = initial_population(site, n, params, rng, bounds, seed_views)
+    fit = scorer.score_population(_with_fixed(pop, fixed))[2]
     P = params.population
     n_elite = max(1, int(round(params.elite_fraction * P)))
     best_hist, mean_hist = [float(fit.max())], [float(fit.mean())]
@@ -187,7 +212,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
             children[k] = mutate(ca, bounds, rng, params.mutation, a)
             if k + 1 < P:
                 children[k + 1] = mutate(cb, bounds, rng, params.mutation, a)
-        child_fit = scorer.score_population(children)[2]
+        child_fit = scorer.score_population(_with_fixed(children, fixed))[2]
         # Elitism: the best parents (their fitness is known) replace the worst children.
         worst = np.argsort(child_fit)[:n_elite]
         elite = np.argsort(fit)[::-1][:n_elite]
@@ -202,8 +227,8 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
             done = True
             break
     best = pop[int(np.argmax(fit))]
-    cleaned = clean_up(site, best, min_clearance_m)
-    s = scorer.score(cleaned)
+    cleaned = clean_up(site, best, min_clearance_m, fixed)
+    s = scorer.score(cleaned if fixed is None else np.concatenate([fixed, cleaned]))
     return GAResult(cleaned, s.fitness, s.coverage, s.functional_coverage,
                     np.array(best_hist), np.array(mean_hist), g, done,
                     time.perf_counter() - t0, len(best) - len(cleaned))

@@ -278,36 +278,115 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
 
 
 @main.command()
-@click.argument("captures", type=click.Path(dir_okay=False))
+@click.argument("source", type=click.Path())
 @click.option("--site", "site_file", required=True, type=click.Path(dir_okay=False))
+@click.option("--photos", "photos_dir", type=click.Path(),
+              help="Folder of photos to pair with the log SOURCE (by capture time).")
+@click.option("--clock-offset-s", type=float, default=0.0, show_default=True,
+              help="Added to photo times that are not UTC (camera clock to UTC).")
 @click.option("--plan", "plan_file", type=click.Path(dir_okay=False),
-              help="Plan file (default: plan.json beside the flight folder).")
+              help="plan.json to match the executed photos to (default for a flight "
+                   "record: plan.json beside its flight folder).")
 @click.option("--plan-name", default="optimized", show_default=True)
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="Where rescore.json, rescore.md and coverage.png go "
+                   "(default out/rescore/<source name>).")
 @click.option("--json", "as_json", is_flag=True, help="Print the re-score as JSON.")
-def rescore(captures, site_file, plan_file, plan_name, as_json) -> None:
-    """Re-score an earlier flight's captures.jsonl against its plan."""
+def rescore(source, site_file, photos_dir, clock_offset_s, plan_file, plan_name, out_dir,
+            as_json) -> None:
+    """Re-score executed poses from SOURCE: a flight record (captures.jsonl), a PX4 ULog,
+    a tlog, an ArduPilot .bin, or a folder of geotagged photos."""
     from pathlib import Path
 
-    from mission.errors import ConfigError, InputFileError
-    from mission.planfile import read_plans
-    from mission.record import read_captures
-    from mission.rescore import rescore as do_rescore
-    from mission.rescore import rescore_markdown
+    from mission.errors import InputFileError
+    from mission.postflight import load_poses, rescore_source
     from mission.site import load_site
 
-    cap = Path(captures)
-    if not cap.is_file():
-        raise InputFileError(f"{cap}: captures file not found")
+    src = Path(source)
+    if not src.exists():
+        raise InputFileError(f"{src}: not found (give a log file or a folder of photos)")
     bundle = load_site(site_file)
-    plan_path = Path(plan_file) if plan_file else cap.resolve().parent.parent / "plan.json"
-    plans = read_plans(plan_path, bundle.frame)
+    log = load_poses(src, photos_dir, clock_offset_s)
+    planned = _planned_views(bundle, src, plan_file, plan_name)
+    out = Path(out_dir) if out_dir else Path("out") / "rescore" / src.stem
+    result = rescore_source(bundle, log, planned, out)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+        return
+    from mission.rescore import rescore_markdown
+    click.echo(rescore_markdown(result))
+    click.echo(f"written to {out}")
+
+
+def _planned_views(bundle, src, plan_file, plan_name):
+    """The plan's views: --plan, or plan.json beside a flight record's folder, or None."""
+    from pathlib import Path
+
+    from mission.errors import ConfigError
+    from mission.planfile import read_plans
+    if plan_file is None:
+        guess = src.resolve().parent.parent / "plan.json"
+        if src.suffix != ".jsonl" or not guess.is_file():
+            return None
+        plan_file = guess
+    plans = read_plans(Path(plan_file), bundle.frame)
     if plan_name not in plans:
-        raise ConfigError(f"{plan_path}: no plan {plan_name!r}; it has {', '.join(plans)}")
-    records = read_captures(cap)
-    if not records:
-        raise ConfigError(f"{cap}: no capture records")
-    result = do_rescore(bundle, plans[plan_name], records)
-    click.echo(json.dumps(result, indent=2) if as_json else rescore_markdown(result))
+        raise ConfigError(f"{plan_file}: no plan {plan_name!r}; it has {', '.join(plans)}")
+    return plans[plan_name]
+
+
+@main.command()
+@click.argument("site_file", type=click.Path(dir_okay=False))
+@click.option("--executed", "source", required=True, type=click.Path(),
+              help="What was flown: any source that rescore accepts.")
+@click.option("--photos", "photos_dir", type=click.Path(),
+              help="Folder of photos to pair with the log given as --executed.")
+@click.option("--clock-offset-s", type=float, default=0.0, show_default=True)
+@click.option("--plan", "plan_file", type=click.Path(dir_okay=False),
+              help="The original plan.json: its photos not taken seed the optimiser.")
+@click.option("--plan-name", default="optimized", show_default=True)
+@click.option("--images", "n_images", type=click.IntRange(min=1),
+              help="Photos in the re-fly (default: the planned photos not taken, else "
+                   "the grid's count times the share not reconstructable).")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print report.json.")
+def refly(site_file, source, photos_dir, clock_offset_s, plan_file, plan_name, n_images,
+          out_dir, as_json) -> None:
+    """Plan a supplementary mission for the points the executed photos leave
+    unreconstructable; exports it like any plan."""
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mission.errors import InputFileError
+    from mission.postflight import load_poses
+    from mission.postflight import refly as do_refly
+    from mission.site import load_site
+
+    src = Path(source)
+    if not src.exists():
+        raise InputFileError(f"--executed {src}: not found")
+    bundle = load_site(site_file)
+    log = load_poses(src, photos_dir, clock_offset_s)
+    planned = _planned_views(bundle, src, plan_file, plan_name)
+    show = not as_json and sys.stderr.isatty()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), console=Console(stderr=True), transient=True,
+                  disable=not show) as bar:
+        task = bar.add_task("optimising the re-fly", total=None, info="")
+        report = do_refly(bundle, log, out_dir, planned, n_images,
+                          lambda g, best, mean: bar.update(task, completed=g,
+                                                           info=f"gen {g} best {best:.4f}"))
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        from mission.postflight import refly_markdown
+        click.echo(refly_markdown(report))
+        click.echo(f"written to {out_dir}")
+    if "refused" in report:
+        click.echo(f"fly-plan: the re-fly mission is unsafe: {report['refused']}", err=True)
+        sys.exit(3)
 
 
 if __name__ == "__main__":  # pragma: no cover

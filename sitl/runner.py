@@ -112,7 +112,9 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
         vehicle = SimVehicle(SimConfig(autopilot=ap, home_lat_deg=home[0], home_lon_deg=home[1],
                                        home_alt_amsl_m=home[2], speedup=speedup, seed=1,
                                        api_port=api, gcs_port=gcs,
-                                       battery_minutes=bundle.config.vehicle.battery_minutes))
+                                       battery_minutes=bundle.config.vehicle.battery_minutes,
+                                       onboard_log=str(out / "flight" / (
+                                           "onboard.ulg" if ap == "px4" else "onboard.bin"))))
         if sitl_faults is not None:
             vehicle.cfg.faults = sitl_faults
         url = f"udpin://0.0.0.0:{api}"

@@ -32,6 +32,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -94,6 +95,7 @@ class SimConfig:
     takeoff_alt_m: float = 10.0
     rtl_alt_m: float = 30.0
     faults: Faults = field(default_factory=Faults)
+    onboard_log: str | None = None  # write the autopilot's own log here (.ulg / .bin)
 
 
 @dataclass
@@ -170,6 +172,11 @@ class SimVehicle:
         self.links: list[_Link] = []
         self.stats = {"sent": 0, "received": 0}
         self.errors: list[str] = []
+        self._utc0 = time.time()  # the onboard log's clock: UTC at boot + simulated time
+        self.onboard = None
+        if self.cfg.onboard_log:
+            from sitl.onboard_log import OnboardLog
+            self.onboard = OnboardLog(Path(self.cfg.onboard_log), self.cfg.autopilot)
         for port in (self.cfg.api_port, self.cfg.gcs_port):
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             s.bind((self.cfg.host, 0))
@@ -190,6 +197,8 @@ class SimVehicle:
             self._thread.join(timeout=5)
         for link in self.links:
             link.sock.close()
+        if self.onboard is not None:
+            self.onboard.close()
 
     def __enter__(self):
         return self.start()
@@ -385,6 +394,11 @@ class SimVehicle:
         self._broadcast(M.MAVLink_gimbal_device_attitude_status_message(
             0, 0, tb, flags, gq, 0, 0, 0, 0, 0, 0, 1))
         self._gps_raw(e, n, u)
+        if self.onboard is not None:
+            g_yaw = self.gimbal_yaw_deg
+            self.onboard.state(self.t_s, self._utc0 + self.t_s, lat, lon, alt, u,
+                               math.degrees(roll), math.degrees(pitch), math.degrees(yaw),
+                               self.gimbal_pitch_deg, g_yaw, self.gimbal_yaw_absolute)
 
     def _gps_raw(self, e: float, n: float, u: float) -> None:
         """GPS_RAW_INT: the receiver's own fix, which a GPS glitch moves (the estimate
@@ -786,6 +800,10 @@ class SimVehicle:
                "alt_amsl_m": alt, "alt_rel_m": u, "azimuth_deg": az, "elevation_deg": el,
                "roll_deg": roll, "mission_seq": self.current_seq}
         self.captures.append(rec)
+        if self.onboard is not None:
+            r, p, y = self._attitude()
+            self.onboard.capture(self.t_s, self._utc0 + self.t_s, idx, lat, lon, alt, u,
+                                 (math.degrees(r), math.degrees(p), math.degrees(y)), az, el)
         if self.px4:
             q = self.quaternion(roll, el, az)
             self._broadcast(M.MAVLink_camera_image_captured_message(
