@@ -32,6 +32,7 @@ class TerrainConfig:
     crs: str | None
     planning_resolution_m: float
     margin_m: float | None
+    ortho: Path | None = None  # albedo of the simulation's ground truth (GeoTIFF)
 
 
 @dataclass(frozen=True)
@@ -238,7 +239,8 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
 
 
 def _terrain(top: _Reader) -> TerrainConfig:
-    t = top.sub("terrain", ("dem", "synthetic", "crs", "planning_resolution_m", "margin_m"))
+    t = top.sub("terrain", ("dem", "synthetic", "crs", "planning_resolution_m", "margin_m",
+                            "ortho"))
     if t.has("dem") == t.has("synthetic"):
         raise ConfigError(f"{t.file}: terrain needs exactly one of 'dem' (a file) or "
                           f"'synthetic' (a generated terrain)")
@@ -264,6 +266,12 @@ def _terrain(top: _Reader) -> TerrainConfig:
             resolution_m=s.number("resolution_m", 0.25, lo=0, lo_open=True),
             seed=s.number("seed", 0, integer=True, lo=0),
             base_alt_amsl_m=s.number("base_alt_amsl_m", 0.0, lo=-500, hi=9000))
+    ortho = None
+    if t.has("ortho"):
+        ortho = t.path_value("ortho")
+        if not ortho.is_file():
+            raise InputFileError(f"{t.file}: terrain.ortho = {t.raw('ortho')!r}: file not "
+                                 f"found ({ortho})")
     crs = t.string("crs", None)
     if crs is not None:
         from pyproj import CRS
@@ -275,7 +283,7 @@ def _terrain(top: _Reader) -> TerrainConfig:
     return TerrainConfig(
         dem=dem, synthetic=synthetic, crs=crs,
         planning_resolution_m=t.number("planning_resolution_m", 0.5, lo=0, lo_open=True),
-        margin_m=t.number("margin_m", None, lo=0))
+        margin_m=t.number("margin_m", None, lo=0), ortho=ortho)
 
 
 def _roi(top: _Reader) -> RoiConfig:

@@ -28,6 +28,7 @@ class SiteBundle:
     site: Site
     frame: LocalFrame
     home_alt_amsl_m: float
+    dem: object = None  # the full-resolution DemGrid the terrain came from
 
 
 def read_roi_file(path: Path) -> tuple[tuple[float, float], ...]:
@@ -138,7 +139,7 @@ def build_site(config: SiteConfig) -> SiteBundle:
                 info={"margin_m": margin})
     if not math.isfinite(site.max_range_m):
         raise ConfigError(f"{config.path}: camera range is not finite")
-    return SiteBundle(config, site, frame, hz)
+    return SiteBundle(config, site, frame, hz, dem)
 
 
 def _synthetic_crs(crs: str | None, centre_lonlat: np.ndarray) -> str:

@@ -389,5 +389,68 @@ def refly(site_file, source, photos_dir, clock_offset_s, plan_file, plan_name, n
         sys.exit(3)
 
 
+@main.command()
+@click.argument("site_file", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+              help="The site's output folder: plan.json is read from (or planned into) it; "
+                   "results go to DIR/sim/.")
+@click.option("--plans", default="grid,noisy_grid,arc,optimized", show_default=True,
+              help="Comma-separated plans of DIR/plan.json to simulate.")
+@click.option("--flight", "flight_dir", type=click.Path(file_okay=False),
+              help="Simulate a flight's executed poses (DIR/flight) instead of plans; its "
+                   "rendered photos (--render-photos) are used when present.")
+@click.option("--fast", is_flag=True, help="Triangulate from the true poses instead of "
+                                           "incremental mapping.")
+@click.option("--scale", type=click.FloatRange(0.02, 1.0), default=0.25, show_default=True,
+              help="Rendered pixels per side, as a fraction of the camera's.")
+@click.option("--detail-m", type=click.FloatRange(min=0), default=None,
+              help="Std of the fractal relief added to the truth (default: one rendered GSD).")
+@click.option("--tolerance-m", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Completeness radius (default: five rendered GSDs).")
+@click.option("--gps-noise-m", type=click.FloatRange(min=0), default=0.5, show_default=True,
+              help="Horizontal GPS error of the plans' photo tags (vertical 1.5x).")
+@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print report.json.")
+def simulate(site_file, out_dir, plans, flight_dir, fast, scale, detail_m, tolerance_m,
+             gps_noise_m, seed, as_json) -> None:
+    """Render every photo of each plan (or of a flight), rebuild the site with COLMAP and
+    measure accuracy and completeness against the truth (the paper's Table 11)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from mission.simulate import SIM_PLANS, SimOptions, simulate_site
+    from mission.site import load_site
+    from mission.errors import ConfigError
+
+    names = [p.strip().replace("-", "_") for p in plans.split(",") if p.strip()]
+    bad = [p for p in names if p not in SIM_PLANS]
+    if bad:
+        raise ConfigError(f"--plans {plans!r}: unknown {', '.join(bad)}; use "
+                          f"{', '.join(SIM_PLANS)}")
+    bundle = load_site(site_file)
+    opts = SimOptions(scale=scale, detail_m=detail_m, tolerance_m=tolerance_m,
+                      gps_noise_m=gps_noise_m, fast=fast, seed=seed)
+    show = not as_json and sys.stderr.isatty()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                  TimeElapsedColumn(), console=Console(stderr=True), disable=not show) as bar:
+        tasks = {}
+
+        def stage(plan, name, k, n):
+            key = (plan, name)
+            if key not in tasks:
+                for t in tasks.values():  # the previous stage is done
+                    bar.update(t, completed=bar.tasks[t].total or 1, total=bar.tasks[t].total or 1)
+                tasks[key] = bar.add_task(f"{plan}: {name}", total=n or None, info="")
+            bar.update(tasks[key], completed=k, total=n or None, info=f"{k}/{n}" if n else "")
+        report = simulate_site(bundle, out_dir, None if flight_dir else names, flight_dir,
+                               opts, stage)
+    if as_json:
+        from mission.simulate import _clean
+        click.echo(json.dumps(_clean(report), indent=2))
+        return
+    from pathlib import Path
+    click.echo((Path(out_dir) / "sim" / "report.md").read_text())
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
