@@ -10,7 +10,6 @@ beside the paper's own numbers.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -176,6 +175,11 @@ def flight_poses(bundle: SiteBundle, flight_dir: Path) -> list[SimPose]:
         raise ConfigError(f"{path}: no capture records")
     tagged = captures_to_views(recs, bundle)
     true = tagged.copy()
+    truth_path = Path(flight_dir) / "sitl_truth.jsonl"
+    if truth_path.is_file():  # the built-in SITL's record of where each photo really was
+        by_index = {t["image_index"]: t for t in read_captures(truth_path)}
+        recs = [{**r, **{k: v for k, v in by_index.get(r["image_index"], {}).items()
+                         if k.startswith("true_")}} for r in recs]
     for k, r in enumerate(recs):
         if "true_lat_deg" in r:
             e, n = bundle.frame.lonlat2enu(r["true_lon_deg"], r["true_lat_deg"])
@@ -260,6 +264,19 @@ def render_photos(bundle: SiteBundle, truth: Truth, poses: list[SimPose], intr: 
 
 
 # --- one plan ---------------------------------------------------------------------------
+def render_flight_photos(bundle: SiteBundle, flight_dir: Path,
+                         options: SimOptions = SimOptions(),
+                         progress: Callable[[int, int], None] = lambda k, n: None) -> Path:
+    """The photos of a flight (``flight_dir/photos/``), rendered at the true poses and
+    tagged with the recorded ones, as the drone's camera would have taken them."""
+    intr = intrinsics_for(bundle.site.camera, options.scale)
+    poses = flight_poses(bundle, flight_dir)
+    truth = make_truth(bundle, options, intr)
+    photo_dir = Path(flight_dir) / "photos"
+    render_photos(bundle, truth, poses, intr, photo_dir, options, progress)
+    return photo_dir
+
+
 def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: list[SimPose],
                    intr: Intrinsics, out_dir: Path, options: SimOptions, label: str,
                    stage: Callable[[str, int, int], None] = lambda s, k, n: None,

@@ -224,9 +224,12 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
               help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")
 @click.option("--sitl-link-drop-at-s", type=click.FloatRange(min=0),
               help="Fault drill: the built-in vehicle goes silent at this simulated time.")
+@click.option("--render-photos", is_flag=True,
+              help="Render every capture's photo (flight/photos/, GPS EXIF + DJI XMP) with "
+                   "the simulated camera, for rescore and simulate --flight.")
 @click.option("--json", "as_json", is_flag=True, help="Print rescore.json.")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
-        sitl_link_drop_at_s, as_json) -> None:
+        sitl_link_drop_at_s, render_photos, as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -258,7 +261,7 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
             faults = Faults(link_drop_at_s=sitl_link_drop_at_s)
         result = run_flight(site_file, out_dir, connect, autopilot, speedup, on_status,
                             progress, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
-                            sitl_faults=faults)
+                            sitl_faults=faults, render_photos=render_photos)
     if as_json:
         click.echo(json.dumps(result, indent=2))
         return

@@ -60,10 +60,12 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
                on_status: Callable = lambda s: None, progress=None,
                listeners: list | None = None, vehicle_hook: Callable | None = None,
                mqtt_url: str | None = None, rerun_mode: str = "save",
-               record_url: str | None = None, sitl_faults=None) -> dict:
+               record_url: str | None = None, sitl_faults=None,
+               render_photos: bool = False) -> dict:
     """Plan (or re-use the plan), fly it, record, re-score; returns the re-score dict.
 
-    ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; MAVSDK then
+    ``render_photos``: render the photo of every capture into ``flight/photos/`` (the
+    simulated camera: true pose, recorded pose in the tags). ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; MAVSDK then
     forwards the vehicle's stream to the flight recorder (ArduPilot, flown over pymavlink:
     the record listens on ``record_url``, default udpin:127.0.0.1:14550). ``vehicle_hook(vehicle)`` sees the built-in vehicle once started (tests use it
     to inject faults).
@@ -153,6 +155,15 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
         if publisher is not None:
             publisher.stop()
         record.close()
+    if vehicle is not None:
+        write_text_atomic(out / "flight" / "sitl_truth.jsonl", "".join(
+            json.dumps({"image_index": c["image_index"], "true_lat_deg": c["true_lat_deg"],
+                        "true_lon_deg": c["true_lon_deg"],
+                        "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
+            for c in vehicle.captures))
+    if render_photos and record.captures:
+        from mission.simulate import render_flight_photos
+        render_flight_photos(bundle, out / "flight")
     result = rescore(bundle, views, record.captures)
     if rerun_mode != "off":
         _rerun(bundle, views, record, out, rerun_mode)

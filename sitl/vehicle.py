@@ -796,9 +796,12 @@ class SimVehicle:
         t_utc_us = int((time.time()) * 1e6)
         idx = self.image_index
         self.image_index += 1
+        t_lat, t_lon, t_alt = self.enu2lla(*self.pos)
         rec = {"image_index": idx, "time_s": self.t_s, "lat_deg": lat, "lon_deg": lon,
                "alt_amsl_m": alt, "alt_rel_m": u, "azimuth_deg": az, "elevation_deg": el,
-               "roll_deg": roll, "mission_seq": self.current_seq}
+               "roll_deg": roll, "mission_seq": self.current_seq,
+               # where the camera really was (the reported position carries GPS error)
+               "true_lat_deg": t_lat, "true_lon_deg": t_lon, "true_alt_amsl_m": t_alt}
         self.captures.append(rec)
         if self.onboard is not None:
             r, p, y = self._attitude()
