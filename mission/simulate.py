@@ -332,9 +332,11 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
                         "completeness": 0.0, "completeness_steep": 0.0, "timings_s": timings})
         write_json_atomic(out_dir / "metrics.json", _clean(metrics))
         return metrics
-    pts = align.apply(model.points)
-    fine = ev.icp(truth, pts)
-    pts = fine.apply(pts)
+    pts0 = align.apply(model.points)
+    fine = ev.icp(truth, pts0)
+    pts = fine.apply(pts0)
+    icp_shift = float(np.linalg.norm(np.mean(pts - pts0, axis=0)))
+    icp_rot = float(np.degrees(np.arccos(np.clip((np.trace(fine.R) - 1) / 2, -1, 1))))
     full = align.then(fine)
     gsd = metrics["rendered_gsd_m"]
     dist = ev.surface_distance(truth, pts)
@@ -351,7 +353,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         "n_points": int(len(pts)), **acc, "completeness": comp,
         "completeness_steep": comp_steep, "completeness_tolerance_m": tol,
         "alignment": {"scale": full.scale, "translation_m": full.t.tolist(),
-                      "icp_shift_m": float(np.linalg.norm(fine.t))},
+                      "icp_shift_m": icp_shift, "icp_rotation_deg": icp_rot},
         "camera_centre_error_m": {"median": float(np.median(cam_err)),
                                   "max": float(np.max(cam_err))},
         "mean_reprojection_error_px": float(np.mean(model.error_px)) if len(model.error_px)

@@ -791,7 +791,9 @@ class SimVehicle:
         az, el, roll = self.camera_attitude_deg()
         # Gimbal and heading jitter at the shutter instant (seeded).
         az += self.rng.gauss(0.0, 0.3)
-        el = max(-90.0, el + self.rng.gauss(0.0, 0.2))
+        # Never exactly nadir: Euler angles of a quaternion at -90 deg pitch lose the yaw
+        # (gimbal lock), and ground stations (MAVSDK included) then report it 180 deg off.
+        el = max(-89.9, el + self.rng.gauss(0.0, 0.2))
         roll += self.rng.gauss(0.0, 0.2)
         t_utc_us = int((time.time()) * 1e6)
         idx = self.image_index
