@@ -47,6 +47,16 @@ def test_dji_photos_give_their_exif_and_xmp_pose():
         assert "gimbal" in p.source
 
 
+def test_dji_photo_tags_hold_the_flight_angles():
+    from mission.poses import read_photo_tags
+    tags = read_photo_tags(shared(*DJI) / "images" / "100_0005_0018.tif")
+    x = tags["xmp"]
+    assert (float(x["FlightRollDegree"]), float(x["FlightPitchDegree"]),
+            float(x["FlightYawDegree"])) == (2.30, 0.0, 92.80)
+    assert float(x["RelativeAltitude"]) == 99.96 and tags["size_px"] == (1368, 912)
+    assert tags["exif"]["DateTimeOriginal"] == "2019:04:11 11:01:21"
+
+
 def test_dji_xmp_read_independently_with_gdal():
     """The XMP fields we parse equal what GDAL reports of the same packet."""
     import re
