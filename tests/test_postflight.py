@@ -209,10 +209,9 @@ def test_rescore_cli_on_each_sitl_source_agrees(flown, tmp_path):
         assert (tmp_path / src.stem / "rescore.json").is_file()
 
 
+@pytest.mark.parametrize("flown", ["px4"], indirect=True)
 def test_refly_restores_a_deliberately_incomplete_flight(flown, tmp_path):
     autopilot, site, out, result, records = flown
-    if autopilot != "px4":
-        pytest.skip("one autopilot is enough for the re-fly")
     partial = tmp_path / "captures.jsonl"
     partial.write_text("".join(json.dumps(r) + "\n" for k, r in enumerate(records) if k % 3 != 1))
     r = cli("refly", site, "--executed", partial, "--plan", out / "plan.json", "--out",
