@@ -152,10 +152,11 @@ def surface_distance(truth: Truth, points: np.ndarray) -> np.ndarray:
 
 
 def icp(truth: Truth, points: np.ndarray, iterations: int = 30,
-        max_distance_m: float | None = None) -> Similarity:
-    """Rigid point-to-plane ICP of ``points`` (k, 3) onto the true surface; returns the
-    correction. Pairs farther than ``max_distance_m`` (default: 3 x the median) are
-    ignored in each iteration."""
+        max_distance_m: float | None = None, with_scale: bool = True) -> Similarity:
+    """Point-to-plane ICP of ``points`` (k, 3) onto the true surface, estimating rotation,
+    translation and (``with_scale``, as the paper's ICP) scale; returns the correction.
+    Pairs farther than ``max_distance_m`` (default: 3 x the median) are ignored in each
+    iteration."""
     total = Similarity.identity()
     cur = np.asarray(points, float)
     for _ in range(iterations):
@@ -167,14 +168,19 @@ def icp(truth: Truth, points: np.ndarray, iterations: int = 30,
         if ok.sum() < 6:
             break
         p, nq, r = cur[ok], nq[ok], r[ok]
-        A = np.hstack([np.cross(p - p.mean(0), nq), nq])
+        c = p.mean(0)
+        cols = [np.cross(p - c, nq), nq]
+        if with_scale:
+            cols.append(np.einsum("ij,ij->i", p - c, nq)[:, None])
+        A = np.hstack(cols)
         x, *_ = np.linalg.lstsq(A, -r, rcond=None)
         wx, wy, wz = x[:3]
         Rs = np.array([[1, -wz, wy], [wz, 1, -wx], [-wy, wx, 1]])
         U, _, Vt = np.linalg.svd(Rs)
         Rr = U @ Vt
-        c = p.mean(0)
-        step = Similarity(1.0, Rr, c - Rr @ c + x[3:])  # rotate about the centroid
+        sc = 1.0 + (x[6] if with_scale else 0.0)
+        # rotate and scale about the centroid, then shift
+        step = Similarity(sc, Rr, c - sc * Rr @ c + x[3:6])
         cur = step.apply(cur)
         total = total.then(step)
         if np.linalg.norm(x) < 1e-8:
