@@ -228,3 +228,17 @@ def test_refly_restores_a_deliberately_incomplete_flight(flown, tmp_path):
 
 def test_no_pose_error_is_a_value_error():
     assert issubclass(NoPoseError, ValueError)
+
+
+def test_a_partial_log_yields_what_it_has(flown, tmp_path):
+    """A log cut mid-flight (a crash, a full card): the captures before the cut."""
+    autopilot, _, out, _, records = flown
+    onboard = out / "flight" / ("onboard.ulg" if autopilot == "px4" else "onboard.bin")
+    for path in (out / "flight" / "mavlink.tlog", onboard):
+        data = path.read_bytes()
+        cut = tmp_path / f"cut{path.suffix}"
+        cut.write_bytes(data[:int(len(data) * 0.55)])
+        log = read_log(cut)
+        assert 0 < len(log.poses) < len(records), path
+        assert [p.name for p in log.poses] == [f"image {r['image_index']}"
+                                               for r in records[:len(log.poses)]]
