@@ -422,16 +422,25 @@ def gps_to_unix_s(week: int, ms_of_week: float) -> float:
 
 def read_dataflash(path: Path) -> PoseLog:
     """Captures (CAM or TRIG with MNT) and track (POS, ATT, MNT) of a DataFlash log."""
+    import contextlib
+    import io
+
     from pymavlink import DFReader
+    if path.read_bytes()[:3] != b"\xa3\x95\x80":
+        raise InputFileError(f"{path}: not an ArduPilot DataFlash log (it does not start "
+                             f"with the A3 95 FMT record)")
+    quiet = io.StringIO()  # DFReader prints a line per damaged byte; keep the console clean
     try:
-        df = DFReader.DFReader_binary(str(path), zero_time_base=True)
+        with contextlib.redirect_stdout(quiet):
+            df = DFReader.DFReader_binary(str(path), zero_time_base=True)
     except Exception as exc:  # DFReader raises bare exceptions for bad files
         raise InputFileError(f"{path}: cannot read as an ArduPilot DataFlash log "
                              f"({exc})") from None
     gps, pos, att, mnt, cams = [], [], [], [], []
     while True:
         try:
-            m = df.recv_match(type=["GPS", "POS", "ATT", "MNT", "CAM", "TRIG"])
+            with contextlib.redirect_stdout(quiet):
+                m = df.recv_match(type=["GPS", "POS", "ATT", "MNT", "CAM", "TRIG"])
         except Exception:  # a truncated record ends a partial log
             break
         if m is None:

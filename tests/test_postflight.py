@@ -242,3 +242,11 @@ def test_a_partial_log_yields_what_it_has(flown, tmp_path):
         assert 0 < len(log.poses) < len(records), path
         assert [p.name for p in log.poses] == [f"image {r['image_index']}"
                                                for r in records[:len(log.poses)]]
+
+
+def test_a_file_that_is_not_a_dataflash_log_is_one_line(tmp_path):
+    bad = tmp_path / "flight.bin"
+    bad.write_bytes(shared(*CUAV, "flight.tlog").read_bytes()[:5000])
+    r = cli("rescore", bad, "--site", small_demo(tmp_path), "--out", tmp_path / "rs")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and "not an ArduPilot DataFlash log" in r.stderr
