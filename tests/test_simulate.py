@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings, strategies as st
 
 from planner import evaluate as ev
 from planner.camera import Camera
@@ -220,3 +221,16 @@ def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     m = json.loads((out / "sim" / "flight" / "metrics.json").read_text())
     assert m["registered_images"] == len(photos) and m["n_points"] > 1000
     assert m["mean_error_m"] < 2 * m["rendered_gsd_m"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.2, 50.0), st.floats(-180, 180), st.floats(-30, 30), st.floats(-30, 30),
+       st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=3), st.integers(0, 2**31 - 1))
+def test_umeyama_recovers_any_similarity(scale, yaw, pitch, roll, t, seed):
+    from scipy.spatial.transform import Rotation
+    R = Rotation.from_euler("zyx", [yaw, pitch, roll], degrees=True).as_matrix()
+    src = np.random.default_rng(seed).uniform(-50, 50, (12, 3))
+    dst = scale * src @ R.T + np.array(t)
+    s = ev.umeyama(src, dst)
+    assert s.scale == pytest.approx(scale, rel=1e-9)
+    assert np.allclose(s.R, R, atol=1e-9) and np.allclose(s.apply(src), dst, atol=1e-6)
