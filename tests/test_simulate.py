@@ -234,3 +234,34 @@ def test_umeyama_recovers_any_similarity(scale, yaw, pitch, roll, t, seed):
     s = ev.umeyama(src, dst)
     assert s.scale == pytest.approx(scale, rel=1e-9)
     assert np.allclose(s.R, R, atol=1e-9) and np.allclose(s.apply(src), dst, atol=1e-6)
+
+
+def test_an_orthophoto_gives_the_albedo(tmp_path):
+    """terrain.ortho: a GeoTIFF dark in the west and bright in the east shows in a photo."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from mission.simulate import SimOptions, make_truth
+    from mission.site import load_site
+    site = tiny_site(tmp_path)
+    bundle = load_site(site)
+    ox, oy = bundle.frame.origin_e_m, bundle.frame.origin_n_m
+    img = np.full((200, 200), 40, np.uint8)
+    img[:, 100:] = 220
+    with rasterio.open(tmp_path / "ortho.tif", "w", driver="GTiff", width=200, height=200,
+                       count=1, dtype="uint8", crs=bundle.frame.crs_wkt,
+                       transform=from_origin(ox - 50, oy + 50, 0.5, 0.5)) as ds:
+        ds.write(img, 1)
+    doc = yaml.safe_load(site.read_text())
+    doc["terrain"]["ortho"] = str(tmp_path / "ortho.tif")
+    site.write_text(yaml.safe_dump(doc))
+    bundle = load_site(site)
+    intr = intrinsics_for(bundle.site.camera, 0.05)
+    truth = make_truth(bundle, SimOptions(), intr)
+    assert truth.ortho is not None and truth.ortho.min() < 0.3 < 0.7 < truth.ortho.max()
+    ground = float(bundle.site.terrain.height_at(0.0, 0.0))
+    v = np.array([[0.0, 0.0, ground + 25.0, 0.0, -90.0]])
+    photo = render(truth, intr, v[:, :3], rotation_cam_from_world(v[:, 3], v[:, 4]),
+                   noise_dn=0)[0].astype(float)
+    w = photo.shape[1]
+    assert photo[:, : w // 3].mean() < 0.5 * photo[:, -w // 3:].mean()
