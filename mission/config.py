@@ -238,6 +238,15 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
         scoring=_scoring(top), vehicle=_vehicle(top), mqtt=_mqtt(top))
 
 
+def _existing_file(t: _Reader, key: str) -> Path:
+    """The path of ``terrain.<key>``, which must be an existing file."""
+    path = t.path_value(key)
+    if not path.is_file():
+        raise InputFileError(f"{t.file}: terrain.{key} = {t.raw(key)!r}: file not found "
+                             f"({path})")
+    return path
+
+
 def _terrain(top: _Reader) -> TerrainConfig:
     t = top.sub("terrain", ("dem", "synthetic", "crs", "planning_resolution_m", "margin_m",
                             "ortho"))
@@ -247,10 +256,7 @@ def _terrain(top: _Reader) -> TerrainConfig:
     synthetic = None
     dem = None
     if t.has("dem"):
-        dem = t.path_value("dem")
-        if not dem.is_file():
-            raise InputFileError(f"{t.file}: terrain.dem = {t.raw('dem')!r}: file not found "
-                                 f"({dem})")
+        dem = _existing_file(t, "dem")
     else:
         from planner.synthetic import KINDS
         s = t.sub("synthetic", ("kind", "size_m", "resolution_m", "seed", "base_alt_amsl_m"))
@@ -266,12 +272,7 @@ def _terrain(top: _Reader) -> TerrainConfig:
             resolution_m=s.number("resolution_m", 0.25, lo=0, lo_open=True),
             seed=s.number("seed", 0, integer=True, lo=0),
             base_alt_amsl_m=s.number("base_alt_amsl_m", 0.0, lo=-500, hi=9000))
-    ortho = None
-    if t.has("ortho"):
-        ortho = t.path_value("ortho")
-        if not ortho.is_file():
-            raise InputFileError(f"{t.file}: terrain.ortho = {t.raw('ortho')!r}: file not "
-                                 f"found ({ortho})")
+    ortho = _existing_file(t, "ortho") if t.has("ortho") else None
     crs = t.string("crs", None)
     if crs is not None:
         from pyproj import CRS

@@ -437,6 +437,7 @@ def read_dataflash(path: Path) -> PoseLog:
         raise InputFileError(f"{path}: cannot read as an ArduPilot DataFlash log "
                              f"({exc})") from None
     gps, pos, att, mnt, cams = [], [], [], [], []
+    last_mnt = None  # the mount as last logged before each capture, in file order
     while True:
         try:
             with contextlib.redirect_stdout(quiet):
@@ -454,8 +455,9 @@ def read_dataflash(path: Path) -> PoseLog:
             att.append((m.TimeUS / 1e6, m.Roll, m.Pitch, m.Yaw))
         elif typ == "MNT":
             mnt.append((m.TimeUS / 1e6, m.Pitch, m.YawE))
+            last_mnt = mnt[-1]
         elif typ in ("CAM", "TRIG"):
-            cams.append((typ, m))
+            cams.append((typ, m, last_mnt))
     notes = []
     if gps:
         g = np.array(gps)
@@ -465,11 +467,10 @@ def read_dataflash(path: Path) -> PoseLog:
         notes.append("no GPS time: times are seconds since boot")
     mn = np.array(mnt) if mnt else None
     poses = []
-    for typ, m in cams:
+    for typ, m, at_shutter in cams:
         t = gps_to_unix_s(m.GPSWeek, m.GPSTime) if m.GPSWeek > 0 else m.TimeUS / 1e6 + off
-        if mn is not None:  # the mount at the shutter: latest MNT at or before it
-            k = int(np.searchsorted(mn[:, 0], m.TimeUS / 1e6, side="right")) - 1
-            gp, gy = (mn[k, 1], mn[k, 2]) if k >= 0 else (float("nan"),) * 2
+        if at_shutter is not None and abs(at_shutter[0] - m.TimeUS / 1e6) <= 1.0:
+            gp, gy = at_shutter[1], at_shutter[2]  # the mount logged last before the photo
         else:
             gp, gy = float("nan"), float("nan")
         az, el, roll = camera_attitude_deg(m.R, m.P, m.Y, gp, gy, gimbal_yaw_earth=True)

@@ -301,16 +301,10 @@ def rescore(source, site_file, photos_dir, clock_offset_s, plan_file, plan_name,
     a tlog, an ArduPilot .bin, or a folder of geotagged photos."""
     from pathlib import Path
 
-    from mission.errors import InputFileError
-    from mission.postflight import load_poses, rescore_source
-    from mission.site import load_site
+    from mission.postflight import rescore_source
 
-    src = Path(source)
-    if not src.exists():
-        raise InputFileError(f"{src}: not found (give a log file or a folder of photos)")
-    bundle = load_site(site_file)
-    log = load_poses(src, photos_dir, clock_offset_s)
-    planned = _planned_views(bundle, src, plan_file, plan_name)
+    src, bundle, log, planned = _executed(source, site_file, photos_dir, clock_offset_s,
+                                          plan_file, plan_name, "")
     out = Path(out_dir) if out_dir else Path("out") / "rescore" / src.stem
     result = rescore_source(bundle, log, planned, out)
     if as_json:
@@ -319,6 +313,22 @@ def rescore(source, site_file, photos_dir, clock_offset_s, plan_file, plan_name,
     from mission.rescore import rescore_markdown
     click.echo(rescore_markdown(result))
     click.echo(f"written to {out}")
+
+
+def _executed(source, site_file, photos_dir, clock_offset_s, plan_file, plan_name, label):
+    """(source path, site bundle, its PoseLog, the planned views or None)."""
+    from pathlib import Path
+
+    from mission.errors import InputFileError
+    from mission.postflight import load_poses
+    from mission.site import load_site
+    src = Path(source)
+    if not src.exists():
+        raise InputFileError(f"{label}{src}: not found (give a log file or a folder of "
+                             f"photos)")
+    bundle = load_site(site_file)
+    log = load_poses(src, photos_dir, clock_offset_s)
+    return src, bundle, log, _planned_views(bundle, src, plan_file, plan_name)
 
 
 def _planned_views(bundle, src, plan_file, plan_name):
@@ -357,22 +367,13 @@ def refly(site_file, source, photos_dir, clock_offset_s, plan_file, plan_name, n
           out_dir, as_json) -> None:
     """Plan a supplementary mission for the points the executed photos leave
     unreconstructable; exports it like any plan."""
-    from pathlib import Path
-
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from mission.errors import InputFileError
-    from mission.postflight import load_poses
     from mission.postflight import refly as do_refly
-    from mission.site import load_site
 
-    src = Path(source)
-    if not src.exists():
-        raise InputFileError(f"--executed {src}: not found")
-    bundle = load_site(site_file)
-    log = load_poses(src, photos_dir, clock_offset_s)
-    planned = _planned_views(bundle, src, plan_file, plan_name)
+    _, bundle, log, planned = _executed(source, site_file, photos_dir, clock_offset_s,
+                                        plan_file, plan_name, "--executed ")
     show = not as_json and sys.stderr.isatty()
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
                   TimeElapsedColumn(), console=Console(stderr=True), transient=True,

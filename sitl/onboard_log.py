@@ -108,7 +108,8 @@ class DataflashWriter:
         self.f.close()
 
 
-def _quat(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
+def quaternion_ned(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
+    """NED (w, x, y, z) quaternion of Z-Y-X Euler angles in degrees."""
     r, p, y = (math.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), \
         math.cos(y), math.sin(y)
@@ -127,6 +128,7 @@ class OnboardLog:
 
     def __init__(self, path: Path, autopilot: str):
         self.px4 = autopilot == "px4"
+        self._capture_us = -1
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         if self.px4:
@@ -163,23 +165,28 @@ class OnboardLog:
         """One telemetry sample: GPS clock, position, attitude, gimbal."""
         us = int(t_boot_s * 1e6)
         yaw = yaw_deg % 360.0
+        # A photo taken at this very instant has logged the gimbal already (with the
+        # shutter's attitude); a second sample at the same time would make it ambiguous.
+        gimbal_logged = us == self._capture_us
         if self.px4:
             self.w.write("sensor_gps", us, lat, lon, alt_amsl_m, int(t_unix_s * 1e6), 3)
             self.w.write("vehicle_global_position", us, lat, lon, alt_amsl_m)
-            self.w.write("vehicle_attitude", us, _quat(roll_deg, pitch_deg, yaw))
+            self.w.write("vehicle_attitude", us, quaternion_ned(roll_deg, pitch_deg, yaw))
             # logged in the earth frame (yaw lock flag), so one series has one meaning
             yaw_e = gimbal_yaw_deg if gimbal_yaw_earth else yaw + gimbal_yaw_deg
-            self.w.write("gimbal_device_attitude_status", us,
-                         _quat(0.0, gimbal_pitch_deg, yaw_e % 360.0), 16)
+            if not gimbal_logged:
+                self.w.write("gimbal_device_attitude_status", us,
+                             quaternion_ned(0.0, gimbal_pitch_deg, yaw_e % 360.0), 16)
         else:
             week, ms = _gps_week_ms(t_unix_s)
             self.w.write("GPS", us, 0, 3, ms, week, 14, 0.8, lat, lon, alt_amsl_m, 0.0, 0.0,
                          0.0, 0.0, 1)
             self.w.write("POS", us, lat, lon, alt_amsl_m, alt_rel_m, alt_rel_m)
             self.w.write("ATT", us, roll_deg, roll_deg, pitch_deg, pitch_deg, yaw, yaw, 0, 0, 1)
-            self.mount(t_boot_s, gimbal_pitch_deg,
-                       gimbal_yaw_deg if not gimbal_yaw_earth else gimbal_yaw_deg - yaw,
-                       yaw)
+            if not gimbal_logged:
+                self.mount(t_boot_s, gimbal_pitch_deg,
+                           gimbal_yaw_deg if not gimbal_yaw_earth else gimbal_yaw_deg - yaw,
+                           yaw)
 
     def mount(self, t_boot_s: float, pitch_deg: float, yaw_body_deg: float,
               vehicle_yaw_deg: float) -> None:
@@ -192,12 +199,13 @@ class OnboardLog:
                 camera_az_deg: float, camera_el_deg: float) -> None:
         """One photo: the gimbal at the shutter instant, then the capture record."""
         us = int(t_boot_s * 1e6)
+        self._capture_us = us
         roll, pitch, yaw = vehicle_rpy_deg
         if self.px4:
             self.w.write("gimbal_device_attitude_status", us,
-                         _quat(0.0, camera_el_deg, camera_az_deg), 16)
+                         quaternion_ned(0.0, camera_el_deg, camera_az_deg), 16)
             self.w.write("camera_capture", us, int(t_unix_s * 1e6), lat, lon, alt_amsl_m,
-                         alt_rel_m, _quat(roll, pitch, yaw), image_index, 1)
+                         alt_rel_m, quaternion_ned(roll, pitch, yaw), image_index, 1)
         else:
             self.mount(t_boot_s, camera_el_deg, (camera_az_deg - yaw + 180) % 360 - 180, yaw)
             week, ms = _gps_week_ms(t_unix_s)

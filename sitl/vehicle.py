@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from mission.encode import xy_scale  # noqa: E402
 from sitl.errors import SitlError  # noqa: E402
+from sitl.onboard_log import quaternion_ned  # noqa: E402
 
 M = mavlink
 EARTH_R_M = 6378137.0
@@ -344,14 +345,7 @@ class SimVehicle:
             self.yaw_deg + self.gimbal_yaw_deg
         return yaw % 360.0, self.gimbal_pitch_deg, 0.0
 
-    @staticmethod
-    def quaternion(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:
-        """NED (w, x, y, z) quaternion of Z-Y-X Euler angles."""
-        r, p, y = (math.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
-        cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), \
-            math.cos(y), math.sin(y)
-        return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+    quaternion = staticmethod(quaternion_ned)  # NED (w, x, y, z) of Z-Y-X Euler degrees
 
     def _periodic(self) -> None:
         w = self.wall_s

@@ -250,3 +250,20 @@ def test_a_file_that_is_not_a_dataflash_log_is_one_line(tmp_path):
     r = cli("rescore", bad, "--site", small_demo(tmp_path), "--out", tmp_path / "rs")
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and "not an ArduPilot DataFlash log" in r.stderr
+
+
+@pytest.mark.parametrize("autopilot,suffix", [("px4", ".ulg"), ("ardupilot", ".bin")])
+def test_onboard_log_keeps_the_shutters_gimbal_when_telemetry_shares_its_instant(
+        autopilot, suffix, tmp_path):
+    from sitl.onboard_log import OnboardLog
+    log = OnboardLog(tmp_path / f"o{suffix}", autopilot)
+    t0 = 1.7e9
+    for k in range(20):
+        t = 0.1 * k
+        if k == 10:  # a photo, then the telemetry sample of the same simulation step
+            log.capture(t, t0 + t, 0, 47.0, 8.0, 500.0, 20.0, (0.0, 0.0, 30.0), 123.4, -44.4)
+        log.state(t, t0 + t, 47.0, 8.0, 500.0, 20.0, 0.0, 0.0, 30.0, -45.0, 0.0, False)
+    log.close()
+    pose = read_log(tmp_path / f"o{suffix}").poses[0]
+    assert pose.azimuth_deg == pytest.approx(123.4, abs=0.01)
+    assert pose.elevation_deg == pytest.approx(-44.4, abs=0.01)
