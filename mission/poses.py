@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import InputFileError, MissionError
+from mission.record import quaternion_to_euler_deg
 
 GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
 GPS_UTC_LEAP_S = 18  # GPS time runs ahead of UTC by this since 2017
@@ -151,15 +152,6 @@ class PoseLog:
 
 
 # --- attitude ---------------------------------------------------------------------------
-def quaternion_to_euler_deg(q) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) degrees of a NED (w, x, y, z) quaternion, Z-Y-X order."""
-    w, x, y, z = (float(v) for v in q)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw) % 360.0
-
-
 def camera_attitude_deg(roll_deg: float, pitch_deg: float, yaw_deg: float,
                         gimbal_pitch_deg: float = float("nan"),
                         gimbal_yaw_deg: float = float("nan"),
@@ -271,7 +263,7 @@ def read_tlog(path: Path) -> PoseLog:
         p = track.pose_at(ts, "tlog CAMERA_TRIGGER + track", f"image {seq}") if track else None
         if p is not None:
             poses.append(p)
-    return _finish(path, "tlog", poses, track, trig and not poses)
+    return _finish(path, "tlog", poses, track, triggers_unmatched=bool(trig) and not poses)
 
 
 def _tlog_track(pos, att, gim, earth) -> Track | None:
@@ -285,16 +277,18 @@ def _tlog_track(pos, att, gim, earth) -> Track | None:
                   earth=earth)
 
 
-def _finish(path: Path, kind: str, poses: list, track: Track | None,
-            triggers_unmatched: bool = False) -> PoseLog:
-    notes = []
+def _finish(path: Path, kind: str, poses: list, track: Track | None, notes=(),
+            triggers_unmatched: bool = False, track_expected: bool = True) -> PoseLog:
+    """The PoseLog: poses in time order, the source's own ``notes`` after the general ones
+    (no capture events; no position track, where a log should have had one)."""
+    general = []
     if not poses:
-        notes.append("no capture events" + (" with a pose (triggers outside the track)"
-                                            if triggers_unmatched else ""))
-    if track is None:
-        notes.append("no position track")
+        general.append("no capture events" + (" with a pose (triggers outside the track)"
+                                              if triggers_unmatched else ""))
+    if track is None and track_expected:
+        general.append("no position track")
     poses = sorted(poses, key=lambda p: (p.t_unix_s is None, p.t_unix_s or 0.0))
-    return PoseLog(Path(path), kind, tuple(poses), track, tuple(notes))
+    return PoseLog(Path(path), kind, tuple(poses), track, tuple(general) + tuple(notes))
 
 
 # --- PX4 ULog ---------------------------------------------------------------------------
@@ -330,8 +324,7 @@ def read_ulog(path: Path) -> PoseLog:
             poses.append(ExecutedPose(t_utc, float(cap["lat"][k]), float(cap["lon"][k]),
                                       float(cap["alt"][k]), None, az, el, cr,
                                       "ulog camera_capture", f"image {int(cap['seq'][k])}"))
-    log = _finish(path, "ulog", poses, track)
-    return replace(log, notes=log.notes + tuple(notes))
+    return _finish(path, "ulog", poses, track, notes)
 
 
 def _boot_s(ts_us) -> np.ndarray:
@@ -486,8 +479,7 @@ def read_dataflash(path: Path) -> PoseLog:
                        a[:, 1], a[:, 2], a[:, 3],
                        *((mn[:, 0] + off, mn[:, 1], mn[:, 2]) if mn is not None else (None,) * 3),
                        earth=True)
-    log = _finish(path, "dataflash", poses, track)
-    return replace(log, notes=log.notes + tuple(notes))
+    return _finish(path, "dataflash", poses, track, notes)
 
 
 # --- photos -----------------------------------------------------------------------------
@@ -668,7 +660,7 @@ def read_photos(folder: Path, clock_offset_s: float = 0.0,
                 notes.append(f"{p.name}: time {_iso(t)} outside the log ({_iso(lo)} to "
                              f"{_iso(hi)}); try --clock-offset-s")
                 continue
-            if own is not None and own.elevation_deg != -90.0 and "gimbal" in own.source:
+            if own is not None and "gimbal" in own.source:
                 # the photo knows its gimbal: keep its camera angles, the log's position
                 got = replace(got, azimuth_deg=own.azimuth_deg, elevation_deg=own.elevation_deg,
                               roll_deg=own.roll_deg, source=got.source + " + photo gimbal")
@@ -678,9 +670,7 @@ def read_photos(folder: Path, clock_offset_s: float = 0.0,
         else:
             notes.append(f"{p.name}: no GPS position in its tags")
     kind = "photos" if log is None else f"photos+{log.kind}"
-    out = _finish(Path(folder), kind, poses, track)
-    return replace(out, notes=tuple(n for n in out.notes if n != "no position track"
-                                    or log is not None) + tuple(notes))
+    return _finish(Path(folder), kind, poses, track, notes, track_expected=log is not None)
 
 
 def _iso(t: float) -> str:
@@ -716,7 +706,7 @@ def read_source(source: str | Path, photos: str | Path | None = None,
         return read_photos(source, clock_offset_s)
     if source.is_file() and source.suffix.lower() in PHOTO_SUFFIXES:
         pose, _ = photo_pose(source, clock_offset_s)
-        return _finish(source, "photo", [pose] if pose else [], None)
+        return _finish(source, "photo", [pose] if pose else [], None, track_expected=False)
     log = read_log(source)
     if photos is not None:
         if not Path(photos).is_dir():

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import math
+from datetime import datetime
 from pathlib import Path
 from typing import Callable
 
@@ -26,7 +27,6 @@ def load_poses(source: str | Path, photos: str | Path | None = None,
     if source.is_file() and source.suffix == ".jsonl":
         poses = []
         for r in read_captures(source):
-            from datetime import datetime
             t = datetime.fromisoformat(r["time_utc"]).timestamp() if r.get("time_utc") else None
             poses.append(ExecutedPose(t, r["lat_deg"], r["lon_deg"], r.get("alt_amsl_m"),
                                       r.get("alt_rel_m"), r["azimuth_deg"], r["elevation_deg"],
@@ -69,8 +69,7 @@ def rescore_source(bundle: SiteBundle, log: PoseLog, planned_views: np.ndarray |
     result["poses"] = [p.to_json() for p in poses]
     result["source"] = {"path": str(log.path), "kind": log.kind, "notes": list(log.notes)}
     if out_dir is not None:
-        write_rescore(bundle, result, captures_to_views(recs, bundle), Path(out_dir),
-                      planned_views)
+        write_rescore(bundle, result, captures_to_views(recs, bundle), Path(out_dir))
     return result
 
 

@@ -33,9 +33,16 @@ def _utc(t_unix_s: float) -> str:
 
 def quaternion_to_euler_deg(q) -> tuple[float, float, float]:
     """(roll, pitch, yaw) degrees of a NED (w, x, y, z) quaternion (Z-Y-X order)."""
-    w, x, y, z = q
+    w, x, y, z = (float(v) for v in q)
+    sinp = 2 * (w * y - z * x)
+    if abs(sinp) > 1 - 1e-7:
+        # Gimbal lock (straight up or down): only yaw -/+ roll is defined; give it all to
+        # yaw, as a camera looking straight down has no roll of its own.
+        pitch = math.copysign(90.0, sinp)
+        yaw = -math.copysign(2.0, sinp) * math.atan2(x, w)
+        return 0.0, pitch, math.degrees(yaw) % 360.0
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    pitch = math.asin(sinp)
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return math.degrees(roll), math.degrees(pitch), math.degrees(yaw) % 360.0
 

@@ -21,23 +21,30 @@ def _point_colours(score) -> np.ndarray:
     return _COLOURS[idx]
 
 
-def _terrain_mesh(terrain, colours_points: np.ndarray, step: int = 1):
-    """Vertices (V, 3), triangles (F, 3) and vertex colours of the height grid."""
-    h = terrain.height_m[::step, ::step]
+def grid_mesh(height_m: np.ndarray, x0_m: float, y0_m: float, resolution_m: float,
+              step: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) float32 and triangles (F, 3) uint32 of every ``step``-th cell of a
+    south-to-north height grid (two triangles per cell, split along the SW-NE diagonal)."""
+    h = height_m[::step, ::step]
     ny, nx = h.shape
-    r = terrain.resolution_m * step
-    xs = terrain.x0_m + r * np.arange(nx)
-    ys = terrain.y0_m + r * np.arange(ny)
-    gx, gy = np.meshgrid(xs, ys)
+    r = resolution_m * step
+    gx, gy = np.meshgrid(x0_m + r * np.arange(nx), y0_m + r * np.arange(ny))
     verts = np.column_stack([gx.ravel(), gy.ravel(), h.ravel()]).astype(np.float32)
-    cols = np.full((ny, nx, 3), 200, dtype=np.uint8)
-    pidx = terrain.point_index[::step, ::step]
-    has = pidx >= 0
-    cols[has] = colours_points[pidx[has]]
     i = np.arange(ny * nx).reshape(ny, nx)
     a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
     tris = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
-    return verts, tris.astype(np.uint32), cols.reshape(-1, 3)
+    return verts, tris.astype(np.uint32)
+
+
+def _terrain_mesh(terrain, colours_points: np.ndarray, step: int = 1):
+    """Vertices (V, 3), triangles (F, 3) and vertex colours of the height grid."""
+    verts, tris = grid_mesh(terrain.height_m, terrain.x0_m, terrain.y0_m,
+                            terrain.resolution_m, step)
+    pidx = terrain.point_index[::step, ::step]
+    cols = np.full(pidx.shape + (3,), 200, dtype=np.uint8)
+    has = pidx >= 0
+    cols[has] = colours_points[pidx[has]]
+    return verts, tris, cols.reshape(-1, 3)
 
 
 def _camera_transform(view: np.ndarray):

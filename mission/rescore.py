@@ -102,8 +102,8 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
     }
 
 
-def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray, out_dir: Path,
-                  planned_views: np.ndarray | None = None) -> None:
+def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray,
+                  out_dir: Path) -> None:
     """rescore.json, rescore.md and coverage.png (the executed poses' Fig. 9) in out_dir."""
     from mission.planfile import write_bytes_atomic, write_json_atomic, write_text_atomic
     from mission.planning import _coverage_png

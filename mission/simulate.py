@@ -410,11 +410,10 @@ def _map_axes(truth: Truth, title: str):
 
 
 def _png(fig, plt) -> bytes:
-    import io
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    from mission.planning import _figure_png
+    data = _figure_png(fig)
     plt.close(fig)
-    return buf.getvalue()
+    return data
 
 
 def _error_png(truth: Truth, pts: np.ndarray, dist: np.ndarray, label: str, gsd: float
@@ -449,22 +448,16 @@ def _rerun(path: Path, truth: Truth, ref: ev.Reference, done: np.ndarray, pts: n
     rec = rr.RecordingStream("fly-plan-sim", recording_id=f"sim-{label}")
     rec.save(str(path))
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    from mission.rerun_log import grid_mesh
     step = max(1, int(np.ceil(np.sqrt(truth.height_m.size / 250_000))))
-    h = truth.height_m[::step, ::step]
-    ny, nx = h.shape
-    r = truth.resolution_m * step
-    gx, gy = np.meshgrid(truth.x0_m + r * np.arange(nx), truth.y0_m + r * np.arange(ny))
-    verts = np.column_stack([gx.ravel(), gy.ravel(), h.ravel()]).astype(np.float32)
+    verts, tris = grid_mesh(truth.height_m, truth.x0_m, truth.y0_m, truth.resolution_m, step)
     n_cells = truth.height_m.size
     grid_done = done[:n_cells].reshape(truth.shape)[::step, ::step].ravel()
     grid_roi = ref.in_roi[:n_cells].reshape(truth.shape)[::step, ::step].ravel()
     cols = np.where(grid_roi[:, None], np.where(grid_done[:, None], [[40, 170, 60]],
                                                 [[220, 40, 30]]), [[170, 170, 170]])
-    i = np.arange(ny * nx).reshape(ny, nx)
-    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
-    tris = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
-    rec.log("world/truth", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris.astype(
-        np.uint32), vertex_colors=cols.astype(np.uint8)), static=True)
+    rec.log("world/truth", rr.Mesh3D(vertex_positions=verts, triangle_indices=tris,
+                                     vertex_colors=cols.astype(np.uint8)), static=True)
     e = np.abs(dist)
     cmap = matplotlib.colormaps["turbo"]
     rgb = (cmap(np.clip(e / max(np.percentile(e, 95), 1e-6), 0, 1))[:, :3] * 255).astype(np.uint8)

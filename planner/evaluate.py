@@ -62,7 +62,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
 
 @dataclass(frozen=True, eq=False)
 class Reference:
-    """The true surface as a dense cloud with normals and area weights, for queries.
+    """The true surface as a dense cloud with normals and area weights (completeness).
 
     ``points`` (m, 3), ``normals`` (m, 3), ``area_m2`` (m,), ``steep`` (m,) bool,
     ``in_roi`` (m,) bool; walls (height jumps over a cell) are filled with samples.
@@ -73,13 +73,6 @@ class Reference:
     area_m2: np.ndarray
     steep: np.ndarray
     in_roi: np.ndarray
-    spacing_m: float
-
-    def tree(self):
-        from scipy.spatial import cKDTree
-        if not hasattr(self, "_tree"):
-            object.__setattr__(self, "_tree", cKDTree(self.points))
-        return self._tree
 
 
 def reference_surface(truth: Truth) -> Reference:
@@ -116,7 +109,7 @@ def reference_surface(truth: Truth) -> Reference:
     A = np.concatenate(ar)
     steep = N[:, 2] < np.cos(np.radians(STEEP_SLOPE_DEG))
     roi = points_in_polygon(P[:, :2], truth.roi_enu_m)
-    return Reference(P, N, A, steep, roi, res)
+    return Reference(P, N, A, steep, roi)
 
 
 def surface_below(truth: Truth, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from planner.camera import Camera
+from planner.camera import Camera, camera_axes
 from planner.errors import PlannerError
+from planner.terrain import normals_from_heights
 
 SKY_DN = 210.0
 
@@ -54,9 +55,7 @@ class Truth:
 
     def normals(self) -> np.ndarray:
         """Unit normals (ny, nx, 3) by central differences."""
-        gy, gx = np.gradient(self.height_m, self.resolution_m)
-        n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        return normals_from_heights(self.height_m, self.resolution_m)
 
     def cell_xy(self) -> tuple[np.ndarray, np.ndarray]:
         ny, nx = self.height_m.shape
@@ -93,11 +92,6 @@ class Intrinsics:
     cx_px: float
     cy_px: float
 
-    @property
-    def gsd_per_m(self) -> float:
-        """Metres per pixel at 1 m along the optical axis."""
-        return 1.0 / self.focal_px
-
 
 def intrinsics_for(camera: Camera, scale: float = 0.25) -> Intrinsics:
     """The site camera at ``scale`` of its pixel count per side, same field of view."""
@@ -116,9 +110,7 @@ def rotation_cam_from_world(azimuth_deg, elevation_deg, roll_deg=None) -> np.nda
     """
     az = np.radians(np.atleast_1d(np.asarray(azimuth_deg, float)))
     el = np.radians(np.atleast_1d(np.asarray(elevation_deg, float)))
-    fwd = np.stack([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)], axis=-1)
-    right = np.stack([np.cos(az), -np.sin(az), np.zeros_like(az)], axis=-1)
-    up = np.cross(right, fwd)
+    fwd, right, up = camera_axes(az, el)
     if roll_deg is not None:
         r = np.radians(np.atleast_1d(np.asarray(roll_deg, float)))[:, None]
         right, up = (np.cos(r) * right - np.sin(r) * up, np.sin(r) * right + np.cos(r) * up)

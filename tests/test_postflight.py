@@ -267,3 +267,13 @@ def test_onboard_log_keeps_the_shutters_gimbal_when_telemetry_shares_its_instant
     pose = read_log(tmp_path / f"o{suffix}").poses[0]
     assert pose.azimuth_deg == pytest.approx(123.4, abs=0.01)
     assert pose.elevation_deg == pytest.approx(-44.4, abs=0.01)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 30.0, 123.4, 250.0])
+def test_euler_angles_of_a_nadir_camera_keep_its_yaw(yaw):
+    """At exactly -90 deg pitch the quaternion's yaw and roll are one angle: it goes to yaw."""
+    from mission.record import quaternion_to_euler_deg
+    from sitl.onboard_log import quaternion_ned
+    roll, pitch, got = quaternion_to_euler_deg(np.float32(quaternion_ned(0.0, -90.0, yaw)))
+    assert (roll, pitch) == (0.0, -90.0)
+    assert (got - yaw + 180) % 360 - 180 == pytest.approx(0, abs=1e-3)
