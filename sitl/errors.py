@@ -2,8 +2,4 @@
 
 
 class SitlError(Exception):
-    """Root of every error the simulator, launchers and CLI raise on purpose."""
-
-
-class UsageError(SitlError, ValueError):
-    """A command-line value that cannot be used."""
+    """Root of every error the simulator and launchers raise on purpose."""

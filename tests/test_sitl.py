@@ -10,7 +10,7 @@ import time
 import pytest
 
 from mission import encode
-from sitl.vehicle import Faults
+from sitl import Faults
 from tests.sitl_helpers import HOME_ALT, small_mission, start_vehicle, wait_for
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -102,13 +102,26 @@ def _pymavlink(port: int):
     return conn
 
 
+def _autopilot_heartbeat(conn, timeout_s: float = 5.0):
+    """The next HEARTBEAT of the autopilot itself (the camera and gimbal send theirs)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        if hb is not None and hb.get_srcComponent() == 1:
+            return hb
+    return None
+
+
 def _upload_raw(conn, items):
+    from pymavlink import mavutil
     conn.mav.mission_count_send(1, 1, len(items), 0)
     while True:
         msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
                               blocking=True, timeout=10)
         assert msg is not None, "no mission request"
         if msg.get_type() == "MISSION_ACK":
+            if msg.type == mavutil.mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                continue  # a NACK of a duplicate (ArduPilot): the final ACK decides
             return msg.type
         it = items[msg.seq]
         k = encode.xy_scale(it.frame)
@@ -138,7 +151,7 @@ def test_pymavlink_flies_a_mission_like_arducopter():
     v = start_vehicle(autopilot="ardupilot", speedup=10.0)
     try:
         conn = _pymavlink(v.cfg.gcs_port)
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        hb = _autopilot_heartbeat(conn)
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
         assert _upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
         down = _download_raw(conn)
@@ -149,33 +162,55 @@ def test_pymavlink_flies_a_mission_like_arducopter():
             assert b.x == int(round(a.x * encode.xy_scale(a.frame)))
             assert b.z == pytest.approx(a.z, abs=1e-3)
             assert [b.param1, b.param2, b.param3, b.param4] == pytest.approx(a.params[:4])
+        # ArduCopter's default flow: arm in GUIDED, take off, then AUTO (it refuses to arm
+        # in AUTO unless AUTO_OPTIONS bit 0 is set).
         conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
-        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
-        feedback, reached = [], set()
+        texts = []
+        while True:  # ArduPilot says why before it answers
+            msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=5)
+            if msg.get_type() == "COMMAND_ACK":
+                break
+            texts.append(msg.text)
+        assert msg.result == M.MAV_RESULT_FAILED
+        assert "Arm: AUTO mode not armable" in texts
+        for cmd, params in ((M.MAV_CMD_DO_SET_MODE, (1, 4)),
+                            (M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
+                            (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10))):
+            p = list(params) + [0] * (7 - len(params))
+            conn.mav.command_long_send(1, 1, cmd, 0, *p)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5,
+                                  condition=f"COMMAND_ACK.command=={cmd}")
+            assert ack.result == M.MAV_RESULT_ACCEPTED, (cmd, ack)
+        wait_for(lambda: v.pos_enu_m[2] > 9.0, 20, "take-off")
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
+        feedback, reached, mounts, last_mount = [], set(), [], None
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60 and len(feedback) < 3:
-            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED"],
-                                  blocking=True, timeout=5)
+            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED",
+                                        "MOUNT_STATUS"], blocking=True, timeout=5)
             if msg is None:
                 continue
             if msg.get_type() == "CAMERA_FEEDBACK":
                 feedback.append(msg)
+                mounts.append(last_mount)
+            elif msg.get_type() == "MOUNT_STATUS":
+                last_mount = msg
             else:
                 reached.add(msg.seq)
     finally:
         v.stop()
     assert [f.img_idx for f in feedback] == [1, 2, 3]
     photo_wps = [w for w in sortie.waypoints if w.photo >= 0]
-    for f, w in zip(feedback, photo_wps):
+    for f, mount, w in zip(feedback, mounts, photo_wps):
         e, n = frame.lonlat2enu(f.lng / 1e7, f.lat / 1e7)
         assert math.hypot(float(e) - w.east_m, float(n) - w.north_m) < 3.0
         assert f.alt_msl == pytest.approx(w.alt_amsl_m, abs=1.5)
-        assert f.pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        # CAMERA_FEEDBACK carries the vehicle's attitude (AP_Camera_Backend), the gimbal's
+        # pitch comes with MOUNT_STATUS; the servo gimbal does not yaw: the copter does.
+        assert abs(f.pitch) < 10.0 and abs(f.roll) < 10.0  # a hovering copter's tilt
+        assert mount.pointing_a / 100.0 == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
         assert angle_err(f.yaw, w.yaw_deg) < 2.0
     nav_seqs = [it.seq for it in items if it.command == encode.NAV_WAYPOINT and it.seq > 0]
     assert set(nav_seqs[:2]) <= reached
@@ -232,12 +267,14 @@ def test_low_battery_returns_to_launch():
     try:
         conn = _pymavlink(v.cfg.gcs_port)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10)
+        # PX4's NAV_TAKEOFF altitude is AMSL
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0,
+                                   HOME_ALT + 10)
         text = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=20,
                                condition="'battery' in STATUSTEXT.text.lower()")
         assert text is not None and "returning" in text.text.lower()
         wait_for(lambda: v.mode == "AUTO.RTL" or v.landed, 10, "RTL")
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        hb = _autopilot_heartbeat(conn)
         assert (hb.custom_mode >> 24) & 0xFF in (5, 3)  # AUTO.RTL (or loiter after landing)
     finally:
         v.stop()

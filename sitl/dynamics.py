@@ -1,0 +1,168 @@
+"""The airframe and its environment, stepped in fixed simulated time.
+
+A point-mass multicopter: a P position controller with speed, acceleration, climb,
+descent and yaw-rate limits; wind gusts (Ornstein-Uhlenbeck, fought by the controller,
+so the vehicle holds a waypoint only to within a gust-dependent error); a GPS that reads
+the truth plus a slowly wandering bias and noise; free fall once the motors stop.
+
+Determinism: every random draw comes from the environment's own stream, one set of
+draws per simulated step, and the stream is re-seeded from the seed and an epoch name
+whenever the vehicle is armed or starts a mission. What a flight draws therefore depends
+on the seed and on the steps since that instant only, never on how many messages the
+wall clock let the vehicle send, nor on when the ground station's commands arrived.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass
+
+GRAVITY_M_S2 = 9.80665   # free fall after a kill, and the tilt that an acceleration needs
+KP_POS = 1.2             # position controller gain (1/s)
+GUST_TAU_S = 3.0         # gust correlation time
+GPS_BIAS_TAU_S = 60.0    # GPS bias correlation time
+# Targets below any ground: "descend until touchdown" (land, RTL's last leg).
+GROUND_TARGET_M = -1e9
+
+
+@dataclass
+class Limits:
+    max_speed_m_s: float
+    max_accel_m_s2: float
+    max_climb_m_s: float
+    max_descent_m_s: float
+    max_yaw_rate_deg_s: float
+
+
+class Airframe:
+    """State of the vehicle's body in ENU about home; ``step`` advances it by ``dt_s``."""
+
+    def __init__(self, limits: Limits, seed: int, gust_m_s: float, gps_noise_m: float,
+                 gps_bias_m: float):
+        self.lim = limits
+        self.seed = seed
+        self.gust_sigma_m_s = gust_m_s
+        self.gps_noise_m = gps_noise_m
+        self.gps_bias_sigma_m = gps_bias_m
+        self.pos_enu_m = [0.0, 0.0, 0.0]
+        self.vel_enu_m_s = [0.0, 0.0, 0.0]
+        self.accel_enu_m_s2 = [0.0, 0.0, 0.0]
+        self.yaw_deg = 0.0
+        self.yaw_target_deg: float | None = None
+        self.target_enu_m: list[float] | None = None
+        self.speed_m_s = 5.0
+        self.landed = True
+        self.falling = False
+        self.epochs = 0
+        self.reseed("boot")
+
+    # --- randomness -------------------------------------------------------------------
+    def reseed(self, epoch: str) -> None:
+        """Restart the environment's random stream and state (arming, mission start)."""
+        self.epochs += 1
+        self.rng = random.Random(f"env:{self.seed}:{epoch}:{self.epochs}")
+        self.gust_en_m_s = [0.0, 0.0]
+        self.gps_bias_en_m = [0.0, 0.0]
+        self.gps_noise_enu_m = (0.0, 0.0, 0.0)
+
+    def _draw(self, dt_s: float) -> None:
+        """The step's draws: gusts and GPS bias evolve, fresh GPS noise (always 7 draws)."""
+        g = [self.rng.gauss(0.0, 1.0) for _ in range(7)]
+        for k in range(2):
+            self.gust_en_m_s[k] += -self.gust_en_m_s[k] * dt_s / GUST_TAU_S + \
+                self.gust_sigma_m_s * math.sqrt(2 * dt_s / GUST_TAU_S) * g[k]
+            self.gps_bias_en_m[k] += -self.gps_bias_en_m[k] * dt_s / GPS_BIAS_TAU_S + \
+                self.gps_bias_sigma_m * math.sqrt(2 * dt_s / GPS_BIAS_TAU_S) * g[2 + k]
+        s = self.gps_noise_m
+        self.gps_noise_enu_m = (s * g[4], s * g[5], 0.5 * s * g[6])
+
+    def estimate_enu_m(self) -> tuple[float, float, float]:
+        """The position estimate of this step: truth + GPS bias + noise."""
+        p, b, w = self.pos_enu_m, self.gps_bias_en_m, self.gps_noise_enu_m
+        return p[0] + b[0] + w[0], p[1] + b[1] + w[1], p[2] + w[2]
+
+    def tilt_deg(self) -> tuple[float, float]:
+        """(roll, pitch) the airframe holds to produce its horizontal acceleration: a
+        multicopter tilts towards where it accelerates (pitch down to speed up ahead)."""
+        a_e, a_n = self.accel_enu_m_s2[0], self.accel_enu_m_s2[1]
+        yaw = math.radians(self.yaw_deg)
+        fwd = a_n * math.cos(yaw) + a_e * math.sin(yaw)
+        right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)
+        return (math.degrees(math.atan2(right, GRAVITY_M_S2)),
+                -math.degrees(math.atan2(fwd, GRAVITY_M_S2)))
+
+    # --- stepping ------------------------------------------------------------------
+    def step(self, dt_s: float, armed: bool) -> bool:
+        """Advance by one step; returns True at the step the vehicle touched down."""
+        self._draw(dt_s)
+        if self.falling:
+            return self._fall(dt_s)
+        if not armed or (self.landed and (self.target_enu_m is None
+                                          or self.target_enu_m[2] <= 0.0)):
+            self.vel_enu_m_s = [0.0, 0.0, 0.0]
+            self.accel_enu_m_s2 = [0.0, 0.0, 0.0]
+            return False
+        self._control(dt_s)
+        gust = self.gust_en_m_s if not self.landed else [0.0, 0.0]
+        p, v = self.pos_enu_m, self.vel_enu_m_s
+        p[0] += (v[0] + gust[0]) * dt_s
+        p[1] += (v[1] + gust[1]) * dt_s
+        p[2] += v[2] * dt_s
+        self._yaw(dt_s)
+        if p[2] > 0.0:
+            self.landed = False
+            return False
+        p[2] = 0.0
+        tgt = self.target_enu_m
+        if v[2] < 0 and (tgt is None or tgt[2] <= 0.0):
+            self.landed = True
+            self.vel_enu_m_s = [0.0, 0.0, 0.0]
+            return True
+        return False
+
+    def _control(self, dt_s: float) -> None:
+        """P position controller with the speed and acceleration limits; the steady wind
+        is fought by an ideal estimate, the gusts are not, and produce the hold error."""
+        lim = self.lim
+        tgt = self.target_enu_m or list(self.pos_enu_m)
+        vd = [KP_POS * (tgt[k] - self.pos_enu_m[k]) for k in range(3)]
+        hs = math.hypot(vd[0], vd[1])
+        if hs > self.speed_m_s:
+            vd[0], vd[1] = vd[0] * self.speed_m_s / hs, vd[1] * self.speed_m_s / hs
+        vd[2] = max(-lim.max_descent_m_s, min(lim.max_climb_m_s, vd[2]))
+        amax = lim.max_accel_m_s2 * dt_s
+        for k in range(3):
+            dv = max(-amax, min(amax, vd[k] - self.vel_enu_m_s[k]))
+            self.vel_enu_m_s[k] += dv
+            self.accel_enu_m_s2[k] = dv / dt_s
+
+    def _yaw(self, dt_s: float) -> None:
+        if self.yaw_target_deg is None:
+            return
+        d = (self.yaw_target_deg - self.yaw_deg + 180.0) % 360.0 - 180.0
+        step = self.lim.max_yaw_rate_deg_s * dt_s
+        self.yaw_deg = (self.yaw_deg + max(-step, min(step, d))) % 360.0
+
+    def _fall(self, dt_s: float) -> bool:
+        """Motors stopped: ballistic, until the ground."""
+        v, p = self.vel_enu_m_s, self.pos_enu_m
+        v[2] -= GRAVITY_M_S2 * dt_s
+        for k in range(3):
+            p[k] += v[k] * dt_s
+        if p[2] > 0.0:
+            return False
+        p[2] = 0.0
+        self.vel_enu_m_s = [0.0, 0.0, 0.0]
+        self.accel_enu_m_s2 = [0.0, 0.0, 0.0]
+        self.falling, self.landed, self.target_enu_m = False, True, None
+        return True
+
+    def kill(self) -> None:
+        """Stop the motors: in the air the vehicle falls."""
+        if not self.landed:
+            self.falling = True
+        self.target_enu_m = None
+
+    def hold_here(self) -> None:
+        self.target_enu_m = list(self.pos_enu_m)

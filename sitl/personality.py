@@ -1,0 +1,99 @@
+"""What differs between the PX4 and the ArduCopter the vehicle can be: mode numbers,
+default parameters, versions, texts. Mode numbers are pymavlink's own constants.
+
+Sources read for the behaviour (see the golden transcripts for what the real ones
+answered): PX4 ``commander`` (mode switches, "Switching to ... is currently not
+available"), ``navigator/mission`` (a finished mission, NAV_DELAY); ArduPilot
+``ArduCopter/mode.cpp`` and ``AP_Arming`` ("Arm: AUTO mode not armable", AUTO_OPTIONS),
+``GCS_MAVLink/MissionItemProtocol.cpp`` (re-requests, INVALID_SEQUENCE for stray items),
+``AP_Camera_Backend::prep_mavlink_msg_camera_feedback`` (the vehicle's attitude).
+"""
+
+from __future__ import annotations
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+PX4_MAIN = {"MANUAL": mavutil.PX4_CUSTOM_MAIN_MODE_MANUAL,
+            "ALTCTL": mavutil.PX4_CUSTOM_MAIN_MODE_ALTCTL,
+            "POSCTL": mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL,
+            "AUTO": mavutil.PX4_CUSTOM_MAIN_MODE_AUTO}
+PX4_AUTO = {"READY": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_READY,
+            "TAKEOFF": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF,
+            "LOITER": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER,
+            "MISSION": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION,
+            "RTL": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL,
+            "LAND": mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND}
+PX4_MAIN_SHIFT, PX4_SUB_SHIFT = 16, 24  # PX4's custom_mode: main mode byte 2, sub byte 3
+APM_MODES = {"STABILIZE": M.COPTER_MODE_STABILIZE, "AUTO": M.COPTER_MODE_AUTO,
+             "GUIDED": M.COPTER_MODE_GUIDED, "LOITER": M.COPTER_MODE_LOITER,
+             "RTL": M.COPTER_MODE_RTL, "LAND": M.COPTER_MODE_LAND}
+
+# The param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in the air (MAVLink's
+# "magic number" both autopilots check).
+FORCE_DISARM_MAGIC = 21196
+# ArduCopter AUTO_OPTIONS bit 0: allow arming in AUTO.
+AUTO_OPTIONS_ALLOW_ARMING = 1 << 0
+
+NAV_COMMANDS = frozenset({M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND,
+                          M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_DELAY,
+                          M.MAV_CMD_NAV_LOITER_TIME})
+# Mission-item commands the vehicle executes or stores; others -> MAV_MISSION_UNSUPPORTED.
+MISSION_COMMANDS = NAV_COMMANDS | frozenset({
+    M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+    M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, M.MAV_CMD_DO_MOUNT_CONTROL,
+    M.MAV_CMD_CONDITION_YAW, M.MAV_CMD_IMAGE_START_CAPTURE, M.MAV_CMD_IMAGE_STOP_CAPTURE,
+    M.MAV_CMD_DO_DIGICAM_CONTROL, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_SET_ROI_LOCATION,
+    M.MAV_CMD_DO_SET_ROI_NONE, M.MAV_CMD_DO_JUMP, M.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+    M.MAV_CMD_NAV_LOITER_UNLIM})
+
+
+def version(px4: bool) -> int:
+    """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, FIRMWARE_VERSION_TYPE."""
+    major, minor, patch = (1, 15, 0) if px4 else (4, 5, 7)
+    return (major << 24) | (minor << 16) | (patch << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+def custom_mode(px4: bool, mode: str) -> int:
+    """HEARTBEAT.custom_mode of a mode name ('AUTO.MISSION', 'POSCTL'; 'AUTO', 'GUIDED')."""
+    if not px4:
+        return APM_MODES[mode]
+    if mode.startswith("AUTO."):
+        return (PX4_MAIN["AUTO"] << PX4_MAIN_SHIFT) | (PX4_AUTO[mode[5:]] << PX4_SUB_SHIFT)
+    return PX4_MAIN[mode] << PX4_MAIN_SHIFT
+
+
+def mode_name(px4: bool, custom: int) -> str | None:
+    """The mode name of a custom mode, or None where the vehicle has no such mode."""
+    if not px4:
+        return {v: k for k, v in APM_MODES.items()}.get(custom)
+    main, sub = (custom >> PX4_MAIN_SHIFT) & 0xFF, (custom >> PX4_SUB_SHIFT) & 0xFF
+    if main == PX4_MAIN["AUTO"]:
+        name = {v: k for k, v in PX4_AUTO.items()}.get(sub)
+        return None if name is None else f"AUTO.{name}"
+    return {v: k for k, v in PX4_MAIN.items()}.get(main)
+
+
+def default_params(px4: bool, takeoff_alt_m: float, rtl_alt_m: float) -> dict[str, float]:
+    if px4:
+        return {"MIS_TAKEOFF_ALT": takeoff_alt_m, "RTL_RETURN_ALT": rtl_alt_m,
+                "MPC_XY_CRUISE": 5.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0,
+                "SYS_AUTOSTART": 10040.0, "BAT_LOW_THR": 0.15, "MAV_SYS_ID": 1.0,
+                "TRIG_MODE": 1.0, "TRIG_INTERFACE": 3.0, "MNT_MODE_IN": 4.0,
+                "MNT_MODE_OUT": 0.0, "MNT_MIN_PITCH": -90.0}
+    return {"RTL_ALT": rtl_alt_m * 100, "WPNAV_SPEED": 500.0, "FS_GCS_ENABLE": 0.0,
+            "FRAME_CLASS": 1.0, "BATT_LOW_VOLT": 14.0, "SYSID_THISMAV": 1.0,
+            "MNT1_TYPE": 1.0, "CAM1_TYPE": 1.0, "MNT1_PITCH_MIN": -90.0,
+            "MNT1_PITCH_MAX": 10.0, "AUTO_OPTIONS": 0.0}
+
+
+def rtl_mode(px4: bool) -> str:
+    return "AUTO.RTL" if px4 else "RTL"
+
+
+def land_mode(px4: bool) -> str:
+    return "AUTO.LAND" if px4 else "LAND"
+
+
+def hold_mode(px4: bool) -> str:
+    return "AUTO.LOITER" if px4 else "GUIDED"
