@@ -5,7 +5,8 @@ after item, asks again when an item does not come (PX4 after 0.25 s, ArduPilot a
 1 s of its own time — ``MissionItemProtocol::update``), gives up with
 OPERATION_CANCELLED when the ground station stays silent; an item of the wrong sequence
 number is ignored by PX4 when it is the one just received (a duplicate) and answered
-with MAV_MISSION_INVALID_SEQUENCE by ArduPilot without ending the upload; an item the
+with MAV_MISSION_INVALID_SEQUENCE by ArduPilot without ending the upload (and one that
+comes after the upload with MAV_MISSION_ERROR); an item the
 vehicle cannot fly ends the upload: an unknown command with MAV_MISSION_UNSUPPORTED, a
 position in a local frame with MAV_MISSION_UNSUPPORTED_FRAME. Times are simulated.
 """
@@ -78,10 +79,13 @@ class MissionServer:
         self.v.send(link, M.MAVLink_mission_ack_message(peer[0], peer[1], result, mtype))
 
     def _request(self, link) -> None:
+        """Ask for the next item: PX4 with MISSION_REQUEST_INT, ArduPilot with the legacy
+        MISSION_REQUEST (``queued_request_send``); both take MISSION_ITEM_INT back."""
         up = link.upload
         up.last_request_s = self.v.t_s
-        self.v.send(link, M.MAVLink_mission_request_int_message(
-            up.peer[0], up.peer[1], up.seq, up.mtype))
+        kind = M.MAVLink_mission_request_int_message if self.v.px4 else \
+            M.MAVLink_mission_request_message
+        self.v.send(link, kind(up.peer[0], up.peer[1], up.seq, up.mtype))
 
     # --- upload ---------------------------------------------------------------------
     def on_count(self, link, msg) -> None:
@@ -105,6 +109,9 @@ class MissionServer:
     def on_item(self, link, msg, legacy: bool = False) -> None:
         up = link.upload
         if up is None:
+            if not self.v.px4:  # ArduPilot: an item outside an upload is an error
+                self._ack(link, (msg.get_srcSystem(), msg.get_srcComponent()),
+                          M.MAV_MISSION_ERROR, getattr(msg, "mission_type", 0))
             return
         mtype = getattr(msg, "mission_type", 0)
         if msg.seq != up.seq or mtype != up.mtype:
@@ -171,8 +178,8 @@ class MissionServer:
                   M.MAV_MISSION_ACCEPTED, mtype)
 
     def on_set_current(self, link, msg) -> None:
-        if not self.v.set_current(msg.seq):
-            self.v.statustext(link, M.MAV_SEVERITY_WARNING, self.v.text_bad_current(msg.seq))
+        # Out of range: neither real autopilot says anything (golden transcripts).
+        self.v.set_current(msg.seq)
 
 
 class Params:

@@ -13,7 +13,7 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sitl import personality as P
-from sitl.payload import component_heartbeats
+from sitl.payload import GIMBAL_DEVICE_ID, component_heartbeats
 
 HEARTBEAT_S, FAST_S, SLOW_S = 1.0, 0.1, 1.0
 # Every sensor present, enabled and healthy, and the pre-arm checks passed.
@@ -95,10 +95,6 @@ class Telemetry:
         gq = v.quaternion(0.0, g.pitch_deg, g.yaw_deg)
         v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
             0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
-        if not v.px4:
-            v.broadcast(M.MAVLink_mount_status_message(
-                0, 0, int(g.pitch_deg * 100), 0, int(g.yaw_deg * 100),
-                M.MAV_MOUNT_MODE_MAVLINK_TARGETING))
         self._gps_raw(e, n, u)
         if v.onboard is not None:
             v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, math.degrees(roll),
@@ -135,3 +131,6 @@ class Telemetry:
                                                          v.landed_state()))
         v.broadcast(self.home_position())
         v.send_mission_current()
+        if v.px4:  # PX4's gimbal manager reports who controls the gimbal
+            v.broadcast(M.MAVLink_gimbal_manager_status_message(
+                int(v.t_s * 1000), v.gimbal.device_flags(), GIMBAL_DEVICE_ID, 0, 0, 0, 0))

@@ -23,6 +23,8 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from sitl.personality import FORCE_DISARM_MAGIC
+
 GCS_SYSID, GCS_COMPID = 255, M.MAV_COMP_ID_MISSIONPLANNER
 TEXT_KEYS = ("armable", "not available", "invalid", "mission", "denied", "reject",
              "unsupported", "sequence", "wp", "item")
@@ -264,8 +266,12 @@ def _wait_ready(client: Client, timeout_s: float = 180.0) -> None:
         home = client.latest.get("HOME_POSITION")
         prearm_ok = st is not None and (not st.onboard_control_sensors_present & bit
                                         or st.onboard_control_sensors_health & bit)
-        if gps is not None and gps.fix_type >= 3 and home is not None and prearm_ok:
-            client.pump(3.0)
+        ekf = client.latest.get("EKF_STATUS_REPORT")  # ArduPilot: position estimate ready
+        need = M.EKF_POS_HORIZ_ABS | M.EKF_PRED_POS_HORIZ_ABS
+        ekf_ok = ekf is None or (ekf.flags & need) == need
+        if gps is not None and gps.fix_type >= 3 and home is not None and prearm_ok and \
+                ekf_ok:
+            client.pump(3.0 if ekf is None else 15.0)
             return
     raise TimeoutError("the vehicle did not become ready to arm")
 
@@ -500,7 +506,7 @@ def _land(client: Client) -> dict:
 def _kill(client: Client) -> dict:
     _takeoff(client)
     mark = client.mark()
-    ack = client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, 21196))
+    ack = client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, FORCE_DISARM_MAGIC))
     fell = _wait(client, lambda: client.rel_alt_m() < 1.0, 20)
     client.pump(1.0)
     return {"kill": _ack(ack), "fell": fell, "disarmed": not client.armed(),

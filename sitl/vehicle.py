@@ -377,9 +377,6 @@ class SimVehicle:
         self.send_mission_current()
         return True
 
-    def text_bad_current(self, seq: int) -> str:
-        return f"Mission seq {seq} out of range"
-
     # --- modes, arming ---------------------------------------------------------------
     def set_mode_custom(self, custom: int) -> bool:
         name = P.mode_name(self.px4, custom)

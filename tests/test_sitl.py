@@ -189,13 +189,14 @@ def test_pymavlink_flies_a_mission_like_arducopter():
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60 and len(feedback) < 3:
             msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED",
-                                        "MOUNT_STATUS"], blocking=True, timeout=5)
+                                        "GIMBAL_DEVICE_ATTITUDE_STATUS"], blocking=True,
+                                  timeout=5)
             if msg is None:
                 continue
             if msg.get_type() == "CAMERA_FEEDBACK":
                 feedback.append(msg)
                 mounts.append(last_mount)
-            elif msg.get_type() == "MOUNT_STATUS":
+            elif msg.get_type() == "GIMBAL_DEVICE_ATTITUDE_STATUS":
                 last_mount = msg
             else:
                 reached.add(msg.seq)
@@ -208,9 +209,11 @@ def test_pymavlink_flies_a_mission_like_arducopter():
         assert math.hypot(float(e) - w.east_m, float(n) - w.north_m) < 3.0
         assert f.alt_msl == pytest.approx(w.alt_amsl_m, abs=1.5)
         # CAMERA_FEEDBACK carries the vehicle's attitude (AP_Camera_Backend), the gimbal's
-        # pitch comes with MOUNT_STATUS; the servo gimbal does not yaw: the copter does.
+        # comes with GIMBAL_DEVICE_ATTITUDE_STATUS; the servo gimbal does not yaw.
         assert abs(f.pitch) < 10.0 and abs(f.roll) < 10.0  # a hovering copter's tilt
-        assert mount.pointing_a / 100.0 == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        qw, qx, qy, qz = mount.q
+        pitch = math.degrees(math.asin(2 * (qw * qy - qz * qx)))
+        assert pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
         assert angle_err(f.yaw, w.yaw_deg) < 2.0
     nav_seqs = [it.seq for it in items if it.command == encode.NAV_WAYPOINT and it.seq > 0]
     assert set(nav_seqs[:2]) <= reached
