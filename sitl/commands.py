@@ -96,10 +96,12 @@ class Commands:
             v.px4 else M.MAV_RESULT_FAILED
 
     def mission_start(self, p, link, frame) -> int:
+        """PX4: only armed, with a mission it has taken; ArduCopter switches to AUTO
+        (disarmed too: the mission then starts when it is armed in AUTO)."""
         v = self.v
         if not v.missions[0] or not v.mission_available():
             return M.MAV_RESULT_DENIED
-        if not v.armed:
+        if v.px4 and not v.armed:
             return M.MAV_RESULT_DENIED
         v.set_mode("AUTO.MISSION" if v.px4 else "AUTO")
         return A
@@ -116,21 +118,22 @@ class Commands:
         return A
 
     def reposition(self, p, link, frame) -> int:
-        """DO_REPOSITION: fly to a position and hold there (PX4: Hold mode; ArduPilot:
-        GUIDED, switching to it only when param2 asks)."""
+        """DO_REPOSITION: fly to a position and hold there (PX4: Hold mode, in the air
+        only; ArduPilot: GUIDED, switching to it only when param2 asks)."""
         v = self.v
         if frame is None:
             return M.MAV_RESULT_COMMAND_INT_ONLY if not v.px4 else \
                 RESULT_UNSUPPORTED_MAV_FRAME
         if v.px4 and frame not in AMSL_FRAMES:
             return RESULT_UNSUPPORTED_MAV_FRAME
-        if not v.armed or v.frame.landed:
-            return M.MAV_RESULT_TEMPORARILY_REJECTED if v.px4 else M.MAV_RESULT_FAILED
+        if v.px4 and (not v.armed or v.frame.landed):
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
         change = int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE if _finite(p[1]) else 0
-        if not v.px4 and v.mode != "GUIDED":
-            if not change:
-                return M.MAV_RESULT_DENIED
+        if not v.px4 and v.mode != "GUIDED" and not change:
+            return M.MAV_RESULT_DENIED
         v.set_mode("AUTO.LOITER" if v.px4 else "GUIDED")
+        if not v.armed:
+            return A  # ArduCopter takes the target on the ground too (and stays there)
         e, n = v.home.to_en(p[4], p[5])
         alt = p[6] - v.home.alt_amsl_m if frame in AMSL_FRAMES else p[6]
         v.frame.target_enu_m = [e, n, float(alt)]

@@ -22,6 +22,7 @@ GRAVITY_M_S2 = 9.80665   # free fall after a kill, and the tilt that an accelera
 KP_POS = 1.2             # position controller gain (1/s)
 GUST_TAU_S = 3.0         # gust correlation time
 GPS_BIAS_TAU_S = 60.0    # GPS bias correlation time
+LIFTOFF_M = 0.3          # height above which the vehicle counts as airborne
 # Targets below any ground: "descend until touchdown" (land, RTL's last leg).
 GROUND_TARGET_M = -1e9
 
@@ -111,7 +112,8 @@ class Airframe:
         p[2] += v[2] * dt_s
         self._yaw(dt_s)
         if p[2] > 0.0:
-            self.landed = False
+            if p[2] > LIFTOFF_M:  # the land detector: airborne only once clearly up
+                self.landed = False
             return False
         p[2] = 0.0
         tgt = self.target_enu_m

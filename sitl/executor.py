@@ -51,7 +51,8 @@ class MissionRunner:
         if not self.items:
             return
         if self.v.px4 and self.done:
-            return  # PX4: a finished mission stays finished (issue 14, item 2)
+            self.v.finished_mission_started()  # PX4: it stays finished (issue 14, item 2)
+            return
         if self.done or not 0 <= self.current_seq < len(self.items):
             self.current_seq = self.first_seq()
         self.active, self.done = True, False
@@ -120,8 +121,7 @@ class MissionRunner:
     def _begin(self, it: dict) -> None:
         cmd, f, v = it["command"], self.v.frame, self.v
         self.hold_until_step = None
-        if cmd == M.MAV_CMD_NAV_TAKEOFF:
-            f.landed = False
+        if cmd == M.MAV_CMD_NAV_TAKEOFF:  # landed until the climb lifts it off
             v.taking_off = True
             f.target_enu_m = [f.pos_enu_m[0], f.pos_enu_m[1], float(it["z"])]
         elif cmd == M.MAV_CMD_NAV_WAYPOINT:

@@ -165,7 +165,7 @@ class MissionServer:
         if legacy:
             out = M.MAVLink_mission_item_message(*common, it["x"], it["y"], it["z"], mtype)
         else:
-            k = xy_scale(it["frame"])
+            k = xy_scale(it.get("xy_frame", it["frame"]))
             out = M.MAVLink_mission_item_int_message(
                 *common, int(round(it["x"] * k)), int(round(it["y"] * k)), it["z"], mtype)
         self.v.send(link, out)

@@ -28,6 +28,7 @@ class Telemetry:
     def __init__(self, vehicle):
         self.v = vehicle
         self._last = {"hb": -1.0, "fast": -1.0, "slow": -1.0}
+        self._state = None
 
     def _due(self, name: str, wall_s: float, period_s: float) -> bool:
         if wall_s - self._last[name] >= period_s:
@@ -35,7 +36,18 @@ class Telemetry:
             return True
         return False
 
+    def state_changed(self) -> None:
+        """A change of mode, arming or landed state is sent at once (at any speed-up a
+        ground station sees every state the vehicle went through)."""
+        state = (self.v.mode, self.v.armed, self.v.landed_state())
+        if state != self._state:
+            self._state = state
+            self.v.broadcast(self.heartbeat())
+            self.v.broadcast(M.MAVLink_extended_sys_state_message(
+                M.MAV_VTOL_STATE_UNDEFINED, state[2]))
+
     def periodic(self, wall_s: float) -> None:
+        self.state_changed()
         if self._due("hb", wall_s, HEARTBEAT_S):
             self.v.broadcast(self.heartbeat())
             for compid, hb in component_heartbeats():

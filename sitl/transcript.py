@@ -402,15 +402,14 @@ def _arming(client: Client) -> dict:
     out["mode_auto"] = _ack(_set_mode(client, auto))
     mark = client.mark()
     out["arm_in_auto"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
+    # Hold at once: an armed vehicle in mission mode takes off and flies the mission.
+    hold = "LOITER" if client.autopilot == "px4" else "GUIDED"
+    out["mode_hold"] = _ack(_set_mode(client, hold))
     client.pump(1.0)
     out["arm_in_auto_texts"] = _texts(client, mark)
     out["_texts"] = _texts(client, mark, every=True)
-    out["armed_in_auto"] = client.armed()
-    if client.armed():
-        client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0,))
-        client.pump(1.0)
-    hold = "LOITER" if client.autopilot == "px4" else "GUIDED"
-    out["mode_hold"] = _ack(_set_mode(client, hold))
+    out["armed_in_auto"] = any(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for m in
+                               client.since(mark, "HEARTBEAT") if m.get_srcComponent() == 1)
     out["arm_in_hold"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
     out["disarm_nan"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, NAN)))
     client.pump(1.0)
@@ -428,8 +427,19 @@ def _takeoff(client: Client) -> dict:
     ack = client.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, NAN, NAN, NAN, alt_param))
     _wait(client, lambda: client.rel_alt_m() > 9.0, 40)
     client.pump(2.0)
+    modes = _modes(client, mark)
+    while modes and modes[0] == _mode_before(client, mark):
+        modes.pop(0)  # the hold mode it was in before the take-off
     return {"arm": _ack(arm), "takeoff": _ack(ack), "landed_states": _landed_states(client, mark),
-            "modes": _modes(client, mark), "reached_alt": client.rel_alt_m() > 9.0}
+            "modes": modes, "reached_alt": client.rel_alt_m() > 9.0}
+
+
+def _mode_before(client: Client, mark: int) -> str | None:
+    """The mode of the autopilot's last HEARTBEAT before ``mark``."""
+    for m in reversed(client.log[:mark]):
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
+            return mavutil.mode_string_v10(m)
+    return None
 
 
 def _camera(client: Client) -> dict:
@@ -450,7 +460,7 @@ def _camera(client: Client) -> dict:
     kinds = sorted({m.get_type() for m in client.since(
         mark, "CAMERA_FEEDBACK", "CAMERA_IMAGE_CAPTURED", "CAMERA_TRIGGER")})
     gimbal_msgs = sorted({f"{m.get_type()}@{m.get_srcComponent()}" for m in client.since(
-        mark, "MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS", "GIMBAL_MANAGER_STATUS")})
+        mark, "MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS")})  # streamed ones only
     return {"gimbal": _ack(g), "image_start_capture": _ack(start),
             "digicam_control": _ack(shot), "messages": kinds,
             "gimbal_messages": gimbal_msgs, **_photo_angles(client, pitch)}
@@ -527,8 +537,9 @@ def play(url: str, autopilot: str, steps=STEPS) -> dict:
         client.conn.wait_heartbeat(timeout=60)
         if autopilot == "ardupilot":
             # ArduPilot streams on a link only what the ground station asks for (MAVProxy
-            # asks stream by stream, once the vehicle has booted).
-            client.pump(10.0)
+            # asks stream by stream, once the vehicle has booted: a request during its
+            # boot has crashed ArduCopter SITL with a floating-point exception here).
+            client.pump(30.0)
             for stream in (M.MAV_DATA_STREAM_RAW_SENSORS, M.MAV_DATA_STREAM_EXTENDED_STATUS,
                            M.MAV_DATA_STREAM_POSITION, M.MAV_DATA_STREAM_EXTRA1,
                            M.MAV_DATA_STREAM_EXTRA2, M.MAV_DATA_STREAM_EXTRA3):

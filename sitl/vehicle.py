@@ -42,8 +42,14 @@ from sitl.protocol import MissionServer, Params
 from sitl.telemetry import Telemetry
 
 DT_S = 0.02                 # simulated seconds per step
-PX4_MISSION_TAKE_S = 0.2    # PX4 takes a new mission this long after its upload ACK
+PX4_MISSION_TAKE_S = 0.0    # see SimConfig.mission_take_s
 LOW_BATTERY_PERCENT = 15.0
+# ArduPilot stores (and gives back) the non-INT frame of an item, and DO items as GLOBAL.
+APM_STORED_FRAME = {M.MAV_FRAME_GLOBAL_INT: M.MAV_FRAME_GLOBAL,
+                    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                    M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: M.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                    M.MAV_FRAME_MISSION: M.MAV_FRAME_GLOBAL}
+APM_TRIGGER_BUSY_S = 0.1  # a servo camera takes no photo while its trigger pulse lasts
 
 __all__ = ["SimVehicle", "SimConfig", "Faults", "run_sitl", "DT_S"]
 
@@ -76,7 +82,10 @@ class SimConfig:
     faults: Faults = field(default_factory=Faults)
     onboard_log: str | None = None  # write the autopilot's own log here (.ulg / .bin)
     auto_options: int = 0           # ArduCopter AUTO_OPTIONS (bit 0: arm in AUTO)
-    mission_take_s: float = PX4_MISSION_TAKE_S  # PX4: new mission usable after this
+    # PX4: a new mission is usable this long after its upload ACK (mission mode and
+    # MISSION_START refused before). The real SIH took one at once in every try here
+    # (4 of 4, DO_SET_MODE right after the ACK); issue 14 saw ~0.1 s through MAVSDK.
+    mission_take_s: float = PX4_MISSION_TAKE_S
 
 
 class SimVehicle:
@@ -105,6 +114,7 @@ class SimVehicle:
         self.missions: dict[int, list] = {0: [], 1: [], 2: []}
         self.runner = MissionRunner(self)
         self._mission_ready_step = 0
+        self._trigger_free_step = 0
         self.captures: list[dict] = []  # what the vehicle sent, for tests
         self.battery = cfg.faults.battery_start_percent
         self.battery_at_arm = self.battery
@@ -219,6 +229,7 @@ class SimVehicle:
         for link, msg in self.links.receive(self.t_s):
             try:
                 self._handle(link, msg)
+                self.telemetry.state_changed()
             except Exception as exc:  # a bad message must not kill the vehicle
                 self.errors.append(f"{msg.get_type()}: {exc!r}")
                 self.statustext(link, M.MAV_SEVERITY_ERROR, f"sitl: {exc}"[:50])
@@ -358,8 +369,11 @@ class SimVehicle:
     def store_mission(self, mtype: int, items: list[dict]) -> None:
         with self._lock:
             if not self.px4 and mtype == 0 and items:
+                # (x/y keep the scale they came with: a DO item's param5 stays raw)
+                items = [dict(it, frame=APM_STORED_FRAME.get(it["frame"], it["frame"]),
+                              xy_frame=it.get("xy_frame", it["frame"])) for it in items]
                 lat, lon, alt = self.home.to_lla(0, 0, 0)
-                items[0] = dict(items[0], frame=M.MAV_FRAME_GLOBAL,
+                items[0] = dict(items[0], frame=M.MAV_FRAME_GLOBAL, xy_frame=M.MAV_FRAME_GLOBAL,
                                 command=M.MAV_CMD_NAV_WAYPOINT, x=lat, y=lon,
                                 z=alt)  # ArduPilot keeps its own home in item 0
             self.missions[mtype] = items
@@ -433,10 +447,18 @@ class SimVehicle:
 
     def takeoff(self, alt_rel_m: float) -> None:
         self.mode = "AUTO.TAKEOFF" if self.px4 else "GUIDED"
-        self.frame.landed = False
         self.taking_off = True
         self.frame.target_enu_m = [self.frame.pos_enu_m[0], self.frame.pos_enu_m[1],
                                    alt_rel_m]
+
+    def finished_mission_started(self) -> None:
+        """PX4 in mission mode with a mission it has finished: it lands where it is (on
+        the ground it disarms at once)."""
+        self.mode = "AUTO.LAND"
+        self.frame.target_enu_m = [self.frame.pos_enu_m[0], self.frame.pos_enu_m[1],
+                                   GROUND_TARGET_M]
+        if self.frame.landed and self.armed:
+            self._touchdown()
 
     def _takeoff_done(self) -> None:
         self.taking_off = False
@@ -466,6 +488,9 @@ class SimVehicle:
     # --- camera ----------------------------------------------------------------------
     def capture(self) -> None:
         """Take a photo: send the capture message with the pose at this instant."""
+        if not self.px4 and self.step_n < self._trigger_free_step:
+            return  # ArduPilot's servo trigger is still pulsing: this shot is dropped
+        self._trigger_free_step = self.step_n + self.steps(APM_TRIGGER_BUSY_S)
         idx = self.camera.next_index()
         # Shutter-instant jitter of gimbal and heading: its own stream, one per photo, so a
         # photo's draws depend on the seed and its index only.

@@ -158,7 +158,9 @@ def test_pymavlink_flies_a_mission_like_arducopter():
         assert len(down) == len(items)
         assert down[0].frame == 0 and down[0].z == pytest.approx(HOME_ALT)  # home is item 0
         for a, b in zip(items[1:], down[1:]):
-            assert (a.command, a.frame) == (b.command, b.frame)
+            # ArduPilot gives DO items back in the GLOBAL frame (as the real one did)
+            stored = M.MAV_FRAME_GLOBAL if a.frame == M.MAV_FRAME_MISSION else a.frame
+            assert (a.command, stored) == (b.command, b.frame)
             assert b.x == int(round(a.x * encode.xy_scale(a.frame)))
             assert b.z == pytest.approx(a.z, abs=1e-3)
             assert [b.param1, b.param2, b.param3, b.param4] == pytest.approx(a.params[:4])
