@@ -3,7 +3,6 @@ byte for byte apart from the wall-clock field (time_utc), and the same scores.""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -17,7 +16,7 @@ WALL_CLOCK_FIELDS = ("time_utc",)
 
 def _cli() -> list[str]:
     """The fly-plan command line of this checkout (the app package once it has moved)."""
-    module = "flyplan" if importlib.util.find_spec("flyplan") else "sitl.cli"
+    module = "flyplan" if (REPO / "flyplan" / "__main__.py").is_file() else "sitl.cli"
     return [sys.executable, "-m", module]
 
 
