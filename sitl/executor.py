@@ -95,7 +95,7 @@ class MissionRunner:
             return f.pos_enu_m[2] >= f.target_enu_m[2] - REACHED_ALT_M
         if cmd == M.MAV_CMD_NAV_WAYPOINT:
             if self.hold_until_step is None:
-                if self._reached(f.target_enu_m, it["param2"] or 1.0):
+                if self._reached(f.target_enu_m, it["param2"] or 1.0) and self._heading_ok():
                     hold_s = 0.0 if v.px4 else max(0.0, it["param1"])
                     self.hold_until_step = v.step_n + v.steps(hold_s)
                 return False
@@ -107,6 +107,15 @@ class MissionRunner:
         if cmd in (M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH) and f.landed:
             self.finish()
         return False
+
+    def _heading_ok(self) -> bool:
+        """PX4 accepts a waypoint with a yaw only once the heading is within MIS_YAW_ERR
+        (navigator ``MissionBlock::is_mission_item_reached``); ArduPilot does not wait."""
+        f = self.v.frame
+        if not self.v.px4 or f.yaw_target_deg is None:
+            return True
+        err = abs((f.yaw_target_deg - f.yaw_deg + 180.0) % 360.0 - 180.0)
+        return err <= self.v.params.get("MIS_YAW_ERR", 12.0)
 
     def _reached(self, tgt, radius_m: float) -> bool:
         p = self.v.frame.pos_enu_m

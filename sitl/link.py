@@ -62,9 +62,8 @@ class Link:
 class Links:
     """Every link of the vehicle, with the faults between it and its peers."""
 
-    def __init__(self, host: str, ports: tuple[int, ...], sysid: int, faults: Faults,
-                 seed: int):
-        self.faults = faults
+    def __init__(self, host: str, ports: tuple[int, ...], sysid: int, config, seed: int):
+        self._cfg = config  # read its faults at each use: callers may replace them
         self.sysid = sysid
         self.rng = random.Random(f"link:{seed}")
         self.stats = {"sent": 0, "received": 0}
@@ -78,6 +77,10 @@ class Links:
             mav = M.MAVLink(_Sink(), srcSystem=sysid, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
             mav.robust_parsing = True
             self.items.append(Link(s, (host, port), mav))
+
+    @property
+    def faults(self) -> Faults:
+        return self._cfg.faults
 
     def close(self) -> None:
         for link in self.items:

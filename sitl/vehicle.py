@@ -127,8 +127,7 @@ class SimVehicle:
         if not self.px4:
             defaults["AUTO_OPTIONS"] = float(cfg.auto_options)
         self.params = Params(self, defaults)
-        self.links = Links(cfg.host, (cfg.api_port, cfg.gcs_port), self.SYSID, cfg.faults,
-                           cfg.seed)
+        self.links = Links(cfg.host, (cfg.api_port, cfg.gcs_port), self.SYSID, cfg, cfg.seed)
         self.missions_srv = MissionServer(self)
         self.commands = Commands(self)
         self.telemetry = Telemetry(self)
