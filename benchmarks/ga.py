@@ -25,7 +25,7 @@ from benchmarks._machine import machine  # noqa: E402
 def run_site(config: str, seeds: list[int]) -> None:
     from dataclasses import replace
 
-    from mission.planning import ga_params
+    from flyplan.actions.plan import ga_params
     from mission.site import load_site
     from planner import baselines, ga
 

@@ -37,11 +37,14 @@ def main() -> None:
 
     import numpy as np
 
-    from mission.planfile import read_plans
-    from mission.planning import plan_site
-    from mission.simulate import SimOptions, make_truth, plan_poses, simulate_site
+    from mission.files.planfile import read_plans
+    from flyplan.actions.plan import plan_site
+    from flyplan.actions.simulate import simulate_site
+    from reconstruction.options import SimOptions
+    from reconstruction.photos import plan_poses
+    from reconstruction.truth import make_truth
     from mission.site import load_site
-    from planner.render import intrinsics_for, render
+    from reconstruction.render import intrinsics_for, render
 
     print(f"machine: {machine()}")
     bundle = load_site(a.site)

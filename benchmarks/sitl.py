@@ -22,40 +22,75 @@ sys.path.insert(0, str(REPO))
 from benchmarks._machine import machine  # noqa: E402
 
 
+HOME_LAT, HOME_LON, HOME_ALT = 40.27, -111.63, 1400.0
+N_PHOTOS = 48
+
+
 def grid_mission():
+    """The ArduPilot mission of a 48-photo nadir grid over flat ground around home."""
     import numpy as np
 
-    from mission.mission import VehicleConfig, build_mission
-    from tests.sitl_helpers import HOME_ALT, small_mission
-    _, _, frame = small_mission("ardupilot", n=1)
-    from tests.conftest import terrain_from_heights
-    terrain = terrain_from_heights(np.full((201, 201), HOME_ALT), 1.0, 60.0, margin=40.0)
+    from mission.build import VehicleConfig, build_mission
+    from mission.frames import LocalFrame, utm_crs_wkt
+    from planner.terrain import dem_from_array, make_terrain
+    f0 = LocalFrame(utm_crs_wkt(HOME_LON, HOME_LAT), 0.0, 0.0)
+    e, n = f0.lonlat2enu(HOME_LON, HOME_LAT)
+    frame = LocalFrame(f0.crs_wkt, float(e), float(n))  # origin at home
+    dem = dem_from_array(np.full((201, 201), HOME_ALT), -100.5, -100.5, 1.0, "", "flat")
+    roi = np.array([[-60.0, -60.0], [60.0, -60.0], [60.0, 60.0], [-60.0, 60.0]])
+    terrain = make_terrain(dem, roi, (0.0, 0.0), 1.0, 40.0)
     xs, ys = np.meshgrid(np.linspace(-40, 40, 8), np.linspace(-30, 30, 6))
-    views = np.column_stack([xs.ravel(), ys.ravel(), np.full(48, HOME_ALT + 37.0),
-                             np.zeros(48), np.full(48, -90.0)])
+    views = np.column_stack([xs.ravel(), ys.ravel(), np.full(N_PHOTOS, HOME_ALT + 37.0),
+                             np.zeros(N_PHOTOS), np.full(N_PHOTOS, -90.0)])
     return build_mission(views, frame, terrain, np.array([0.0, 0.0, HOME_ALT]), HOME_ALT,
                          VehicleConfig(autopilot="ardupilot"))
 
 
+def upload(conn, items) -> int:
+    """Upload raw mission items the way a ground station does; the MISSION_ACK type."""
+    from mission import encode
+    conn.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                              blocking=True, timeout=10)
+        if msg is None:
+            raise SystemExit("the vehicle asked for no mission item")
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        it = items[msg.seq]
+        k = encode.xy_scale(it.frame)
+        conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
+                                       it.autocontinue, it.param1, it.param2, it.param3,
+                                       it.param4, int(round(it.x * k)), int(round(it.y * k)),
+                                       it.z, 0)
+
+
 def fly_once(speedup: float) -> tuple[float, float, int]:
     from mission import encode
-    from tests.sitl_helpers import start_vehicle
-    from tests.test_sitl import _pymavlink, _upload_raw
+    from flyplan.actions.fly import free_udp_port
     from pymavlink import mavutil
+    from sitl import SimConfig, SimVehicle
     M = mavutil.mavlink
     m = grid_mission()
     items = encode.ardupilot_items(m, m.sorties[0])
-    v = start_vehicle(autopilot="ardupilot", speedup=speedup)
+    v = SimVehicle(SimConfig(autopilot="ardupilot", home_lat_deg=HOME_LAT,
+                             home_lon_deg=HOME_LON, home_alt_amsl_m=HOME_ALT,
+                             api_port=free_udp_port(), gcs_port=free_udp_port(),
+                             speedup=speedup, seed=3)).start()
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
-        assert _upload_raw(conn, items) == 0
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{v.cfg.gcs_port}", source_system=255,
+                                          source_component=190, dialect="ardupilotmega")
+        if conn.wait_heartbeat(timeout=10) is None:
+            raise SystemExit("no heartbeat from the built-in SITL")
+        if upload(conn, items) != M.MAV_MISSION_ACCEPTED:
+            raise SystemExit("the built-in SITL refused the mission")
         conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         time.sleep(0.2)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
         sent0, t_sim0, t0 = v.stats["sent"], v.t_s, time.monotonic()
         photos = 0
-        while photos < 48 and time.monotonic() - t0 < 600:
+        while photos < N_PHOTOS and time.monotonic() - t0 < 600:
             if conn.recv_match(type="CAMERA_FEEDBACK", blocking=True, timeout=5) is not None:
                 photos += 1
         wall = time.monotonic() - t0

@@ -61,7 +61,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ortools-limit", type=float, default=60.0)
     args = ap.parse_args()
-    from mission.tsplib import best_known, read_tsplib
+    from flyplan.actions.tsp import best_known, read_tsplib
     from planner.tsp import solve_tsp
 
     data = REPO.parent / "shared" / "data" / "tsp"

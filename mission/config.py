@@ -105,8 +105,8 @@ class SiteConfig:
     survey: SurveyConfig
     optimizer: OptimizerConfig
     scoring: ScoringConfig
-    vehicle: "object" = None  # mission.mission.VehicleConfig
-    mqtt: "object" = None  # mission.mqtt.MqttConfig or None
+    vehicle: "object" = None  # mission.build.VehicleConfig
+    mqtt: "object" = None  # mission.flight.mqtt.MqttConfig or None
 
 
 class _Reader:
@@ -389,7 +389,7 @@ def _scoring(top: _Reader) -> ScoringConfig:
 
 
 def _vehicle(top: _Reader):
-    from mission.mission import VehicleConfig
+    from mission.build import VehicleConfig
     d = VehicleConfig()
     v = top.sub("vehicle", ("autopilot", "cruise_speed_m_s", "climb_rate_m_s",
                             "descent_rate_m_s", "yaw_rate_deg_s", "gimbal_rate_deg_s",
@@ -427,7 +427,7 @@ def _vehicle(top: _Reader):
 def _mqtt(top: _Reader):
     if not top.has("mqtt"):
         return None
-    from mission.mqtt import MqttConfig
+    from mission.flight.mqtt import MqttConfig
     m = top.sub("mqtt", ("host", "port", "topic_prefix", "username", "password", "tls"))
     return MqttConfig(host=m.string("host"), port=m.number("port", 1883, integer=True, lo=1,
                                                            hi=65535),

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mission.mission import Mission, Sortie, Waypoint
+from mission.build import Mission, Sortie, Waypoint
 
 # MAVLink numbers (common.xml), spelled out so that exports need no pymavlink import.
 FRAME_GLOBAL = 0

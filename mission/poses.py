@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import InputFileError, MissionError
-from mission.record import quaternion_to_euler_deg
+from mission.flight.record import quaternion_to_euler_deg
 
 GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
 GPS_UTC_LEAP_S = 18  # GPS time runs ahead of UTC by this since 2017

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from mission.site import SiteBundle
@@ -100,51 +98,3 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
             "azimuth_deg": _stats(az_err), "elevation_deg": _stats(el_err)},
         "photos": photos,
     }
-
-
-def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray,
-                  out_dir: Path) -> None:
-    """rescore.json, rescore.md and coverage.png (the executed poses' Fig. 9) in out_dir."""
-    from mission.planfile import write_bytes_atomic, write_json_atomic, write_text_atomic
-    from mission.planning import _coverage_png
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if len(executed):
-        score = bundle.site.scorer().score(executed)
-        write_bytes_atomic(out_dir / "coverage.png", _coverage_png(bundle, executed, score))
-    write_text_atomic(out_dir / "rescore.md", rescore_markdown(result))
-    write_json_atomic(out_dir / "rescore.json", result)
-
-
-def rescore_markdown(result: dict) -> str:
-    e = result["executed"]
-    lines = ["", "## Flight re-score", "",
-             "| | Images | Percent viewable | Percent reconstructable |",
-             "| --- | ---: | ---: | ---: |"]
-    p = result.get("planned")
-    if p is not None:
-        lines.append(f"| Planned | {p['n_images']} | {100 * p['coverage']:.2f} | "
-                     f"{100 * p['functional_coverage']:.2f} |")
-    lines += [f"| Executed | {e['n_images']} | {100 * e['coverage']:.2f} | "
-              f"{100 * e['functional_coverage']:.2f} |", ""]
-    if p is None:
-        lines.append(f"Photos taken {result['photos_taken']} (no plan to compare with).")
-    else:
-        lines.append(f"Photos taken {result['photos_taken']} of {result['photos_planned']} "
-                     f"planned.")
-    pe = result.get("pose_errors")
-    if pe and pe["matched"]:
-        lines += ["", f"Matched {pe['matched']} photos ({pe['match']}).", "",
-                  "| Pose error | mean | median | p95 | max |",
-                  "| --- | ---: | ---: | ---: | ---: |"]
-        for key, label in (("position_m", "position (m)"), ("horizontal_m", "horizontal (m)"),
-                           ("vertical_m", "vertical (m)"), ("azimuth_deg", "azimuth (deg)"),
-                           ("elevation_deg", "elevation (deg)")):
-            s = pe[key]
-            lines.append(f"| {label} | {s['mean']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
-                         f"{s['max']:.3f} |")
-    src = result.get("source")
-    if src:
-        lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
-                  f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
-    return "\n".join(lines) + "\n"

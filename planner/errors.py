@@ -15,3 +15,7 @@ class CameraError(PlannerError, ValueError):
 
 class PlanError(PlannerError, ValueError):
     """A view plan (image set) with the wrong shape or impossible values."""
+
+
+class TsplibError(PlannerError, ValueError):
+    """A TSPLIB instance that is malformed or of a kind the solver does not take."""

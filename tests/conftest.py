@@ -2,34 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from planner.camera import preset
-from planner.site import Site, Survey
-from planner.terrain import dem_from_array, make_terrain
-
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
-
-
-def shared(*parts: str) -> Path:
-    """Path under ../shared/data, skipping the test when it is absent."""
-    p = SHARED_DATA.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"{p} is absent (the shared data folder is not beside the repo)")
-    return p
-
-
-def terrain_from_heights(heights: np.ndarray, res: float, roi_half: float, margin: float = 5.0):
-    """Terrain of a south-to-north height grid centred on the origin, square ROI."""
-    ny, nx = heights.shape
-    dem = dem_from_array(heights, -nx * res / 2, -ny * res / 2, res, "", "test")
-    roi = np.array([[-roi_half, -roi_half], [roi_half, -roi_half], [roi_half, roi_half],
-                    [-roi_half, roi_half]])
-    return make_terrain(dem, roi, (0.0, 0.0), res, margin)
+# The helpers live in tests/helpers.py; the names below stay importable from conftest
+# until every branch written before the move has merged (tests import tests.helpers).
+from tests.helpers import REPO, SHARED_DATA, make_site, shared, terrain_from_heights  # noqa: F401
 
 
 @pytest.fixture(scope="session")
@@ -58,8 +37,3 @@ def rough_terrain():
 @pytest.fixture(scope="session")
 def canon():
     return preset("canon_a4000")
-
-
-def make_site(terrain, camera, gsd_m=0.01, **kw) -> Site:
-    survey = Survey(gsd_m=gsd_m, max_gsd_m=kw.pop("max_gsd_m", 1.5 * gsd_m), **kw)
-    return Site("test", terrain, camera, survey, np.array([0.0, 0.0, 0.0]))

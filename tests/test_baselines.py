@@ -5,7 +5,7 @@ import pytest
 
 from planner import baselines
 from planner.camera import preset
-from tests.conftest import make_site, terrain_from_heights
+from tests.helpers import make_site, terrain_from_heights
 
 
 @pytest.fixture(scope="module")

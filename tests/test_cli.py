@@ -3,37 +3,16 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
-from tests.conftest import REPO
-
-CASE1 = REPO / "configs" / "case1_spillway.yaml"
+from tests.helpers import CASE1, REPO, small_site
 
 
 def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "sitl.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "flyplan", *args], capture_output=True,
                           text=True, cwd=cwd or REPO, timeout=300)
-
-
-def small_site(tmp_path: Path, **changes) -> Path:
-    doc = yaml.safe_load(CASE1.read_text())
-    doc["terrain"]["synthetic"]["size_m"] = 120
-    doc["terrain"]["planning_resolution_m"] = 1.0
-    for dotted, value in changes.items():
-        node = doc
-        keys = dotted.split(".")
-        for k in keys[:-1]:
-            node = node.setdefault(k, {})
-        if value is None:
-            node.pop(keys[-1], None)
-        else:
-            node[keys[-1]] = value
-    path = tmp_path / "site.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    return path
 
 
 def test_score_json_has_table4_keys(tmp_path):
@@ -96,7 +75,7 @@ def test_malformed_yaml_and_missing_files(tmp_path):
 
 
 def test_dem_errors(tmp_path):
-    from tests.conftest import shared
+    from tests.helpers import shared
     asc = shared("dem", "landlab_small", "kootenai_side_channel_1m.asc")
     site = small_site(tmp_path, **{"terrain.synthetic": None, "terrain.dem": str(asc)})
     r = run("score", str(site))

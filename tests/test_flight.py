@@ -11,23 +11,9 @@ import threading
 import time
 
 import pytest
-import yaml
 
 from mission.errors import MissionError
-from tests.conftest import REPO
-from tests.sitl_helpers import wait_for
-
-DEMO = REPO / "configs" / "demo.yaml"
-
-
-def small_demo(tmp_path, **changes):
-    doc = yaml.safe_load(DEMO.read_text())
-    doc["optimizer"].update({"population": 10, "max_generations": 8, "tsp_time_limit_s": 3})
-    for k, v in changes.items():
-        doc[k] = v
-    path = tmp_path / "demo.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    return path
+from tests.helpers import REPO, small_demo, wait_for
 
 
 def free_tcp_port() -> int:
@@ -78,7 +64,7 @@ class Subscriber:
 def test_demo_flies_end_to_end(tmp_path, broker):
     from pymavlink import mavutil
 
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     _, port = broker
     sub = Subscriber(port)
     out = tmp_path / "out"
@@ -130,7 +116,7 @@ def test_demo_flies_end_to_end(tmp_path, broker):
 
 
 def test_plan_is_reused_when_site_unchanged(tmp_path):
-    from sitl.runner import plan_or_reuse
+    from flyplan.actions.fly import plan_or_reuse
     from mission.site import load_site
     site = small_demo(tmp_path)
     bundle = load_site(site)
@@ -148,7 +134,7 @@ def test_vehicle_lost_mid_flight_exits_with_one_line(tmp_path):
     site = small_demo(tmp_path)
     out = tmp_path / "out"
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", str(site), "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "flyplan", str(site), "--out", str(out),
                         "--speedup", "20", "--sitl-link-drop-at-s", "70", "--rerun", "off"],
                        capture_output=True, text=True, cwd=REPO, timeout=300)
     assert r.returncode == 2, r.stdout + r.stderr
@@ -161,7 +147,7 @@ def test_vehicle_lost_mid_flight_exits_with_one_line(tmp_path):
 
 
 def test_broker_dying_mid_flight_costs_only_a_warning(tmp_path, broker):
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     proc, port = broker
 
     def kill_broker_later(vehicle):
@@ -179,8 +165,8 @@ def test_broker_dying_mid_flight_costs_only_a_warning(tmp_path, broker):
 
 
 def test_far_home_is_refused_before_upload(tmp_path):
-    from sitl.runner import run_flight
-    from tests.sitl_helpers import start_vehicle
+    from flyplan.actions.fly import run_flight
+    from tests.helpers import start_vehicle
     v = start_vehicle(home_lat_deg=40.2700, home_lon_deg=-111.6296)  # ~300 m away
     try:
         with pytest.raises(MissionError, match=r"m from the site's home .* nothing was uploaded"):
@@ -193,11 +179,11 @@ def test_far_home_is_refused_before_upload(tmp_path):
 
 
 def test_rescore_cli_reproduces_the_flight(tmp_path):
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     out = tmp_path / "out"
     site = small_demo(tmp_path)
     result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off")
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "rescore",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "rescore",
                         str(out / "flight" / "captures.jsonl"), "--site", str(site), "--json"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
@@ -207,8 +193,8 @@ def test_rescore_cli_reproduces_the_flight(tmp_path):
 
 def test_connect_to_an_external_vehicle_records_through_mavsdk(tmp_path):
     """--connect: the vehicle is another program's; MAVSDK forwards its stream to the record."""
-    from sitl.runner import run_flight
-    from tests.sitl_helpers import start_vehicle
+    from flyplan.actions.fly import run_flight
+    from tests.helpers import start_vehicle
     import yaml as _yaml
     site = small_demo(tmp_path)
     doc = _yaml.safe_load(site.read_text())
@@ -224,7 +210,7 @@ def test_connect_to_an_external_vehicle_records_through_mavsdk(tmp_path):
 
 def test_sorties_are_flown_one_after_another(tmp_path):
     """A battery too small for the mission: sorties from home and back, battery changes."""
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     site = small_demo(tmp_path, vehicle={"autopilot": "px4", "battery_minutes": 3.0})
     out = tmp_path / "out"
     result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off")

@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from planner import ga
 from planner.camera import preset
-from tests.conftest import make_site, terrain_from_heights
+from tests.helpers import make_site, terrain_from_heights
 
 BOUNDS = np.array([[-50, 50], [-40, 40], [10, 60], [0, 360 - 1e-9], [-90, -30]], float)
 

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from sitl.launchers import LauncherNotFound, ardupilot_spec, launch, px4_spec
-from tests.conftest import REPO
+from tests.helpers import REPO
 
 
 def fake_binary(path, record):
@@ -25,7 +25,7 @@ def test_not_found_says_what_to_do(monkeypatch, tmp_path):
         px4_spec((47.0, 8.0, 500.0))
     with pytest.raises(LauncherNotFound, match="ARDUPILOT_DIR"):
         ardupilot_spec((47.0, 8.0, 500.0))
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "sitl", "--real", "--autopilot",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "sitl", "--real", "--autopilot",
                         "ardupilot"], capture_output=True, text=True, cwd=REPO,
                        env={**os.environ, "PATH": str(tmp_path)})
     assert r.returncode == 2 and "ArduCopter SITL not found" in r.stderr

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission import encode, exports
+from mission import encode
+from mission.files import exports
 from mission.frames import LocalFrame, utm_crs_wkt
-from mission.mission import (MissionSafetyError, VehicleConfig, build_mission, leg_time_s,
+from mission.build import (MissionSafetyError, VehicleConfig, build_mission, leg_time_s,
                              settle_time_s)
-from tests.conftest import terrain_from_heights
+from tests.helpers import terrain_from_heights
 
 GOLDEN = Path(__file__).parent / "golden"
 UPDATE = os.environ.get("FLYPLAN_UPDATE_GOLDEN") == "1"
@@ -216,13 +217,13 @@ def test_mavsdk_plan_sets_both_gimbal_angles(flat, frame):
 def test_export_cli_and_vehicle_errors(tmp_path):
     import subprocess
     import sys
-    from tests.conftest import REPO
-    from tests.test_cli import small_site
+    from tests.helpers import REPO
+    from tests.helpers import small_site
     site = small_site(tmp_path, **{"optimizer.population": 6, "optimizer.max_generations": 2,
                                    "optimizer.tsp_time_limit_s": 2,
                                    "vehicle.autopilot": "ardupilot"})
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "plan", str(site), "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "flyplan", "plan", str(site), "--out", str(out)],
                        capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr
     for f in ("mission.plan", "mission.waypoints", "mission.kml", "plan.geojson"):
@@ -231,12 +232,12 @@ def test_export_cli_and_vehicle_errors(tmp_path):
     m = report["plans"]["optimized"]["mission"]
     assert m["refused"] is None and m["sorties"] == 1 and m["min_clearance_m"] >= 5.0
     target = tmp_path / "grid.waypoints"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "export", str(out / "plan.json"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "export", str(out / "plan.json"),
                         "--format", "waypoints", "-o", str(target), "--plan-name", "grid"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert target.read_text().startswith("QGC WPL 110\n0\t1\t0\t16")
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "export", str(out / "plan.json"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "export", str(out / "plan.json"),
                         "--format", "waypoints", "-o", str(target), "--plan-name", "nope"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "no plan 'nope'" in r.stderr
@@ -245,6 +246,6 @@ def test_export_cli_and_vehicle_errors(tmp_path):
                                ("vehicle.max_agl_m", -1, "vehicle.max_agl_m = -1"),
                                ("vehicle.gimbal", "two_axis", "vehicle.gimbal")]:
         bad = small_site(tmp_path, **{key: value})
-        r = subprocess.run([sys.executable, "-m", "sitl.cli", "score", str(bad)],
+        r = subprocess.run([sys.executable, "-m", "flyplan", "score", str(bad)],
                            capture_output=True, text=True, cwd=REPO)
         assert r.returncode == 2 and needle in r.stderr, r.stderr

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from tests.conftest import REPO
-from tests.test_cli import small_site
+from tests.helpers import REPO
+from tests.helpers import small_site
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def planned(tmp_path_factory):
     site = small_site(tmp, **{"optimizer.population": 10, "optimizer.max_generations": 6,
                                 "optimizer.tsp_time_limit_s": 5})
     out = tmp / "out"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "plan", str(site), "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "plan", str(site), "--out", str(out),
                         "--json"], capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr
     return out, json.loads(r.stdout)
@@ -48,7 +48,7 @@ def test_plan_json_round_trips_and_rescores(planned, tmp_path):
     assert {"east_m", "north_m", "up_m", "lat_deg", "lon_deg", "alt_amsl_m", "azimuth_deg",
             "elevation_deg"} <= set(img)
     site = small_site(tmp_path)
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "score", str(site), "--plan",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "score", str(site), "--plan",
                         str(out / "plan.json"), "--json"], capture_output=True, text=True,
                        cwd=REPO)
     assert r.returncode == 0, r.stderr
@@ -74,7 +74,7 @@ def test_maps_and_terrain(planned):
 def test_bad_site_writes_nothing(tmp_path):
     site = small_site(tmp_path, **{"survey.side_overlap": 1.5})
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "plan", str(site), "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "flyplan", "plan", str(site), "--out", str(out)],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "survey.side_overlap = 1.5" in r.stderr
     assert not out.exists()

@@ -14,15 +14,14 @@ import yaml
 
 from mission.poses import (NoPoseError, camera_attitude_deg, gps_to_unix_s, read_log,
                            read_source)
-from tests.conftest import REPO, shared
-from tests.test_flight import small_demo
+from tests.helpers import REPO, shared, small_demo
 
 DJI = ("photos", "tuniu_dji")
 CUAV = ("logs", "cuav_tlog")
 
 
 def cli(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "sitl.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "flyplan", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd)
 
 
@@ -165,7 +164,7 @@ def test_camera_attitude_of_gimbal_and_fixed_camera():
 # --- logs written by the built-in SITL flights ------------------------------------------
 @pytest.fixture(scope="module", params=["px4", "ardupilot"])
 def flown(request, tmp_path_factory):
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     tmp = tmp_path_factory.mktemp(request.param)
     site = small_demo(tmp, vehicle={"autopilot": request.param})
     out = tmp / "out"
@@ -272,7 +271,7 @@ def test_onboard_log_keeps_the_shutters_gimbal_when_telemetry_shares_its_instant
 @pytest.mark.parametrize("yaw", [0.0, 30.0, 123.4, 250.0])
 def test_euler_angles_of_a_nadir_camera_keep_its_yaw(yaw):
     """At exactly -90 deg pitch the quaternion's yaw and roll are one angle: it goes to yaw."""
-    from mission.record import quaternion_to_euler_deg
+    from mission.flight.record import quaternion_to_euler_deg
     from sitl.onboard_log import quaternion_ned
     roll, pitch, got = quaternion_to_euler_deg(np.float32(quaternion_ned(0.0, -90.0, yaw)))
     assert (roll, pitch) == (0.0, -90.0)

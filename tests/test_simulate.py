@@ -11,12 +11,12 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from planner import evaluate as ev
 from planner.camera import Camera
-from planner.render import (Truth, add_detail, intrinsics_for, render,
-                            rotation_cam_from_world)
 from planner.synthetic import fractal_noise
-from tests.conftest import REPO
+from reconstruction import evaluate as ev
+from reconstruction.render import intrinsics_for, render, rotation_cam_from_world
+from reconstruction.truth import Truth, add_detail
+from tests.helpers import REPO, small_demo
 
 pytest.importorskip("pycolmap")
 
@@ -120,7 +120,7 @@ def test_tiny_scene_registers_with_error_a_fraction_of_the_gsd(tmp_path):
     """Eight convergent photos rendered, matched and mapped by COLMAP (incremental)."""
     from PIL import Image
 
-    from mission.reconstruct import footprint_pairs, reconstruct
+    from reconstruction.colmap import footprint_pairs, reconstruct
     truth = tiny_truth()
     ref = ev.reference_surface(truth)
     intr = intrinsics_for(CAM, 0.12)
@@ -157,7 +157,7 @@ def tiny_site(tmp_path):
 
 
 def test_simulate_cli_writes_metrics_and_table(tmp_path):
-    from mission.planfile import images_to_json
+    from mission.files.planfile import images_to_json
     from mission.site import load_site
     site = tiny_site(tmp_path)
     bundle = load_site(site)
@@ -167,7 +167,7 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     out.mkdir()
     (out / "plan.json").write_text(json.dumps(
         {"plans": {"grid": {"images": images_to_json(v, bundle.frame)}}}))
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(site), "--out",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(site), "--out",
                         str(out), "--plans", "grid", "--fast", "--scale", "0.1", "--json"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -190,7 +190,7 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
 
 
 def test_bad_plan_name_is_one_line(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(tiny_site(tmp_path)),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(tiny_site(tmp_path)),
                         "--out", str(tmp_path / "o"), "--plans", "grid,spiral"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "spiral" in r.stderr and r.stderr.count("\n") == 1
@@ -199,22 +199,21 @@ def test_bad_plan_name_is_one_line(tmp_path):
 def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     """The loop closed: the built-in SITL's camera makes the photos; rescore reads them
     like a drone's and simulate --flight rebuilds the site from them."""
-    from sitl.runner import run_flight
-    from tests.test_flight import small_demo
+    from flyplan.actions.fly import run_flight
     site = small_demo(tmp_path)
     out = tmp_path / "out"
     result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off",
                         render_photos=True)
     photos = sorted((out / "flight" / "photos").glob("*.jpg"))
     assert len(photos) == result["photos_taken"] > 0
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "rescore", str(out / "flight" / "photos"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "rescore", str(out / "flight" / "photos"),
                         "--site", str(site), "--plan", str(out / "plan.json"), "--json",
                         "--out", str(tmp_path / "rs")], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["executed"]["functional_coverage"] == pytest.approx(
         result["executed"]["functional_coverage"], abs=0.005)
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(site), "--out",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(site), "--out",
                         str(out), "--flight", str(out / "flight"), "--fast"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -241,7 +240,8 @@ def test_an_orthophoto_gives_the_albedo(tmp_path):
     import rasterio
     from rasterio.transform import from_origin
 
-    from mission.simulate import SimOptions, make_truth
+    from reconstruction.options import SimOptions
+    from reconstruction.truth import make_truth
     from mission.site import load_site
     site = tiny_site(tmp_path)
     bundle = load_site(site)

@@ -10,8 +10,9 @@ import time
 import pytest
 
 from mission import encode
-from sitl.vehicle import Faults
-from tests.sitl_helpers import HOME_ALT, small_mission, start_vehicle, wait_for
+from sitl import Faults
+from tests.helpers import (HOME_ALT, pymavlink_gcs, small_mission, start_vehicle, upload_raw,
+                           wait_for)
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -93,31 +94,6 @@ def test_mavsdk_flies_a_mission_like_px4():
     assert not v.errors
 
 
-def _pymavlink(port: int):
-    from pymavlink import mavutil
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
-                                      source_component=190, dialect="ardupilotmega")
-    hb = conn.wait_heartbeat(timeout=10)
-    assert hb is not None
-    return conn
-
-
-def _upload_raw(conn, items):
-    conn.mav.mission_count_send(1, 1, len(items), 0)
-    while True:
-        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                              blocking=True, timeout=10)
-        assert msg is not None, "no mission request"
-        if msg.get_type() == "MISSION_ACK":
-            return msg.type
-        it = items[msg.seq]
-        k = encode.xy_scale(it.frame)
-        conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
-                                       it.autocontinue, it.param1, it.param2, it.param3,
-                                       it.param4, int(round(it.x * k)), int(round(it.y * k)),
-                                       it.z, 0)
-
-
 def _download_raw(conn):
     conn.mav.mission_request_list_send(1, 1, 0)
     count = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=10).count
@@ -137,10 +113,10 @@ def test_pymavlink_flies_a_mission_like_arducopter():
     items = encode.ardupilot_items(mission, sortie)
     v = start_vehicle(autopilot="ardupilot", speedup=10.0)
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
-        assert _upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
+        assert upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
         down = _download_raw(conn)
         assert len(down) == len(items)
         assert down[0].frame == 0 and down[0].z == pytest.approx(HOME_ALT)  # home is item 0
@@ -210,11 +186,11 @@ def test_upload_survives_packet_loss_and_latency():
     from pymavlink import mavutil
     v = start_vehicle(autopilot="ardupilot", faults=Faults(packet_loss=0.15, latency_s=0.05))
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         result = None
         for _ in range(5):  # a lost MISSION_COUNT or ACK: the ground station tries again
             try:
-                result = _upload_raw(conn, items)
+                result = upload_raw(conn, items)
                 break
             except (AssertionError, AttributeError):
                 continue
@@ -230,7 +206,7 @@ def test_low_battery_returns_to_launch():
     M = mavutil.mavlink
     v = start_vehicle(faults=Faults(battery_start_percent=16.0), battery_minutes=0.5)
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10)
         text = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=20,
@@ -247,7 +223,7 @@ def test_link_drop_and_gps_glitch_are_visible():
     v = start_vehicle(speedup=2.0, faults=Faults(link_drop_at_s=12.0, gps_glitch_at_s=4.0,
                                                  gps_glitch_m=40.0, gps_glitch_for_s=4.0))
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         jumps = []
         last = None
         t0 = time.monotonic()
@@ -282,8 +258,8 @@ def test_mavproxy_lists_the_uploaded_mission(tmp_path):
     v = start_vehicle(autopilot="ardupilot")
     saved = tmp_path / "saved.waypoints"
     try:
-        conn = _pymavlink(v.cfg.api_port)
-        assert _upload_raw(conn, items) == 0
+        conn = pymavlink_gcs(v.cfg.api_port)
+        assert upload_raw(conn, items) == 0
         conn.close()
         master, slave = pty.openpty()  # MAVProxy reads commands from a terminal
         proc = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{v.cfg.gcs_port}",

@@ -6,7 +6,7 @@ import pytest
 from planner.errors import TerrainError
 from planner.synthetic import synthetic_heights
 from planner.terrain import dem_from_array, load_dem, make_terrain, normals_from_heights
-from tests.conftest import shared
+from tests.helpers import shared
 
 
 def _square(half):

@@ -6,10 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from mission.errors import ConfigError
-from mission.tsplib import best_known, read_tour, read_tsplib, solve_tsplib, tsplib_distances
+from flyplan.actions.tsp import best_known, read_tour, read_tsplib, solve_tsplib
+from planner.errors import TsplibError
+from planner.tsplib import tsplib_distances
 from planner.tsp import euclidean_matrix, heuristic_tour, solve_tsp, tour_length
-from tests.conftest import REPO, SHARED_DATA, shared
+from tests.helpers import REPO, SHARED_DATA, shared
 
 TSP_DIR = SHARED_DATA / "tsp"
 SMALL = sorted(p.stem for p in TSP_DIR.glob("*.tsp")
@@ -99,9 +100,9 @@ BAD = [
 def test_bad_tsplib_files(tmp_path, text, needle):
     f = tmp_path / "bad.tsp"
     f.write_text(text)
-    with pytest.raises(ConfigError, match=needle):
+    with pytest.raises(TsplibError, match=needle):
         read_tsplib(f)
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "tsp", str(f)], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "flyplan", "tsp", str(f)], capture_output=True,
                        text=True, cwd=REPO)
     assert r.returncode == 2 and needle.split("=")[0].strip() in r.stderr
     assert "Traceback" not in r.stderr
@@ -109,7 +110,7 @@ def test_bad_tsplib_files(tmp_path, text, needle):
 
 def test_tsp_cli_json():
     f = shared("tsp", "ulysses16.tsp")
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "tsp", str(f), "--json"],
+    r = subprocess.run([sys.executable, "-m", "flyplan", "tsp", str(f), "--json"],
                        capture_output=True, text=True, cwd=REPO)
     import json
     doc = json.loads(r.stdout)  # nothing but JSON on stdout (HiGHS' banner silenced)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from planner.scoring import Scorer
-from tests.conftest import terrain_from_heights
+from tests.helpers import terrain_from_heights
 
 VIEW = st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(8, 60), st.floats(0, 360),
                  st.floats(-90, -20))

@@ -15,8 +15,8 @@ from xml.sax.saxutils import escape
 import numpy as np
 
 from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, RawItem, raw_items
-from mission.mission import Mission, Sortie
-from mission.planfile import write_text_atomic
+from mission.build import Mission, Sortie
+from mission.files.atomic import write_text_atomic
 
 FORMATS = ("plan", "waypoints", "kml", "geojson")
 _FIRMWARE = {"px4": 12, "ardupilot": 3}  # MAV_AUTOPILOT_PX4, MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -221,8 +221,8 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     plan file names. The plan's images are flown in the order they are stored.
     """
     from mission.errors import ConfigError
-    from mission.mission import build_mission
-    from mission.planfile import read_plans
+    from mission.build import build_mission
+    from mission.files.planfile import read_plans
     from mission.site import load_site
 
     if fmt not in FORMATS:

@@ -1,4 +1,4 @@
-"""TSPLIB files (symmetric TSP, NODE_COORD_SECTION) with TSPLIB's own distance rules.
+"""TSPLIB instances (symmetric TSP, NODE_COORD_SECTION) with TSPLIB's own distance rules.
 
 EUC_2D: nint(sqrt(dx^2 + dy^2)). ATT: pseudo-Euclidean, r = sqrt((dx^2 + dy^2) / 10),
 t = nint(r), d = t + 1 if t < r else t. GEO: coordinates are DDD.MM (degrees and
@@ -10,17 +10,19 @@ PI = 3.141592; d = int(RRR * acos(0.5 ((1 + q1) q2 - (1 - q1) q3)) + 1), RRR = 6
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 
-from mission.errors import ConfigError, InputFileError
+from planner.errors import TsplibError
 
 SUPPORTED = ("EUC_2D", "ATT", "GEO", "CEIL_2D")
+GEO_PI = 3.141592  # TSPLIB's own truncated pi: the optima are computed with it
+GEO_EARTH_RADIUS_KM = 6378.388
 
 
 @dataclass(frozen=True, eq=False)
 class TsplibInstance:
+    """A symmetric TSP: its name, TSPLIB distance rule and node coordinates (n, 2)."""
+
     name: str
     edge_weight_type: str
     coords: np.ndarray  # (n, 2)
@@ -34,6 +36,7 @@ class TsplibInstance:
 
 
 def nint(x):
+    """TSPLIB's nearest integer (halves round up)."""
     return np.floor(np.asarray(x) + 0.5)
 
 
@@ -51,31 +54,26 @@ def tsplib_distances(coords: np.ndarray, kind: str) -> np.ndarray:
         t = nint(r)
         d = np.where(t < r, t + 1, t)
     elif kind == "GEO":
-        pi = 3.141592
         deg = np.trunc(c)
-        rad = pi * (deg + 5.0 * (c - deg) / 3.0) / 180.0
+        rad = GEO_PI * (deg + 5.0 * (c - deg) / 3.0) / 180.0
         lat, lon = rad[:, 0], rad[:, 1]
         q1 = np.cos(lon[:, None] - lon[None, :])
         q2 = np.cos(lat[:, None] - lat[None, :])
         q3 = np.cos(lat[:, None] + lat[None, :])
         arg = np.clip(0.5 * ((1.0 + q1) * q2 - (1.0 - q1) * q3), -1.0, 1.0)
-        d = np.trunc(6378.388 * np.arccos(arg) + 1.0)
+        d = np.trunc(GEO_EARTH_RADIUS_KM * np.arccos(arg) + 1.0)
     else:
-        raise ConfigError(f"EDGE_WEIGHT_TYPE {kind!r} is not supported; supported: "
+        raise TsplibError(f"EDGE_WEIGHT_TYPE {kind!r} is not supported; supported: "
                           f"{', '.join(SUPPORTED)}")
     np.fill_diagonal(d, 0.0)
     return d
 
 
-def read_tsplib(path: str | Path) -> TsplibInstance:
-    """Parse a TSPLIB .tsp file; one-line :class:`ConfigError` on anything malformed."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(f"{path}: TSPLIB file not found")
-    try:
-        lines = path.read_text(encoding="utf-8", errors="strict").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: cannot read ({exc})") from None
+def parse_tsplib(text: str, where: str, default_name: str = "") -> TsplibInstance:
+    """Parse the text of a TSPLIB .tsp file (``where`` names it in errors); one-line
+    :class:`TsplibError` on anything malformed."""
+    path = where
+    lines = text.splitlines()
     header: dict[str, str] = {}
     coords: list[tuple[int, float, float]] = []
     section = None
@@ -93,13 +91,13 @@ def read_tsplib(path: str | Path) -> TsplibInstance:
                 try:
                     coords.append((int(parts[0]), float(parts[1]), float(parts[2])))
                 except (ValueError, IndexError):
-                    raise ConfigError(f"{path}:{lineno}: bad node line {line!r}: expected "
+                    raise TsplibError(f"{path}:{lineno}: bad node line {line!r}: expected "
                                       f"'index x y'") from None
                 continue
         if line.endswith("_SECTION") or line in ("NODE_COORD_SECTION",):
             section = line
             if line not in ("NODE_COORD_SECTION", "DISPLAY_DATA_SECTION"):
-                raise ConfigError(f"{path}:{lineno}: {line} is not supported (only "
+                raise TsplibError(f"{path}:{lineno}: {line} is not supported (only "
                                   f"NODE_COORD_SECTION instances)")
             continue
         if section == "DISPLAY_DATA_SECTION":
@@ -108,34 +106,34 @@ def read_tsplib(path: str | Path) -> TsplibInstance:
             k, v = line.split(":", 1)
             header[k.strip().upper()] = v.strip()
         else:
-            raise ConfigError(f"{path}:{lineno}: unexpected line {line!r}")
+            raise TsplibError(f"{path}:{lineno}: unexpected line {line!r}")
     kind = header.get("TYPE", "TSP").split()[0]
     if kind != "TSP":
-        raise ConfigError(f"{path}: TYPE = {kind!r}: only symmetric TSP instances are supported")
+        raise TsplibError(f"{path}: TYPE = {kind!r}: only symmetric TSP instances are supported")
     ewt = header.get("EDGE_WEIGHT_TYPE")
     if ewt not in SUPPORTED:
-        raise ConfigError(f"{path}: EDGE_WEIGHT_TYPE = {ewt!r}: supported: {', '.join(SUPPORTED)}")
+        raise TsplibError(f"{path}: EDGE_WEIGHT_TYPE = {ewt!r}: supported: {', '.join(SUPPORTED)}")
     if not coords:
-        raise ConfigError(f"{path}: no NODE_COORD_SECTION with nodes")
+        raise TsplibError(f"{path}: no NODE_COORD_SECTION with nodes")
     dim = header.get("DIMENSION")
     if dim is None or not dim.isdigit():
-        raise ConfigError(f"{path}: DIMENSION = {dim!r}: must be a positive integer")
+        raise TsplibError(f"{path}: DIMENSION = {dim!r}: must be a positive integer")
     if int(dim) != len(coords):
-        raise ConfigError(f"{path}: DIMENSION = {dim} but {len(coords)} nodes are listed")
+        raise TsplibError(f"{path}: DIMENSION = {dim} but {len(coords)} nodes are listed")
     ids = [c[0] for c in coords]
     if sorted(ids) != list(range(1, len(ids) + 1)):
-        raise ConfigError(f"{path}: node indices must be 1..{len(ids)} once each")
+        raise TsplibError(f"{path}: node indices must be 1..{len(ids)} once each")
     coords.sort()
     arr = np.array([[c[1], c[2]] for c in coords])
     if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{path}: non-finite coordinates")
-    return TsplibInstance(header.get("NAME", path.stem), ewt, arr)
+        raise TsplibError(f"{path}: non-finite coordinates")
+    return TsplibInstance(header.get("NAME", default_name), ewt, arr)
 
 
-def read_tour(path: str | Path) -> np.ndarray:
-    """0-based node order of a TSPLIB .tour file."""
+def parse_tour(text: str) -> np.ndarray:
+    """0-based node order of the text of a TSPLIB .tour file."""
     out, on = [], False
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         s = line.strip()
         if s == "TOUR_SECTION":
             on = True
@@ -149,10 +147,10 @@ def read_tour(path: str | Path) -> np.ndarray:
     return np.array(out) - 1
 
 
-def best_known(path: str | Path) -> dict[str, int]:
-    """Optima of bestSolutions.txt (``name : value`` lines)."""
+def parse_best_known(text: str) -> dict[str, int]:
+    """Optima of the text of bestSolutions.txt (``name : value`` lines)."""
     out = {}
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         if ":" in line:
             k, v = line.split(":", 1)
             v = v.strip().split()[0] if v.strip() else ""
@@ -162,16 +160,15 @@ def best_known(path: str | Path) -> dict[str, int]:
 
 
 def is_integral(d: np.ndarray) -> bool:
+    """Whether every distance is a whole number (the exact solver then rounds bounds)."""
     return bool(np.all(d == np.round(d)))
 
 
-
-def solve_tsplib(path: str | Path, time_limit_s: float = 300.0) -> dict:
-    """Solve a TSPLIB file: ``name``, ``n``, ``length``, ``optimal``, ``lower_bound``,
-    ``seconds``, ``tour`` (1-based, as TSPLIB numbers nodes)."""
+def solve_instance(inst: TsplibInstance, time_limit_s: float = 300.0) -> dict:
+    """Solve an instance: ``name``, ``n``, ``length``, ``optimal``, ``lower_bound``,
+    ``gap``, ``seconds``, ``method``, ``tour`` (1-based, as TSPLIB numbers nodes)."""
     from planner.tsp import solve_tsp
 
-    inst = read_tsplib(path)
     d = inst.distance_matrix()
     t = solve_tsp(d, time_limit_s=time_limit_s, integral=is_integral(d))
     return {"name": inst.name, "n": inst.n, "length": t.length, "optimal": t.optimal,

@@ -18,12 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from mission.errors import MissionError
-from planner.render import Intrinsics, project
-
-
-class ReconstructionError(MissionError, RuntimeError):
-    """COLMAP could not reconstruct the photos."""
+from reconstruction.errors import MappingError
+from reconstruction.render import Intrinsics, project
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +92,7 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     mopt.use_gpu = False
     if pairs is not None:
         if not pairs:
-            raise ReconstructionError("no two photos overlap: nothing to match")
+            raise MappingError("no two photos overlap: nothing to match")
         pair_file = work_dir / "pairs.txt"
         pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs))
         popt = pycolmap.ImportedPairingOptions()
@@ -119,7 +115,7 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     if known_poses is None:
         recs = pycolmap.incremental_mapping(db_path, image_dir, sparse, options=opts)
         if not recs:
-            raise ReconstructionError(f"COLMAP registered no image pair of {len(names)} "
+            raise MappingError(f"COLMAP registered no image pair of {len(names)} "
                                       f"photos (too few matches)")
         rec = max(recs.values(), key=lambda r: r.num_reg_images())
         mode = "incremental"

@@ -3,7 +3,7 @@
 :func:`fly_mission` drives one vehicle through every sortie of a :class:`Mission`:
 PX4 (and generic autopilots) through MAVSDK's mission plugin; ArduPilot through its own
 raw mission items over pymavlink (MAVSDK's gimbal items are refused by ArduPilot).
-The flight record comes from a :class:`mission.record.LinkRecorder` on the
+The flight record comes from a :class:`mission.flight.record.LinkRecorder` on the
 ground-station link. A vehicle that falls silent for ``link_timeout_s`` ends the flight
 with :class:`FlightError` (the record so far stays on disk).
 """
@@ -19,8 +19,8 @@ from typing import Callable
 
 from mission import encode
 from mission.errors import MissionError
-from mission.mission import Mission
-from mission.record import LinkRecorder
+from mission.build import Mission
+from mission.flight.record import LinkRecorder
 
 HOME_TOLERANCE_M = 50.0
 

@@ -82,18 +82,3 @@ def read_plans(path: str | Path, frame: LocalFrame | None = None) -> dict[str, n
     if isinstance(doc, dict) and "images" in doc:
         return {path.stem: images_from_json(doc["images"], frame, str(path))}
     raise ConfigError(f"{path}: a plan file needs 'plans' (a mapping) or 'images' (a list)")
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file, so a crash leaves no half file."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    write_bytes_atomic(path, text.encode("utf-8"))
-
-
-def write_json_atomic(path: Path, doc: dict) -> None:
-    write_text_atomic(path, json.dumps(doc, indent=2) + "\n")

@@ -24,61 +24,10 @@ import numba as nb
 import numpy as np
 
 from planner.camera import Camera, camera_axes
-from planner.errors import PlannerError
-from planner.terrain import normals_from_heights
+from reconstruction.errors import RenderError
+from reconstruction.truth import Truth
 
 SKY_DN = 210.0
-
-
-@dataclass(frozen=True, eq=False)
-class Truth:
-    """The true surface: ``height_m`` (ny, nx), cell (j, i) at (x0 + i*res, y0 + j*res).
-
-    ``ortho`` (my, mx) albedo 0-1 on its own grid (``ortho_x0_m``, ``ortho_y0_m``,
-    ``ortho_resolution_m``, rows south to north) or None for procedural albedo.
-    """
-
-    height_m: np.ndarray
-    x0_m: float
-    y0_m: float
-    resolution_m: float
-    roi_enu_m: np.ndarray
-    texture_seed: int = 0
-    ortho: np.ndarray | None = None
-    ortho_x0_m: float = 0.0
-    ortho_y0_m: float = 0.0
-    ortho_resolution_m: float = 1.0
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.height_m.shape
-
-    def normals(self) -> np.ndarray:
-        """Unit normals (ny, nx, 3) by central differences."""
-        return normals_from_heights(self.height_m, self.resolution_m)
-
-    def cell_xy(self) -> tuple[np.ndarray, np.ndarray]:
-        ny, nx = self.height_m.shape
-        return (self.x0_m + self.resolution_m * np.arange(nx),
-                self.y0_m + self.resolution_m * np.arange(ny))
-
-
-def add_detail(height_m: np.ndarray, resolution_m: float, detail_m: float, seed: int,
-               max_wavelength_m: float = 4.0) -> np.ndarray:
-    """Heights with fine fractal relief: std ``detail_m``, wavelengths 2 cells to
-    ``max_wavelength_m`` (the paper's "fine fractal deformation")."""
-    if detail_m <= 0:
-        return height_m.copy()
-    from planner.synthetic import fractal_noise
-    rng = np.random.default_rng(seed)
-    ny, nx = height_m.shape
-    white = fractal_noise((ny, nx), resolution_m, rng, beta=2.0)
-    # keep the short wavelengths only: subtract a smoothed copy (high-pass)
-    from scipy import ndimage
-    sigma = max_wavelength_m / resolution_m / 4.0
-    hp = white - ndimage.gaussian_filter(white, sigma, mode="nearest")
-    std = hp.std()
-    return height_m + (detail_m * hp / std if std > 0 else 0.0)
 
 
 # --- cameras ----------------------------------------------------------------------------
@@ -96,7 +45,7 @@ class Intrinsics:
 def intrinsics_for(camera: Camera, scale: float = 0.25) -> Intrinsics:
     """The site camera at ``scale`` of its pixel count per side, same field of view."""
     if not 0 < scale <= 1:
-        raise PlannerError(f"render scale = {scale!r}: must be in (0, 1]")
+        raise RenderError(f"render scale = {scale!r}: must be in (0, 1]")
     w = max(16, int(round(camera.image_width_px * scale)))
     h = max(16, int(round(camera.image_height_px * scale)))
     f = camera.focal_length_px * w / camera.image_width_px
@@ -300,7 +249,7 @@ def render(truth: Truth, intr: Intrinsics, centre_enu_m: np.ndarray,
     C = np.ascontiguousarray(np.atleast_2d(centre_enu_m), dtype=np.float64)
     R = np.ascontiguousarray(R_cam_from_world, dtype=np.float64).reshape(-1, 3, 3)
     if len(C) != len(R):
-        raise PlannerError(f"{len(C)} camera centres but {len(R)} rotations")
+        raise RenderError(f"{len(C)} camera centres but {len(R)} rotations")
     out = np.empty((len(C), intr.height_px, intr.width_px), np.float64)
     sun = sun_vector() if sun_enu is None else np.asarray(sun_enu, float)
     ortho = truth.ortho if truth.ortho is not None else np.zeros((1, 1))

@@ -66,7 +66,7 @@ class MqttPublisher:
             pass
 
     def listener(self, kind: str, rec: dict) -> None:
-        """A :class:`mission.record.FlightRecord` listener."""
+        """A :class:`mission.flight.record.FlightRecord` listener."""
         topic = {"track": "pose", "captures": "capture", "events": "event"}.get(kind)
         if topic and not (kind == "events" and rec.get("kind") == "mqtt"):
             self.put(topic, rec)

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.errors import PlannerError
-from planner.render import Truth
+from reconstruction.errors import AlignmentError
+from reconstruction.truth import Truth
 
 STEEP_SLOPE_DEG = 45.0
 
@@ -46,7 +46,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> Simila
     """Least-squares similarity taking ``src`` (k, 3) onto ``dst`` (k, 3) (Umeyama 1991)."""
     src, dst = np.asarray(src, float), np.asarray(dst, float)
     if len(src) < 3 or src.shape != dst.shape:
-        raise PlannerError(f"alignment needs >= 3 point pairs, got {len(src)}")
+        raise AlignmentError(f"alignment needs >= 3 point pairs, got {len(src)}")
     ms, md = src.mean(0), dst.mean(0)
     a, b = src - ms, dst - md
     cov = b.T @ a / len(src)

@@ -7,19 +7,25 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import ConfigError
-from mission.planfile import read_plans
-from mission.site import SiteBundle
+from mission.files.planfile import read_plans
+from mission.site import SiteBundle, load_site
 from planner import baselines
 
-BASELINES = ("grid", "noisy-grid", "arc")
+BASELINES = ("grid", "noisy_grid", "arc")
+
+
+def plan_name(name: str) -> str:
+    """The one spelling of a plan name: ``noisy_grid`` (``noisy-grid`` is accepted)."""
+    return name.strip().replace("-", "_")
 
 
 def baseline_views(bundle: SiteBundle, name: str) -> np.ndarray:
-    """Views (n, 5) of the baseline plan ``name`` (grid, noisy-grid or arc)."""
+    """Views (n, 5) of the baseline plan ``name`` (grid, noisy_grid or arc)."""
     site = bundle.site
+    name = plan_name(name)
     if name == "grid":
         return baselines.grid(site)
-    if name in ("noisy-grid", "noisy_grid"):
+    if name == "noisy_grid":
         return baselines.noisy_grid(site, seed=bundle.config.optimizer.seed)
     if name == "arc":
         return baselines.arc(site)
@@ -30,8 +36,8 @@ def resolve_plans(bundle: SiteBundle, specs: list[str]) -> dict[str, np.ndarray]
     """Plan specs (baseline names or plan-file paths) -> {name: views (n, 5)}."""
     plans: dict[str, np.ndarray] = {}
     for spec in specs:
-        if spec in BASELINES or spec == "noisy_grid":
-            plans[spec.replace("-", "_")] = baseline_views(bundle, spec)
+        if plan_name(spec) in BASELINES:
+            plans[plan_name(spec)] = baseline_views(bundle, spec)
         elif spec.endswith(".json") or Path(spec).exists():
             plans.update(read_plans(spec, bundle.frame))
         else:
@@ -53,7 +59,13 @@ def score_plans(bundle: SiteBundle, specs: list[str]) -> dict:
     return {"site": site_summary(bundle), "plans": out}
 
 
+def score(site_file: str | Path, specs: list[str]) -> dict:
+    """``fly-plan score``: load the site and score the plans (default: the baselines)."""
+    return score_plans(load_site(site_file), list(specs) or list(BASELINES))
+
+
 def site_summary(bundle: SiteBundle) -> dict:
+    """The site's entry of every report: terrain, survey, weights, origin."""
     s, t = bundle.site, bundle.site.terrain
     lon, lat = bundle.frame.origin_lonlat_deg
     return {

@@ -1,0 +1,277 @@
+"""The main job, ``fly-plan SITE.yaml``: plan, fly (built-in SITL unless told otherwise),
+record every executed camera pose, and re-score the flight against the plan."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import socket
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from flyplan import __version__
+from flyplan.actions.plan import default_out_dir, home_lla, make_mission, plan_site
+from flyplan.reports.markdown import rescore_markdown
+from mission.build import Mission
+from mission.errors import MissionError
+from mission.files.atomic import write_json_atomic, write_text_atomic
+from mission.files.planfile import read_plans
+from mission.flight.fly import fly_mission
+from mission.flight.mqtt import MqttPublisher, mqtt_from_url
+from mission.flight.record import FlightRecord, LinkRecorder
+from mission.rescore import captures_to_views, rescore
+from mission.site import SiteBundle, load_site
+from sitl import Faults, SimConfig, SimVehicle
+from sitl.errors import SitlError
+
+CONNECT_SCHEMES = ("udpin://", "udpout://", "tcpout://", "tcpin://", "serial://")
+ARDUPILOT_RECORD_URL = "udpin:127.0.0.1:14550"  # where ArduPilot's GCS stream goes
+SITL_SEED = 1
+LAST_MESSAGES_S = 0.5  # after the mission: the last capture and track lines arrive
+FULL_BATTERY_PERCENT = 100.0
+REPORT_MARKER = "\n## Flight re-score"
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    """How to fly. ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL;
+    MAVSDK then forwards the vehicle's stream to the flight recorder (ArduPilot, flown
+    over pymavlink: the record listens on ``record_url``, default udpin:127.0.0.1:14550).
+    ``render_photos``: render the photo of every capture into ``flight/photos/`` (the
+    simulated camera: true pose, recorded pose in the tags). ``sitl_faults``: faults the
+    built-in vehicle injects."""
+
+    connect: str | None = None
+    autopilot: str | None = None
+    speedup: float = 25.0
+    mqtt_url: str | None = None
+    rerun_mode: str = "save"
+    record_url: str | None = None
+    sitl_faults: Faults | None = None
+    render_photos: bool = False
+
+
+@dataclass
+class FlightHooks:
+    """Callbacks: ``on_status(FlightStatus)`` while flying, ``progress(gen, best, mean)``
+    while optimising, ``listeners`` of the flight record, and ``vehicle_hook(vehicle)``,
+    which sees the built-in vehicle once started (tests use it to inject faults)."""
+
+    on_status: Callable = lambda s: None
+    progress: Callable[[int, float, float], None] | None = None
+    listeners: list = field(default_factory=list)
+    vehicle_hook: Callable | None = None
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def check_connect_url(url: str) -> str:
+    """``url`` when it is a vehicle URL fly-plan can fly, else a one-line error."""
+    if not url.startswith(CONNECT_SCHEMES):
+        raise SitlError(f"--connect {url!r}: use udpin://, udpout://, tcpout:// or serial://")
+    return url
+
+
+def site_fingerprint(site_path: Path) -> str:
+    """Hash of the site file and the code version: a plan is re-used while it is equal."""
+    h = hashlib.sha256(Path(site_path).read_bytes())
+    h.update(__version__.encode())
+    return h.hexdigest()
+
+
+def plan_or_reuse(bundle: SiteBundle, out_dir: Path, progress=None
+                  ) -> tuple[np.ndarray, dict, bool]:
+    """The optimised views (tour order) and report, re-using ``out_dir`` when it is current."""
+    fp = site_fingerprint(bundle.config.path)
+    report_path, plan_path = out_dir / "report.json", out_dir / "plan.json"
+    if report_path.is_file() and plan_path.is_file():
+        try:
+            report = json.loads(report_path.read_text())
+            if report.get("fingerprint") == fp:
+                return read_plans(plan_path, bundle.frame)["optimized"], report, True
+        except (ValueError, KeyError, MissionError):
+            pass  # an unreadable old plan is planned again
+    report = plan_site(bundle, out_dir, progress)
+    report["fingerprint"] = fp
+    write_json_atomic(report_path, report)
+    return read_plans(plan_path, bundle.frame)["optimized"], report, False
+
+
+@dataclass
+class _Link:
+    """Where the flight goes: the MAVSDK/pymavlink URL, the recorder's URL, where MAVSDK
+    forwards the vehicle's stream, and the built-in vehicle (None with --connect)."""
+
+    url: str
+    record_url: str
+    forward_to: str | None = None
+    vehicle: SimVehicle | None = None
+
+
+def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
+                     flight_dir: Path) -> _Link:
+    api, gcs = free_udp_port(), free_udp_port()
+    log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
+    cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
+                    home_lon_deg=home["lon_deg"], home_alt_amsl_m=home["alt_amsl_m"],
+                    speedup=opts.speedup, seed=SITL_SEED, api_port=api, gcs_port=gcs,
+                    battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name))
+    if opts.sitl_faults is not None:
+        cfg.faults = opts.sitl_faults
+    return _Link(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{gcs}", None, SimVehicle(cfg))
+
+
+def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
+          flight_dir: Path) -> _Link:
+    """The built-in vehicle, or the links to the vehicle at ``opts.connect``."""
+    if opts.connect is None:
+        return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir)
+    if opts.record_url is not None or autopilot == "ardupilot":
+        # ArduPilot over pymavlink: the record listens where the ground-station stream goes.
+        return _Link(opts.connect, opts.record_url or ARDUPILOT_RECORD_URL)
+    # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
+    port = free_udp_port()
+    return _Link(opts.connect, f"udpin:127.0.0.1:{port}", f"udpout://127.0.0.1:{port}")
+
+
+def _publisher(bundle: SiteBundle, opts: FlightOptions, record: FlightRecord,
+               hooks: FlightHooks) -> tuple[MqttPublisher | None, Callable]:
+    """The MQTT publisher (or None) and the status callback that also publishes."""
+    mqtt_cfg = mqtt_from_url(opts.mqtt_url) if opts.mqtt_url else bundle.config.mqtt
+    if mqtt_cfg is None:
+        return None, hooks.on_status
+    publisher = MqttPublisher(mqtt_cfg, bundle.site.name,
+                              warn=lambda text: record.event("mqtt", text)).start()
+    record.listeners.append(publisher.listener)
+
+    def on_status(s):
+        publisher.put("progress", {"sortie": s.sortie, "sorties": s.sorties,
+                                   "current": s.current, "total": s.total, "photos": s.photos,
+                                   "battery_percent": s.battery_percent, "phase": s.phase})
+        hooks.on_status(s)
+    return publisher, on_status
+
+
+def _fly(mission: Mission, link: _Link, record: FlightRecord, on_status: Callable,
+         hooks: FlightHooks, start_text: str, reused: bool) -> None:
+    """Start the recorder (and the built-in vehicle), fly every sortie, stop them all."""
+    recorder = LinkRecorder(link.record_url, record).start()
+    vehicle = link.vehicle
+    try:
+        if vehicle is not None:
+            vehicle.start()
+            if hooks.vehicle_hook is not None:
+                hooks.vehicle_hook(vehicle)
+        record.event("start", start_text, plan_reused=reused)
+
+        def battery_change(k: int) -> None:
+            record.event("battery", f"battery change before sortie {k}")
+            if vehicle is not None:
+                vehicle.battery = FULL_BATTERY_PERCENT  # the pilot swaps the pack
+        fly_mission(mission, link.url, recorder, on_status, battery_change=battery_change,
+                    forward_to=link.forward_to)
+        time.sleep(LAST_MESSAGES_S)
+    finally:
+        recorder.stop()
+        if vehicle is not None:
+            vehicle.stop()
+
+
+def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
+    """Where the built-in vehicle really was at each photo (for simulate --flight)."""
+    write_text_atomic(flight_dir / "sitl_truth.jsonl", "".join(
+        json.dumps({"image_index": c["image_index"], "true_lat_deg": c["true_lat_deg"],
+                    "true_lon_deg": c["true_lon_deg"],
+                    "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
+        for c in vehicle.captures))
+
+
+def _rerun(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, flight_dir: Path,
+           mode: str) -> None:
+    from mission.flight.rerun_log import log_flight
+    sc = bundle.site.scorer()
+    ev = captures_to_views(record.captures, bundle)
+    track = [json.loads(line) for line in (flight_dir / "track.jsonl").read_text()
+             .splitlines() if line.strip()]
+    log_flight(flight_dir / "flight.rrd", bundle, views, sc.score(views),
+               ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
+    if mode in ("spawn", "connect"):
+        import rerun as rr
+        if mode == "spawn":
+            rr.spawn(connect=False)
+        rec = rr.RecordingStream("fly-plan")
+        rec.connect_grpc()
+        rec.log_file_from_path(flight_dir / "flight.rrd")
+
+
+def _load(site_file: str, autopilot: str | None) -> SiteBundle:
+    bundle = load_site(site_file)
+    if autopilot is None:
+        return bundle
+    return replace(bundle, config=replace(
+        bundle.config, vehicle=replace(bundle.config.vehicle, autopilot=autopilot)))
+
+
+def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
+            opts: FlightOptions, report: dict, t0: float) -> dict:
+    """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
+    the report's flight section."""
+    flight_dir = out / "flight"
+    if opts.render_photos and record.captures:
+        from reconstruction.photos import render_flight_photos
+        render_flight_photos(bundle, flight_dir)
+    result = rescore(bundle, views, record.captures)
+    if opts.rerun_mode != "off":
+        _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
+    result["flight_seconds"] = round(time.monotonic() - t0, 2)
+    result["home"] = report["home"]
+    write_json_atomic(flight_dir / "rescore.json", result)
+    md = (out / "report.md").read_text() if (out / "report.md").exists() else ""
+    write_text_atomic(out / "report.md", md.split(REPORT_MARKER)[0] + rescore_markdown(result))
+    return result
+
+
+def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | None = None,
+               **options) -> dict:
+    """Plan (or re-use the plan), fly it, record, re-score; returns the re-score dict.
+
+    ``options`` are the fields of :class:`FlightOptions`; ``hooks`` the callbacks of
+    :class:`FlightHooks` (the hooks' fields are also accepted as keywords)."""
+    hook_fields = {k: options.pop(k) for k in list(options) if k in FlightHooks.__annotations__}
+    hooks = hooks or FlightHooks(**hook_fields)
+    opts = FlightOptions(**options)
+    bundle = _load(site_file, opts.autopilot)
+    out = Path(out_dir) if out_dir else default_out_dir(bundle)
+    out.mkdir(parents=True, exist_ok=True)
+    views, report, reused = plan_or_reuse(bundle, out, hooks.progress)
+    mission = make_mission(bundle, views)
+    report["home"] = home_lla(bundle)
+    write_json_atomic(out / "report.json", report)
+    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
+    record.listeners.extend(hooks.listeners)
+    ap = bundle.config.vehicle.autopilot
+    link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
+    t0 = time.monotonic()
+    publisher, on_status = _publisher(bundle, opts, record, hooks)
+    try:
+        _fly(mission, link, record, on_status, hooks,
+             f"flying {bundle.site.name}: {mission.n_photos} photos in "
+             f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused)
+    finally:
+        if publisher is not None:
+            publisher.stop()
+        record.close()
+    if link.vehicle is not None:
+        _write_sitl_truth(link.vehicle, out / "flight")
+    return _finish(bundle, views, record, out, opts, report, t0)

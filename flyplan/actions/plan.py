@@ -1,0 +1,241 @@
+"""``fly-plan plan``: grid, noisy grid, arc and optimised plans, reports and maps.
+
+Everything is computed first and written last, each file through a temporary name, so
+that an error or an interrupt leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from flyplan.actions.score import site_summary
+from flyplan.reports.figures import coverage_png, robustness_png
+from flyplan.reports.markdown import plan_markdown
+from mission.build import Mission, MissionSafetyError, build_mission
+from mission.encode import raw_items
+from mission.files.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
+from mission.files.exports import write_exports
+from mission.files.planfile import images_to_json
+from mission.site import SiteBundle, load_site
+from planner import baselines, ga
+from planner.robustness import robustness
+
+PLAN_ORDER = ("grid", "noisy_grid", "arc", "optimized")
+Progress = Callable[[int, float, float], None]
+
+
+@dataclass(frozen=True)
+class MissionOutcome:
+    """A plan's mission, or why it is refused (the safety check's message)."""
+
+    mission: Mission | None
+    refused: str | None = None
+
+
+def ga_params(bundle: SiteBundle) -> ga.GAParams:
+    """The optimiser's parameters from the site file's ``optimizer`` section."""
+    o = bundle.config.optimizer
+    return ga.GAParams(population=o.population, crossover=o.crossover, mutation=o.mutation,
+                       dynamic_alpha=o.dynamic_alpha, max_generations=o.max_generations,
+                       seed=o.seed)
+
+
+
+def make_mission(bundle: SiteBundle, views: np.ndarray) -> Mission:
+    """The safety-checked mission of views (n, 5) in tour order; raises
+    :class:`mission.build.MissionSafetyError` when it is unsafe."""
+    s = bundle.site
+    return build_mission(views, bundle.frame, s.terrain, s.home_enu_m, bundle.home_alt_amsl_m,
+                         bundle.config.vehicle, s.bounds()[:2])
+
+
+def try_mission(bundle: SiteBundle, views: np.ndarray) -> MissionOutcome:
+    """:func:`make_mission`, with a refusal kept as the outcome (every plan is reported,
+    the unsafe ones too)."""
+    try:
+        return MissionOutcome(make_mission(bundle, views))
+    except MissionSafetyError as exc:
+        return MissionOutcome(None, str(exc))
+
+
+def mission_summary(outcome: MissionOutcome) -> dict:
+    """report.json's ``mission`` entry of a plan."""
+    m = outcome.mission
+    if m is None:
+        return {"refused": outcome.refused, "mission_items": 0, "sorties": 0,
+                "flight_time_s": None, "min_clearance_m": None, "max_agl_m": None}
+    return {"refused": None, "mission_items": sum(len(raw_items(m, srt)) for srt in m.sorties),
+            "sorties": len(m.sorties), "flight_time_s": round(m.flight_time_s, 1),
+            "min_clearance_m": round(m.min_clearance_found_m, 2),
+            "max_agl_m": round(m.max_agl_found_m, 2), "autopilot": m.vehicle.autopilot}
+
+
+def order_by_tour(home_enu_m: np.ndarray, views: np.ndarray, time_limit_s: float = 60.0):
+    """Views (n, 5) reordered along the shortest closed 3D tour from home, and the tour.
+
+    Node 0 is home (on the ground); the tour's length is in metres.
+    """
+    from planner.tsp import euclidean_matrix, solve_tsp
+
+    pts = np.vstack([np.asarray(home_enu_m, float)[None, :3], views[:, :3]])
+    tour = solve_tsp(euclidean_matrix(pts), start=0, time_limit_s=time_limit_s)
+    return views[tour.order[1:] - 1], tour
+
+
+
+@contextmanager
+def timed(timings: dict[str, float], name: str):
+    """Add the seconds spent in the ``with`` block to ``timings[name]``."""
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[name] = round(timings.get(name, 0.0) + time.perf_counter() - t0, 3)
+
+
+def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
+                  timings: dict[str, float] | None = None) -> dict:
+    """All four plans, their scores, tours and missions, the optimiser's record and the
+    robustness curve; ``timings`` (when given) gets the seconds of each stage."""
+    site, opt = bundle.site, bundle.config.optimizer
+    timings = timings if timings is not None else {}
+    with timed(timings, "ga"):
+        grid = baselines.grid(site)
+        n = site.survey.n_images or len(grid)
+        result = ga.optimise(site, ga_params(bundle), n_images=n, progress=progress,
+                             min_clearance_m=bundle.config.vehicle.min_clearance_m)
+    views = {"grid": grid, "noisy_grid": baselines.noisy_grid(site, opt.seed),
+             "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
+    tours = {}
+    with timed(timings, "tours"):
+        for name in PLAN_ORDER:
+            views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
+                                                     opt.tsp_time_limit_s)
+    scorer = site.scorer()
+    scores = {name: scorer.score(v) for name, v in views.items()}
+    with timed(timings, "robustness"):
+        rob = robustness(scorer, result.views, seed=opt.seed)
+    with timed(timings, "missions"):
+        missions = {name: try_mission(bundle, views[name]) for name in PLAN_ORDER}
+    return {"views": views, "scores": scores, "ga": result, "robustness": rob, "tours": tours,
+            "missions": missions}
+
+
+def home_lla(bundle: SiteBundle) -> dict:
+    """Home (the site's take-off point) in WGS84: lat_deg, lon_deg, alt_amsl_m."""
+    lon, lat = bundle.frame.enu2lonlat(*bundle.site.home_enu_m[:2])
+    return {"lat_deg": float(lat), "lon_deg": float(lon),
+            "alt_amsl_m": float(bundle.home_alt_amsl_m)}
+
+
+def plan_document(bundle: SiteBundle, plans: dict[str, np.ndarray]) -> dict:
+    """plan.json: the site (summary, file, frame), home, and each plan's images."""
+    frame = bundle.frame
+    return {
+        "site": {**site_summary(bundle), "file": str(bundle.config.path),
+                 "frame": {"crs_wkt": frame.crs_wkt, "origin_e_m": frame.origin_e_m,
+                           "origin_n_m": frame.origin_n_m}},
+        "home": home_lla(bundle),
+        "plans": {name: {"images": images_to_json(v, frame)} for name, v in plans.items()},
+    }
+
+
+def _plan_entry(computed: dict, name: str) -> dict:
+    tour = computed["tours"][name]
+    return {**computed["scores"][name].summary(), "tour_length_m": round(tour.length, 3),
+            "tour_optimal": tour.optimal, "tour_gap": round(tour.gap, 6),
+            "mission": mission_summary(computed["missions"][name])}
+
+
+def plan_report(bundle: SiteBundle, computed: dict, timings: dict[str, float]) -> dict:
+    """report.json of ``fly-plan plan``."""
+    res = computed["ga"]
+    return {
+        "site": site_summary(bundle), "home": home_lla(bundle),
+        "autopilot": bundle.config.vehicle.autopilot,
+        "plans": {name: _plan_entry(computed, name) for name in PLAN_ORDER},
+        "optimizer": {"generations": res.generations, "converged": res.converged,
+                      "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
+                      "history_best": [round(x, 6) for x in res.history_best],
+                      "history_mean": [round(x, 6) for x in res.history_mean]},
+        "robustness": [r.as_dict() for r in computed["robustness"]],
+        "timings_s": timings,
+    }
+
+
+def roi_lonlat_deg(bundle: SiteBundle) -> np.ndarray:
+    """The ROI polygon (k, 2) as lon, lat degrees, for the exports."""
+    return np.stack(bundle.frame.enu2lonlat(*bundle.site.terrain.roi_enu_m.T), axis=1)
+
+
+def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path,
+                  timings: dict[str, float] | None = None) -> dict:
+    """Write plan.json, report.json, report.md, coverage.png, robustness.png, terrain.tif
+    and the optimised plan's mission files; returns the report."""
+    timings = timings if timings is not None else {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    views, scores = computed["views"], computed["scores"]
+    with timed(timings, "figures"):
+        png_cov = coverage_png(bundle, views["optimized"], scores["optimized"], "optimized")
+        png_rob = robustness_png(computed["robustness"], bundle.site.name, "optimized")
+    report = plan_report(bundle, computed, timings)
+    write_bytes_atomic(out_dir / "coverage.png", png_cov)
+    write_bytes_atomic(out_dir / "robustness.png", png_rob)
+    write_terrain_tif(bundle, out_dir / "terrain.tif")
+    optimised = computed["missions"]["optimized"].mission
+    if optimised is not None:
+        write_exports(optimised, out_dir, bundle.site.name, roi_lonlat_deg(bundle))
+    write_json_atomic(out_dir / "plan.json", plan_document(bundle, views))
+    write_text_atomic(out_dir / "report.md", plan_markdown(report))
+    write_json_atomic(out_dir / "report.json", report)
+    return report
+
+
+def plan_site(bundle: SiteBundle, out_dir: str | Path, progress: Progress | None = None,
+              timings: dict[str, float] | None = None) -> dict:
+    """Compute the four plans and write every output into ``out_dir``; returns the report
+    (``timings_s``: the seconds of each stage, those already in ``timings`` included)."""
+    timings = dict(timings or {})
+    computed = compute_plans(bundle, progress, timings)
+    return write_outputs(bundle, computed, Path(out_dir), timings)
+
+
+def default_out_dir(bundle: SiteBundle) -> Path:
+    """``out/<site name>``: where plan and fly write without ``--out``."""
+    return Path("out") / bundle.site.name
+
+
+def plan(site_file: str | Path, out_dir: str | Path | None = None,
+         progress: Progress | None = None) -> tuple[dict, Path]:
+    """``fly-plan plan``: load the site, plan, write; returns the report and the folder."""
+    t0 = time.perf_counter()
+    bundle = load_site(site_file)
+    timings = {"load": round(time.perf_counter() - t0, 3)}
+    out = Path(out_dir) if out_dir is not None else default_out_dir(bundle)
+    return plan_site(bundle, out, progress, timings), out
+
+
+def write_terrain_tif(bundle: SiteBundle, path: Path) -> None:
+    """The planning height grid as a GeoTIFF in the site's CRS."""
+    import rasterio
+    from rasterio.crs import CRS
+    from rasterio.transform import from_origin
+
+    t, f = bundle.site.terrain, bundle.frame
+    ny, nx = t.height_m.shape
+    r = t.resolution_m
+    west = f.origin_e_m + t.x0_m - r / 2
+    north = f.origin_n_m + t.y0_m + (ny - 0.5) * r
+    tmp = path.with_name(path.name + ".tmp")
+    with rasterio.open(tmp, "w", driver="GTiff", height=ny, width=nx, count=1,
+                       dtype="float32", crs=CRS.from_wkt(f.crs_wkt),
+                       transform=from_origin(west, north, r, r)) as ds:
+        ds.write(t.height_m[::-1].astype("float32"), 1)
+    tmp.replace(path)
+

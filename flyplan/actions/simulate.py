@@ -1,0 +1,146 @@
+"""``fly-plan simulate``: render every photo of a plan or a flight, rebuild the site with
+COLMAP, and measure accuracy and completeness against the truth (the paper's §2.2).
+
+Per plan, into ``DIR/sim/<plan>/``: ``photos/`` (JPEG with GPS EXIF and DJI-style XMP
+gimbal/flight angles, readable by ``fly-plan rescore``), ``work/`` (COLMAP database,
+sparse model, ``sparse.ply``), ``error.png`` (Fig. 13), ``completeness.png``, ``sim.rrd``
+and ``metrics.json``; ``DIR/sim/report.md`` holds the paper's Table 11 for this site
+beside the paper's own numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+from flyplan.actions.score import plan_name
+from mission.errors import ConfigError
+from mission.files.atomic import write_json_atomic, write_text_atomic
+from mission.files.planfile import read_plans
+from mission.site import SiteBundle, load_site
+from reconstruction import evaluate as ev
+from reconstruction.options import SimOptions
+from reconstruction.photos import SimPose, flight_poses, plan_poses
+from reconstruction.pipeline import clean_json, simulate_poses
+from reconstruction.render import intrinsics_for
+from reconstruction.truth import make_truth
+
+SIM_PLANS = ("grid", "noisy_grid", "arc", "optimized")
+
+
+PAPER_TABLE11 = {
+    "case1": {"grid": (3.2, 3.6, 9.5, 100, 93.67), "noisy_grid": (1.8, 1.8, 5.3, 100, 93.25),
+              "arc": (2.1, 3.8, 6.6, 100, 97.72), "optimized": (1.6, 1.7, 4.8, 100, 99.91)},
+    "case2": {"grid": (10.8, 11.1, 33.3, 100, 87.94),
+              "noisy_grid": (9.20, 8.90, 25.2, 100, 87.10),
+              "arc": (11.1, 20.0, 39.2, 68, 87.64), "optimized": (8.30, 9.00, 24.6, 100, 88.02)},
+}
+
+
+def _case_key(bundle: SiteBundle) -> str | None:
+    name = bundle.site.name.lower()
+    return "case1" if "case1" in name else "case2" if "case2" in name else None
+
+
+def _jobs(bundle: SiteBundle, out: Path, plans: list[str] | None, flight_dir: Path | None,
+          options: SimOptions, stage) -> list[tuple[str, list[SimPose], Path | None]]:
+    """(label, poses, folder of photos already rendered or None) for each survey."""
+    if flight_dir is not None:
+        fd = Path(flight_dir)
+        poses = flight_poses(bundle, fd)
+        photos = fd / "photos"
+        return [("flight", poses, photos if photos.is_dir() and all(
+            (photos / p.name).is_file() for p in poses) else None)]
+    plan_path = out / "plan.json"
+    if not plan_path.is_file():
+        from flyplan.actions.plan import plan_site
+        stage("plan", "planning", 0, 0)
+        plan_site(bundle, out)
+    all_plans = read_plans(plan_path, bundle.frame)
+    jobs = []
+    for name in plans or SIM_PLANS:
+        if name not in all_plans:
+            raise ConfigError(f"--plans {name}: {plan_path} has {', '.join(all_plans)}")
+        jobs.append((name, plan_poses(bundle, all_plans[name], options), None))
+    return jobs
+
+
+def simulate_site(bundle: SiteBundle, out_dir: str | Path, plans: list[str] | None = None,
+                  flight_dir: str | Path | None = None, options: SimOptions = SimOptions(),
+                  stage: Callable[[str, str, int, int], None] = lambda p, s, k, n: None
+                  ) -> dict:
+    """Simulate each plan of ``out_dir/plan.json`` (planned first when absent) or the
+    executed poses of ``flight_dir``; writes ``out_dir/sim/...``; returns the report."""
+    out = Path(out_dir)
+    intr = intrinsics_for(bundle.site.camera, options.scale)
+    jobs = _jobs(bundle, out, plans, flight_dir, options, stage)
+    stage("truth", "ground truth", 0, 0)
+    t0 = time.perf_counter()
+    truth = make_truth(bundle, options, intr)
+    ref = ev.reference_surface(truth)
+    truth_s = time.perf_counter() - t0
+    results = {}
+    for name, poses, photo_dir in jobs:
+        results[name] = simulate_poses(bundle, truth, ref, poses, intr, out / "sim" / name,
+                                       options, name, lambda s, k, n, nm=name: stage(nm, s, k, n),
+                                       photo_dir)
+    report = {"site": bundle.site.name, "truth_s": round(truth_s, 3),
+              "options": {k: v for k, v in options.__dict__.items()}, "plans": results}
+    write_text_atomic(out / "sim" / "report.md", table11_markdown(bundle, report))
+    write_json_atomic(out / "sim" / "report.json", clean_json(report))
+    return report
+
+
+def table11_markdown(bundle: SiteBundle, report: dict) -> str:
+    """The paper's Table 11 for this site, beside the paper's numbers where it has them."""
+    case = _case_key(bundle)
+    paper = PAPER_TABLE11.get(case, {})
+    opts = report["options"]
+    lines = [f"# Reconstruction simulation: {report['site']}", "",
+             f"Rendered at {opts['scale']} of the camera's pixels per side; COLMAP "
+             f"{'triangulation from the true poses (fast)' if opts['fast'] else 'incremental mapping'}"
+             f", sparse cloud. Completeness: share of the ROI's true surface area within the "
+             f"tolerance of a reconstructed point (sparse, so not the paper's dense figure).",
+             "", "| View plan | Images (registered) | Points | Gaussian mean error (cm) | "
+             "Std (cm) | 95th pct (cm) | Completeness (%) | Steep faces (%) | paper: mean / "
+             "std / p95 (cm), completeness (%) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for name, m in report["plans"].items():
+        def cm(key):
+            v = m.get(key)
+            return f"{100 * v:.2f}" if v is not None else "–"
+        p = paper.get(name)
+        ptxt = f"{p[0]} / {p[1]} / {p[2]}, {p[4]}" if p else "–"
+        cs = m.get("completeness_steep")
+        lines.append(
+            f"| {name} | {m['n_images']} ({m.get('registered_images', 0)}) | "
+            f"{m.get('n_points', 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
+            f"{cm('p95_error_m')} | {100 * (m.get('completeness') or 0):.2f} | "
+            f"{'–' if cs is None else f'{100 * cs:.2f}'} | {ptxt} |")
+    lines += ["", "Stage timings (s):", "", "| View plan | render | features | matching | "
+              "mapping | evaluation | total |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, m in report["plans"].items():
+        t = m.get("timings_s", {})
+        lines.append(f"| {name} | " + " | ".join(
+            f"{t[k]:.1f}" if k in t else "–" for k in ("render_s", "features_s", "matching_s",
+                                                       "mapping_s", "evaluation_s", "total_s"))
+            + " |")
+    return "\n".join(lines) + "\n"
+
+
+
+def simulate_command(site_file: str | Path, out_dir: str | Path, plans: str,
+                     flight_dir: str | Path | None, options: SimOptions,
+                     stage: Callable[[str, str, int, int], None] = lambda p, s, k, n: None
+                     ) -> dict:
+    """``fly-plan simulate``: ``plans`` is the comma-separated list of ``--plans`` (unused
+    with ``flight_dir``)."""
+    names = [plan_name(p) for p in plans.split(",") if p.strip()]
+    bad = [p for p in names if p not in SIM_PLANS]
+    if bad:
+        raise ConfigError(f"--plans {plans!r}: unknown {', '.join(bad)}; use "
+                          f"{', '.join(SIM_PLANS)}")
+    bundle = load_site(site_file)
+    return simulate_site(bundle, out_dir, None if flight_dir else names, flight_dir, options,
+                         stage)

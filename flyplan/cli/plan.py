@@ -1,0 +1,35 @@
+"""``fly-plan plan``."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from flyplan.cli.exitcodes import EXIT_UNSAFE
+from flyplan.cli.options import json_option, site_argument
+from flyplan.cli.progress import ConsoleProgress
+
+
+@click.command()
+@site_argument()
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="Folder for plan.json, report.json, report.md, maps, terrain.tif and the "
+                   "mission files (default: out/<site name>).")
+@json_option("report.json")
+def plan(site_file: str, out_dir: str | None, as_json: bool) -> None:
+    """Grid, noisy-grid, arc and optimised plans with the same image count."""
+    from flyplan.actions.plan import plan as plan_action
+    from flyplan.reports.markdown import plan_markdown
+
+    with ConsoleProgress(as_json) as bar:
+        report, out = plan_action(site_file, out_dir, bar.generations(bar.task("optimising")))
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        click.echo(plan_markdown(report), nl=False)
+        click.echo(f"written to {out}")
+    refused = report["plans"]["optimized"]["mission"]["refused"]
+    if refused:
+        click.echo(f"fly-plan: error: the optimised mission is refused: {refused}", err=True)
+        click.get_current_context().exit(EXIT_UNSAFE)

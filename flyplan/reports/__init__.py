@@ -1,0 +1,1 @@
+"""Reports of the actions: Markdown tables and PNG figures."""

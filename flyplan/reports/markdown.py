@@ -1,0 +1,116 @@
+"""Markdown of every report fly-plan writes (report.md, rescore.md, the console tables)."""
+
+from __future__ import annotations
+
+
+def plan_markdown(report: dict) -> str:
+    """report.md of ``fly-plan plan``: the plans' scores and missions, the optimiser, robustness."""
+    s = report["site"]
+    opt = report["optimizer"]
+    lines = [f"# fly-plan report: {s['name']}", "",
+             f"{s['terrain_points']} terrain points at {s['planning_resolution_m']} m; grid "
+             f"{s['grid_agl_m']:.1f} m above the ROI's mean ground; max range "
+             f"{s['max_range_m']:.1f} m (max GSD {s['max_gsd_m']} m); occlusion "
+             f"{'on' if s['occlusion'] else 'off'}; fitness = {s['weights']['coverage']} C + "
+             f"{s['weights']['functional']} Fc.", "",
+             "| Image set | Images | Fitness | Percent viewable | Percent reconstructable "
+             "| Tour (m) | Items | Sorties | Flight (min) | Min clearance (m) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    names = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
+             "optimized": "Optimized"}
+    for key, r in report["plans"].items():
+        lines.append(f"| {names[key]} | {r['n_images']} | {r['fitness']:.4f} | "
+                     f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
+                     f"{r['tour_length_m']:.0f}"
+                     f"{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} | "
+                     + (f"refused: {r['mission']['refused']} | | | |" if r['mission']['refused']
+                        else f"{r['mission']['mission_items']} | {r['mission']['sorties']} | "
+                        f"{r['mission']['flight_time_s'] / 60:.1f} | "
+                        f"{r['mission']['min_clearance_m']:.1f} |"))
+    om = report["plans"]["optimized"]["mission"]
+    lines += ["", "Mission files (mission.plan, mission.waypoints, mission.kml, plan.geojson) "
+                  f"are for the optimised plan, autopilot {report['autopilot']}." if
+              not om["refused"] else
+              f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
+              "", f"Optimiser: {opt['generations']} generations, "
+                  f"{'converged (Eq. 8)' if opt['converged'] else 'stopped at the cap'}, "
+                  f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",
+              "", "Robustness of the optimised plan (uniform +-k m and +-k deg):", "",
+              "| k | mean reconstructable % | 5 % | 95 % |", "| ---: | ---: | ---: | ---: |"]
+    for r in report["robustness"]:
+        lines.append(f"| {r['noise_m']:g} | {100 * r['functional_coverage_mean']:.2f} | "
+                     f"{100 * r['p5']:.2f} | {100 * r['p95']:.2f} |")
+    if report.get("timings_s"):
+        lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.1f}"
+                                                  for k, v in report["timings_s"].items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+
+def rescore_markdown(result: dict) -> str:
+    """The "Flight re-score" section: planned against executed, pose errors, the source."""
+    e = result["executed"]
+    lines = ["", "## Flight re-score", "",
+             "| | Images | Percent viewable | Percent reconstructable |",
+             "| --- | ---: | ---: | ---: |"]
+    p = result.get("planned")
+    if p is not None:
+        lines.append(f"| Planned | {p['n_images']} | {100 * p['coverage']:.2f} | "
+                     f"{100 * p['functional_coverage']:.2f} |")
+    lines += [f"| Executed | {e['n_images']} | {100 * e['coverage']:.2f} | "
+              f"{100 * e['functional_coverage']:.2f} |", ""]
+    if p is None:
+        lines.append(f"Photos taken {result['photos_taken']} (no plan to compare with).")
+    else:
+        lines.append(f"Photos taken {result['photos_taken']} of {result['photos_planned']} "
+                     f"planned.")
+    pe = result.get("pose_errors")
+    if pe and pe["matched"]:
+        lines += ["", f"Matched {pe['matched']} photos ({pe['match']}).", "",
+                  "| Pose error | mean | median | p95 | max |",
+                  "| --- | ---: | ---: | ---: | ---: |"]
+        for key, label in (("position_m", "position (m)"), ("horizontal_m", "horizontal (m)"),
+                           ("vertical_m", "vertical (m)"), ("azimuth_deg", "azimuth (deg)"),
+                           ("elevation_deg", "elevation (deg)")):
+            s = pe[key]
+            lines.append(f"| {label} | {s['mean']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
+                         f"{s['max']:.3f} |")
+    src = result.get("source")
+    if src:
+        lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
+                  f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
+    return "\n".join(lines) + "\n"
+
+
+
+def refly_markdown(report: dict) -> str:
+    """report.md of ``fly-plan refly``: original plan, executed, re-fly and both together."""
+    rows = [("Executed", report["executed"]), ("Re-fly alone", report["refly"]),
+            ("Executed + re-fly", report["combined"])]
+    if report["planned"] is not None:
+        rows.insert(0, ("Original plan", report["planned"]))
+    lines = [f"# Re-fly of {report['site']}", "",
+             f"Executed poses: {report['source']['path']} ({report['source']['kind']}).", "",
+             "| | Images | Percent viewable | Percent reconstructable |",
+             "| --- | ---: | ---: | ---: |"]
+    for label, s in rows:
+        lines.append(f"| {label} | {s['n_images']} | {100 * s['coverage']:.2f} | "
+                     f"{100 * s['functional_coverage']:.2f} |")
+    m = report["refly"]["mission"]
+    if m:
+        lines += ["", "Mission: " + (f"refused: {m['refused']}" if m["refused"] else
+                                     f"{m['mission_items']} items, {m['sorties']} sortie(s), "
+                                     f"{m['flight_time_s']} s, min clearance "
+                                     f"{m['min_clearance_m']} m.")]
+    return "\n".join(lines) + "\n"
+
+
+
+def table4(result: dict) -> str:
+    """Plain-text table like the paper's Table 4."""
+    lines = [f"{'plan':<14}{'images':>7}{'fitness':>9}{'viewable %':>12}{'reconstructable %':>19}"]
+    for name, r in result["plans"].items():
+        lines.append(f"{name:<14}{r['n_images']:>7d}{r['fitness']:>9.4f}"
+                     f"{100 * r['coverage']:>12.2f}{100 * r['functional_coverage']:>19.2f}")
+    return "\n".join(lines)
+

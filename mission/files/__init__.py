@@ -1,0 +1,1 @@
+"""Files the mission layer reads and writes: plan.json, mission exports, atomic writers."""

@@ -1,0 +1,1 @@
+"""The flight: the fly loop, the flight recorder, MQTT telemetry and the Rerun log."""

@@ -1,0 +1,26 @@
+"""Settings of the reconstruction simulation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Simulation settings. ``scale``: rendered pixels per side as a fraction of the
+    camera's; ``detail_m``: std of the fractal relief added to the truth (default: one
+    rendered GSD at the grid's distance); ``gps_noise_m``: horizontal GPS error of the
+    photos' tags (vertical 1.5x) for plans; ``tolerance_m``: completeness radius (default:
+    five rendered GSDs); ``fast``: triangulate from the true poses instead of mapping."""
+
+    scale: float = 0.25
+    detail_m: float | None = None
+    noise_dn: float = 1.5
+    gps_noise_m: float = 0.5
+    tolerance_m: float | None = None
+    fast: bool = False
+    max_features: int = 4096
+    threads: int = 2
+    seed: int = 1
+    max_truth_cells: int = 3_000_000
+

@@ -1,0 +1,130 @@
+"""One simulated survey: render (or take) the photos, rebuild the site with COLMAP, align the
+cloud to the truth and measure accuracy and completeness (the paper's §2.2). Writes the
+plan's folder: photos, COLMAP work, maps, Rerun recording and metrics.json."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from mission.errors import InputFileError
+from mission.files.atomic import write_bytes_atomic, write_json_atomic
+from mission.site import SiteBundle
+from reconstruction import evaluate as ev
+from reconstruction.maps import completeness_png, error_png, rerun_recording
+from reconstruction.options import SimOptions
+from reconstruction.photos import SimPose, render_photos
+from reconstruction.render import Intrinsics
+from reconstruction.truth import Truth, rendered_gsd_m
+
+
+
+def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: list[SimPose],
+                   intr: Intrinsics, out_dir: Path, options: SimOptions, label: str,
+                   stage: Callable[[str, int, int], None] = lambda s, k, n: None,
+                   photo_dir: Path | None = None) -> dict:
+    """Render (unless ``photo_dir`` holds the photos), reconstruct, align, evaluate."""
+    from reconstruction.colmap import footprint_pairs, reconstruct
+    from reconstruction.errors import MappingError
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    t0 = time.perf_counter()
+    if photo_dir is None:
+        photo_dir = out_dir / "photos"
+        names = render_photos(bundle.site.camera, truth, poses, intr, photo_dir, options,
+                              lambda k, n: stage("rendering", k, n))
+    else:
+        names = [p.name for p in poses]
+        missing = [n for n in names if not (photo_dir / n).is_file()]
+        if missing:
+            raise InputFileError(f"{photo_dir}: photos missing: {', '.join(missing[:5])}")
+    timings["render_s"] = time.perf_counter() - t0
+    sample = ref.points[ref.in_roi][:: max(1, int(ref.in_roi.sum() // 20000))]
+    C = np.array([p.centre_enu_m for p in poses])
+    R = np.array([p.R for p in poses])
+    pairs = footprint_pairs(names, intr, C, R, sample)
+    known = {p.name: (p.R, p.centre_enu_m) for p in poses} if options.fast else None
+    metrics = {"plan": label, "n_images": len(poses), "mode": "fast" if options.fast
+               else "incremental", "image_pairs": len(pairs),
+               "image_size_px": [intr.width_px, intr.height_px],
+               "rendered_gsd_m": rendered_gsd_m(bundle, intr),
+               "truth_resolution_m": truth.resolution_m, "cloud": "sparse (COLMAP)"}
+    try:
+        model = reconstruct(photo_dir, names, intr, out_dir / "work", pairs, known,
+                            options.threads, options.max_features,
+                            stage=lambda s: stage(s, 0, 0))
+    except MappingError as exc:
+        metrics.update({"registered_images": 0, "n_points": 0, "error": str(exc),
+                        "timings_s": timings})
+        write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
+        return metrics
+    timings.update(model.timings_s)
+    t0 = time.perf_counter()
+    stage("evaluation", 0, 0)
+    reg = [p for p in poses if p.name in model.centres]
+    metrics["registered_images"] = len(reg)
+    if options.fast:
+        align = ev.Similarity.identity()
+    elif len(reg) >= 3:
+        align = ev.umeyama(np.array([model.centres[p.name] for p in reg]),
+                           np.array([p.tag_enu_m for p in reg]))
+    else:
+        align = None
+    if align is None or len(model.points) == 0:
+        metrics.update({"n_points": int(len(model.points)), "mean_error_m": None,
+                        "completeness": 0.0, "completeness_steep": 0.0, "timings_s": timings})
+        write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
+        return metrics
+    pts0 = align.apply(model.points)
+    fine = ev.icp(truth, pts0)
+    pts = fine.apply(pts0)
+    icp_shift = float(np.linalg.norm(np.mean(pts - pts0, axis=0)))
+    icp_rot = float(np.degrees(np.arccos(np.clip((np.trace(fine.R) - 1) / 2, -1, 1))))
+    full = align.then(fine)
+    gsd = metrics["rendered_gsd_m"]
+    dist = ev.surface_distance(truth, pts)
+    tol = options.tolerance_m if options.tolerance_m is not None else 5.0 * gsd
+    from planner.geometry import points_in_polygon
+    in_roi = points_in_polygon(pts[:, :2], truth.roi_enu_m)  # the survey area, as the paper
+    acc = ev.accuracy(dist[in_roi], outlier_m=max(50.0 * gsd, 0.5))
+    metrics["n_points_roi"] = int(in_roi.sum())
+    comp, comp_steep, done = ev.completeness(ref, pts, tol)
+    cam_err = np.linalg.norm(full.apply(np.array([model.centres[p.name] for p in reg]))
+                             - np.array([p.centre_enu_m for p in reg]), axis=1)
+    timings["evaluation_s"] = time.perf_counter() - t0
+    metrics.update({
+        "n_points": int(len(pts)), **acc, "completeness": comp,
+        "completeness_steep": comp_steep, "completeness_tolerance_m": tol,
+        "alignment": {"scale": full.scale, "translation_m": full.t.tolist(),
+                      "icp_shift_m": icp_shift, "icp_rotation_deg": icp_rot},
+        "camera_centre_error_m": {"median": float(np.median(cam_err)),
+                                  "max": float(np.max(cam_err))},
+        "mean_reprojection_error_px": float(np.mean(model.error_px)) if len(model.error_px)
+        else None,
+        "timings_s": {**timings, "total_s": float(sum(timings.values()))}})
+    stage("maps", 0, 0)
+    write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
+    write_bytes_atomic(out_dir / "completeness.png",
+                       completeness_png(truth, ref, done, label, comp, tol))
+    rerun_recording(out_dir / "sim.rrd", truth, ref, done, pts, dist, C, R, intr, label)
+    np.save(out_dir / "cloud_aligned.npy", pts.astype(np.float32))
+    write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
+    return metrics
+
+
+def clean_json(d):
+    """JSON-safe: NaN -> None, numpy -> Python, floats rounded."""
+    if isinstance(d, dict):
+        return {k: clean_json(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [clean_json(v) for v in d]
+    if isinstance(d, (float, np.floating)):
+        return None if not math.isfinite(d) else round(float(d), 6)
+    if isinstance(d, np.integer):
+        return int(d)
+    return d
+

@@ -1,0 +1,143 @@
+"""Helpers shared by the tests (fixtures stay in conftest.py): paths, tiny synthetic
+terrains and sites, small site files, and the built-in SITL over real UDP on 127.0.0.1."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from flyplan.actions.fly import free_udp_port
+from mission import encode
+from mission.build import VehicleConfig, build_mission
+from mission.frames import LocalFrame, utm_crs_wkt
+from planner.site import Site, Survey
+from planner.terrain import dem_from_array, make_terrain
+from sitl import SimConfig, SimVehicle
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO.parent / "shared" / "data"
+CASE1 = REPO / "configs" / "case1_spillway.yaml"
+DEMO = REPO / "configs" / "demo.yaml"
+
+
+def shared(*parts: str) -> Path:
+    """Path under ../shared/data, skipping the test when it is absent."""
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"{p} is absent (the shared data folder is not beside the repo)")
+    return p
+
+
+def terrain_from_heights(heights: np.ndarray, res: float, roi_half: float, margin: float = 5.0):
+    """Terrain of a south-to-north height grid centred on the origin, square ROI."""
+    ny, nx = heights.shape
+    dem = dem_from_array(heights, -nx * res / 2, -ny * res / 2, res, "", "test")
+    roi = np.array([[-roi_half, -roi_half], [roi_half, -roi_half], [roi_half, roi_half],
+                    [-roi_half, roi_half]])
+    return make_terrain(dem, roi, (0.0, 0.0), res, margin)
+
+
+def make_site(terrain, camera, gsd_m=0.01, **kw) -> Site:
+    survey = Survey(gsd_m=gsd_m, max_gsd_m=kw.pop("max_gsd_m", 1.5 * gsd_m), **kw)
+    return Site("test", terrain, camera, survey, np.array([0.0, 0.0, 0.0]))
+
+
+
+def small_site(tmp_path: Path, **changes) -> Path:
+    """Case 1 shrunk to 120 m at 1 m; ``changes``: dotted keys (None removes a key)."""
+    doc = yaml.safe_load(CASE1.read_text())
+    doc["terrain"]["synthetic"]["size_m"] = 120
+    doc["terrain"]["planning_resolution_m"] = 1.0
+    for dotted, value in changes.items():
+        node = doc
+        keys = dotted.split(".")
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        if value is None:
+            node.pop(keys[-1], None)
+        else:
+            node[keys[-1]] = value
+    path = tmp_path / "site.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+
+def small_demo(tmp_path, **changes):
+    """The demo site with a small, quick optimiser; ``changes``: top-level sections."""
+    doc = yaml.safe_load(DEMO.read_text())
+    doc["optimizer"].update({"population": 10, "max_generations": 8, "tsp_time_limit_s": 3})
+    for k, v in changes.items():
+        doc[k] = v
+    path = tmp_path / "demo.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+
+HOME_LAT, HOME_LON, HOME_ALT = 40.27, -111.63, 1400.0
+
+
+def start_vehicle(**kw) -> SimVehicle:
+    faults = kw.pop("faults", None)
+    args = dict(home_lat_deg=HOME_LAT, home_lon_deg=HOME_LON, home_alt_amsl_m=HOME_ALT,
+                api_port=free_udp_port(), gcs_port=free_udp_port(), speedup=10.0, seed=3)
+    args.update(kw)
+    cfg = SimConfig(**args)
+    if faults is not None:
+        cfg.faults = faults
+    return SimVehicle(cfg).start()
+
+
+def small_mission(autopilot: str = "px4", n: int = 4):
+    """A mission of n photos over flat ground around home, with mixed angles."""
+    f0 = LocalFrame(utm_crs_wkt(HOME_LON, HOME_LAT), 0.0, 0.0)
+    e, nn = f0.lonlat2enu(HOME_LON, HOME_LAT)
+    frame = LocalFrame(f0.crs_wkt, float(e), float(nn))  # origin at home
+    terrain = terrain_from_heights(np.full((121, 121), HOME_ALT), 1.0, 30.0, margin=30.0)
+    az = [0.0, 90.0, 180.0, 270.0, 45.0, 135.0]
+    el = [-90.0, -60.0, -45.0, -70.0, -80.0, -50.0]
+    views = np.array([[10.0 * np.cos(k), 10.0 * np.sin(k) + 5.0, HOME_ALT + 20.0 + k,
+                       az[k % 6], el[k % 6]] for k in range(n)])
+    m = build_mission(views, frame, terrain, np.array([0.0, 0.0, HOME_ALT]), HOME_ALT,
+                      VehicleConfig(autopilot=autopilot, settle_time_s=0.5))
+    return m, views, frame
+
+
+def wait_for(pred, timeout_s: float, what: str):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def pymavlink_gcs(port: int):
+    from pymavlink import mavutil
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                      source_component=190, dialect="ardupilotmega")
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None
+    return conn
+
+
+def upload_raw(conn, items):
+    conn.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                              blocking=True, timeout=10)
+        assert msg is not None, "no mission request"
+        if msg.get_type() == "MISSION_ACK":
+            return msg.type
+        it = items[msg.seq]
+        k = encode.xy_scale(it.frame)
+        conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
+                                       it.autocontinue, it.param1, it.param2, it.param3,
+                                       it.param4, int(round(it.x * k)), int(round(it.y * k)),
+                                       it.z, 0)
+
