@@ -40,7 +40,6 @@ MOUNT_MODE_MAVLINK_TARGETING = 2
 GIMBAL_FLAGS_ROLL_PITCH_LOCK = 4 | 8
 GIMBAL_FLAG_YAW_LOCK = 16
 
-NAV_COMMANDS = {NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, NAV_DELAY}
 # Frames whose x/y are latitude/longitude (sent x 1e7 in MISSION_ITEM_INT); in the others
 # (MISSION, local) params 5 and 6 travel as they are.
 GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}
@@ -186,4 +185,4 @@ def mavsdk_mission_plan(m: Mission, s: Sortie):
 
 
 __all__ = ["RawItem", "raw_items", "ardupilot_items", "px4_items", "mavsdk_mission_plan",
-           "Waypoint", "NAV_COMMANDS"]
+           "Waypoint"]

@@ -10,10 +10,18 @@ meridian convergence (a fraction of a degree inside a UTM zone);
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
 from functools import cached_property
 
 import numpy as np
+
+# The flat-earth approximation (MAVLink local frames, PX4's local position reference)
+# uses a sphere of the WGS84 semi-major axis.
+EARTH_RADIUS_M = 6378137.0
+GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
+GPS_UTC_LEAP_S = 18  # GPS time runs ahead of UTC by this since 2017
 
 
 @dataclass(frozen=True)
@@ -84,3 +92,27 @@ def alt_rel_m(alt_amsl_m, home_alt_amsl_m: float):
 def alt_amsl_m(alt_rel_m_, home_alt_amsl_m: float):
     """Altitude above mean sea level from altitude above home."""
     return np.asarray(alt_rel_m_, float) + home_alt_amsl_m
+
+
+def flat_earth_enu_m(lat0_deg, lon0_deg, lat_deg, lon_deg) -> tuple[np.ndarray, np.ndarray]:
+    """East, north (metres) of lat/lon from the reference lat0/lon0, flat-earth (valid
+    within a few kilometres; the frame of MAVLink's local positions)."""
+    k = EARTH_RADIUS_M * math.pi / 180.0
+    north = (np.asarray(lat_deg, float) - lat0_deg) * k
+    east = (np.asarray(lon_deg, float) - lon0_deg) * k * math.cos(math.radians(lat0_deg))
+    return east, north
+
+
+def flat_earth_lla(lat0_deg, lon0_deg, east_m, north_m) -> tuple[np.ndarray, np.ndarray]:
+    """Latitude, longitude (degrees) of east/north metres from lat0/lon0: the inverse of
+    :func:`flat_earth_enu_m`."""
+    lat = lat0_deg + np.degrees(np.asarray(north_m, float) / EARTH_RADIUS_M)
+    lon = lon0_deg + np.degrees(np.asarray(east_m, float)
+                                / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
+    return lat, lon
+
+
+def gps_to_unix_s(week: int, ms_of_week: float) -> float:
+    """GPS week + milliseconds of week -> UTC seconds since the Unix epoch."""
+    return (GPS_EPOCH + timedelta(weeks=int(week), milliseconds=float(ms_of_week))
+            ).timestamp() - GPS_UTC_LEAP_S

@@ -165,6 +165,6 @@ def render_flight_photos(bundle: SiteBundle, flight_dir: Path,
     poses = flight_poses(bundle, flight_dir)
     truth = make_truth(bundle, options, intr)
     photo_dir = Path(flight_dir) / "photos"
-    render_photos(bundle, truth, poses, intr, photo_dir, options, progress)
+    render_photos(bundle.site.camera, truth, poses, intr, photo_dir, options, progress)
     return photo_dir
 

@@ -116,11 +116,13 @@ def _albedo(x: float, y: float, z: float, footprint_m: float, seed: int,
     return min(1.0, max(0.02, base + 1.1 * total))
 
 
+NEAR_M = 0.5  # vertices closer to the camera than this are not drawn
+
+
 @nb.njit(cache=True)
-def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho, ox0,
-                oy0, ores, out):
+def _project_grid(h, x0, y0, res, C, R, f, cx, cy):
+    """Pixel coordinates (U, V) and depth Z of every grid vertex in one camera."""
     ny, nx = h.shape
-    near = 0.5
     U = np.empty((ny, nx))
     V = np.empty((ny, nx))
     Z = np.empty((ny, nx))
@@ -131,9 +133,45 @@ def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho
             dz = h[j, i] - C[2]
             pz = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
             Z[j, i] = pz
-            if pz > near:
+            if pz > NEAR_M:
                 U[j, i] = f * (R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz) / pz + cx
                 V[j, i] = f * (R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz) / pz + cy
+    return U, V, Z
+
+
+@nb.njit(cache=True)
+def _shade_pixels(depth, wx, wy, wz, shade, f, seed, ortho, ox0, oy0, ores, out):
+    """Each pixel's DN: sky, or the albedo at its world point times its triangle's shade."""
+    H, W = depth.shape
+    has_ortho = ortho.shape[0] > 1
+    my, mx = ortho.shape
+    for v in range(H):
+        for u in range(W):
+            if not np.isfinite(depth[v, u]):
+                out[v, u] = SKY_DN
+                continue
+            foot = depth[v, u] / f
+            base = 0.5
+            if has_ortho:
+                fi = (wx[v, u] - ox0) / ores
+                fj = (wy[v, u] - oy0) / ores
+                i0 = min(max(int(math.floor(fi)), 0), mx - 2)
+                j0 = min(max(int(math.floor(fj)), 0), my - 2)
+                ti = min(max(fi - i0, 0.0), 1.0)
+                tj = min(max(fj - j0, 0.0), 1.0)
+                base = ((1 - ti) * (1 - tj) * ortho[j0, i0] + ti * (1 - tj) * ortho[j0, i0 + 1]
+                        + (1 - ti) * tj * ortho[j0 + 1, i0] + ti * tj * ortho[j0 + 1, i0 + 1])
+                foot = max(foot, 0.0)
+            a = _albedo(wx[v, u], wy[v, u], wz[v, u], foot, seed, base)
+            out[v, u] = 255.0 * a * shade[v, u]
+
+
+@nb.njit(cache=True)
+def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho, ox0,
+                oy0, ores, out):
+    ny, nx = h.shape
+    near = NEAR_M
+    U, V, Z = _project_grid(h, x0, y0, res, C, R, f, cx, cy)
     depth = np.full((H, W), np.inf)
     wx = np.zeros((H, W))
     wy = np.zeros((H, W))
@@ -201,27 +239,7 @@ def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho
                         wy[v, u] = z * (w0 * ya / za + w1 * yb / zb + w2 * yc / zc)
                         wz[v, u] = z * (w0 * ha / za + w1 * hb / zb + w2 * hc / zc)
                         shade[v, u] = s
-    has_ortho = ortho.shape[0] > 1
-    my, mx = ortho.shape
-    for v in range(H):
-        for u in range(W):
-            if not np.isfinite(depth[v, u]):
-                out[v, u] = SKY_DN
-                continue
-            foot = depth[v, u] / f
-            base = 0.5
-            if has_ortho:
-                fi = (wx[v, u] - ox0) / ores
-                fj = (wy[v, u] - oy0) / ores
-                i0 = min(max(int(math.floor(fi)), 0), mx - 2)
-                j0 = min(max(int(math.floor(fj)), 0), my - 2)
-                ti = min(max(fi - i0, 0.0), 1.0)
-                tj = min(max(fj - j0, 0.0), 1.0)
-                base = ((1 - ti) * (1 - tj) * ortho[j0, i0] + ti * (1 - tj) * ortho[j0, i0 + 1]
-                        + (1 - ti) * tj * ortho[j0 + 1, i0] + ti * tj * ortho[j0 + 1, i0 + 1])
-                foot = max(foot, 0.0)
-            a = _albedo(wx[v, u], wy[v, u], wz[v, u], foot, seed, base)
-            out[v, u] = 255.0 * a * shade[v, u]
+    _shade_pixels(depth, wx, wy, wz, shade, f, seed, ortho, ox0, oy0, ores, out)
 
 
 @nb.njit(cache=True, parallel=True)

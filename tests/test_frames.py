@@ -38,3 +38,22 @@ def test_true_north_after_grid_convergence(frame):
 def test_altitude_datums():
     assert alt_rel_m(1500.0, 1460.0) == pytest.approx(40.0)
     assert alt_amsl_m(alt_rel_m(1512.3, 1460.0), 1460.0) == pytest.approx(1512.3)
+
+
+def test_flat_earth_round_trip_and_agreement_with_utm():
+    from mission.frames import flat_earth_enu_m, flat_earth_lla
+    lat0, lon0 = 47.397742, 8.545594
+    e, n = flat_earth_enu_m(lat0, lon0, lat0 + 0.009, lon0 - 0.013)
+    lat, lon = flat_earth_lla(lat0, lon0, e, n)
+    assert abs(lat - (lat0 + 0.009)) < 1e-12 and abs(lon - (lon0 - 0.013)) < 1e-12
+    # within a kilometre the flat earth agrees with a projected frame to a few metres
+    f = LocalFrame(utm_crs_wkt(lon0, lat0), 0.0, 0.0)
+    e0, n0 = f.lonlat2enu(lon0, lat0)
+    e1, n1 = f.lonlat2enu(lon0 - 0.013, lat0 + 0.009)
+    assert abs(np.hypot(e1 - e0, n1 - n0) - np.hypot(e, n)) < 5.0
+
+
+def test_gps_epoch_and_leap_seconds():
+    from mission.frames import GPS_UTC_LEAP_S, gps_to_unix_s
+    assert gps_to_unix_s(0, 0.0) == 315964800 - GPS_UTC_LEAP_S  # 1980-01-06 in Unix time
+    assert gps_to_unix_s(1, 1500.0) - gps_to_unix_s(0, 0.0) == 7 * 86400 + 1.5

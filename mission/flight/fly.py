@@ -19,6 +19,7 @@ from typing import Callable
 
 from mission import encode
 from mission.errors import MissionError
+from mission.frames import flat_earth_enu_m
 from mission.build import Mission
 from mission.flight.record import LinkRecorder
 
@@ -44,10 +45,8 @@ class FlightStatus:
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
-    k = 6378137.0 * math.pi / 180.0
-    dy = (lat2 - lat1) * k
-    dx = (lon2 - lon1) * k * math.cos(math.radians(lat1))
-    return math.hypot(dx, dy)
+    east, north = flat_earth_enu_m(lat1, lon1, lat2, lon2)
+    return math.hypot(float(east), float(north))
 
 
 def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
