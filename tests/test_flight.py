@@ -15,6 +15,8 @@ import pytest
 from mission.errors import MissionError
 from tests.helpers import REPO, small_demo, wait_for
 
+pytestmark = pytest.mark.slow  # every test here plans and flies a site end to end
+
 
 def free_tcp_port() -> int:
     s = socket.socket()

@@ -174,6 +174,7 @@ def flown(request, tmp_path_factory):
     return request.param, site, out, result, records
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_sitl_logs_give_back_the_flight_records_captures(flown):
     autopilot, _, out, _, records = flown
     onboard = out / "flight" / ("onboard.ulg" if autopilot == "px4" else "onboard.bin")
@@ -192,6 +193,7 @@ def test_sitl_logs_give_back_the_flight_records_captures(flown):
         assert log.track is not None and len(log.track) > 20
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_rescore_cli_on_each_sitl_source_agrees(flown, tmp_path):
     autopilot, site, out, result, _ = flown
     onboard = out / "flight" / ("onboard.ulg" if autopilot == "px4" else "onboard.bin")
@@ -208,6 +210,7 @@ def test_rescore_cli_on_each_sitl_source_agrees(flown, tmp_path):
         assert (tmp_path / src.stem / "rescore.json").is_file()
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 @pytest.mark.parametrize("flown", ["px4"], indirect=True)
 def test_refly_restores_a_deliberately_incomplete_flight(flown, tmp_path):
     autopilot, site, out, result, records = flown
@@ -229,6 +232,7 @@ def test_no_pose_error_is_a_value_error():
     assert issubclass(NoPoseError, ValueError)
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_a_partial_log_yields_what_it_has(flown, tmp_path):
     """A log cut mid-flight (a crash, a full card): the captures before the cut."""
     autopilot, _, out, _, records = flown

@@ -196,6 +196,7 @@ def test_bad_plan_name_is_one_line(tmp_path):
     assert r.returncode == 2 and "spiral" in r.stderr and r.stderr.count("\n") == 1
 
 
+@pytest.mark.slow  # flies the demo in the built-in SITL first
 def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     """The loop closed: the built-in SITL's camera makes the photos; rescore reads them
     like a drone's and simulate --flight rebuilds the site from them."""

@@ -204,7 +204,7 @@ def _rerun(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, flight_d
     ev = captures_to_views(record.captures, bundle)
     track = [json.loads(line) for line in (flight_dir / "track.jsonl").read_text()
              .splitlines() if line.strip()]
-    log_flight(flight_dir / "flight.rrd", bundle, views, sc.score(views),
+    log_flight(flight_dir / "flight.rrd", bundle.site, views, sc.score(views),
                ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
     if mode in ("spawn", "connect"):
         import rerun as rr

@@ -11,16 +11,18 @@ import click
 EXIT_OK = 0
 EXIT_FAILURE = 1  # interrupted (Ctrl-C) or an unexpected error
 EXIT_USAGE = 2  # bad input: a command-line value, a site file, a log, a plan file
-EXIT_UNSAFE = 3  # planned (files written), but the mission to fly is not safe
+EXIT_UNSAFE = 3  # planned (files written), but the mission to fly or export is not safe
 
 
 def known_errors() -> tuple[tuple[type[BaseException], int], ...]:
     """(error class, exit status) for each error root, first match wins."""
+    from mission.build import MissionSafetyError
     from mission.errors import MissionError
     from planner.errors import PlannerError
     from reconstruction.errors import ReconstructionError
     from sitl.errors import SitlError
-    return ((click.UsageError, EXIT_USAGE), (MissionError, EXIT_USAGE),
+    return ((click.UsageError, EXIT_USAGE), (MissionSafetyError, EXIT_UNSAFE),
+            (MissionError, EXIT_USAGE),
             (PlannerError, EXIT_USAGE), (ReconstructionError, EXIT_USAGE),
             (SitlError, EXIT_USAGE))
 

@@ -55,17 +55,17 @@ def _camera_transform(view: np.ndarray):
     return rr.Transform3D(translation=view[:3], mat3x3=rot)
 
 
-def log_flight(path, bundle, planned_views: np.ndarray, planned_score,
+def log_flight(path, site, planned_views: np.ndarray, planned_score,
                executed_views: np.ndarray | None, executed_score, track: list[dict]) -> None:
     """Write ``path`` (.rrd) with everything above."""
     import rerun as rr
 
-    rec = rr.RecordingStream("fly-plan", recording_id=f"{bundle.site.name}")
+    rec = rr.RecordingStream("fly-plan", recording_id=f"{site.name}")
     rec.save(str(path))
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    t = bundle.site.terrain
+    t = site.terrain
     step = max(1, int(np.ceil(np.sqrt(t.height_m.size / 250_000))))
-    cam = bundle.site.camera
+    cam = site.camera
     pin = dict(focal_length=cam.focal_length_px, width=cam.image_width_px,
                height=cam.image_height_px, image_plane_distance=3.0)
     for name, score in (("terrain", planned_score), ("terrain_executed", executed_score)):
@@ -77,8 +77,8 @@ def log_flight(path, bundle, planned_views: np.ndarray, planned_score,
     for k, view in enumerate(planned_views):
         rec.log(f"world/plan/camera_{k}", _camera_transform(view), static=True)
         rec.log(f"world/plan/camera_{k}/frustum", rr.Pinhole(**pin), static=True)
-    tour = np.vstack([bundle.site.home_enu_m[None], planned_views[:, :3],
-                      bundle.site.home_enu_m[None]])
+    tour = np.vstack([site.home_enu_m[None], planned_views[:, :3],
+                      site.home_enu_m[None]])
     rec.log("world/plan/tour", rr.LineStrips3D([tour], colors=[[255, 220, 0]]), static=True)
     if executed_views is not None:
         for k, view in enumerate(executed_views):
