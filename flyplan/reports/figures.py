@@ -61,6 +61,15 @@ def _coverage_legend(ax, n_views: int, n_arrows: int) -> None:
 
 
 def coverage_png(bundle: SiteBundle, views: np.ndarray, score, plan_name: str) -> bytes:
+    """Fig. 9 for the plan ``plan_name`` as PNG bytes (see :func:`coverage_figure`)."""
+    import matplotlib.pyplot as plt
+    fig = coverage_figure(bundle, views, score, plan_name)
+    data = figure_png(fig)
+    plt.close(fig)
+    return data
+
+
+def coverage_figure(bundle: SiteBundle, views: np.ndarray, score, plan_name: str):
     """Fig. 9 for the plan ``plan_name``: reconstructable green, visible-only red, unseen
     grey, over a hillshade; cameras as triangles with their view directions."""
     import matplotlib
@@ -88,12 +97,19 @@ def coverage_png(bundle: SiteBundle, views: np.ndarray, score, plan_name: str) -
                  f"{100 * score.functional_coverage:.2f} % reconstructable, "
                  f"{100 * score.coverage:.2f} % viewable", fontsize=10)
     _coverage_legend(ax, len(views), min(len(views), MAX_ARROWS))
+    return fig
+
+
+def robustness_png(levels, site_name: str, plan_name: str) -> bytes:
+    """Fig. 10 as PNG bytes (see :func:`robustness_figure`)."""
+    import matplotlib.pyplot as plt
+    fig = robustness_figure(levels, site_name, plan_name)
     data = figure_png(fig)
     plt.close(fig)
     return data
 
 
-def robustness_png(levels, site_name: str, plan_name: str) -> bytes:
+def robustness_figure(levels, site_name: str, plan_name: str):
     """Fig. 10: percent reconstructable of ``plan_name`` against +-k m / +-k deg noise."""
     import matplotlib
     matplotlib.use("Agg")
@@ -111,6 +127,4 @@ def robustness_png(levels, site_name: str, plan_name: str) -> bytes:
     ax.set_title(f"{site_name}, plan {plan_name}: robustness to pose error", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
-    data = figure_png(fig)
-    plt.close(fig)
-    return data
+    return fig
