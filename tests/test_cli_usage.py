@@ -123,3 +123,18 @@ def test_an_unsafe_mission_exits_3_in_plan_and_in_the_main_job(tmp_path):
     assert r.returncode == EXIT_UNSAFE, r.stderr
     assert (tmp_path / "f" / "plan.json").is_file() and not (tmp_path / "f" / "flight").exists()
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_readme_lists_every_option_of_every_command():
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("### Every option"):text.index("## After the flight")]
+    missing = []
+    for name, cmd in main.commands.items():
+        head = "#### `fly-plan SITE.yaml`" if name == "fly" else f"#### `fly-plan {name}"
+        if head not in section:
+            missing.append(name)
+            continue
+        part = section[section.index(head):].split("\n#### ")[0]
+        missing += [f"{name} {opt.opts[-1]}" for opt in cmd.params
+                    if isinstance(opt, click.Option) and f"`{opt.opts[-1]}`" not in part]
+    assert missing == []

@@ -16,7 +16,7 @@ from flyplan.cli.options import plan_name_option
               help="File to write, in an existing folder (FILE_1, FILE_2, ... for several "
                    "sorties).")
 @plan_name_option("Which plan of the file")
-@click.option("--site", "site_file", type=click.Path(dir_okay=False),
+@click.option("--site", "site_file", metavar="SITE.yaml", type=click.Path(dir_okay=False),
               help="Site file (default: the one the plan file names).")
 def export(plan_file: str, fmt: str, out: str, plan_name: str, site_file: str | None) -> None:
     """Re-export a plan of a plan.json as a mission file, after the safety check."""

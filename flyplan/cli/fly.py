@@ -33,15 +33,15 @@ def _print_result(result: dict) -> None:
 
 @click.command()
 @site_argument()
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Output folder (default: out/<site name>).")
-@click.option("--connect", help="Fly a vehicle at this URL (udpin://0.0.0.0:14540 for PX4 "
+@click.option("--connect", metavar="URL", help="Fly a vehicle at this URL (udpin://0.0.0.0:14540 for PX4 "
               "SITL, serial:///dev/ttyACM0:57600) instead of the built-in SITL.")
 @click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]),
               help="Override the site file's vehicle.autopilot.")
 @click.option("--speedup", type=click.FloatRange(min=0.1, max=200), default=25.0,
               show_default=True, help="Built-in SITL speed-up.")
-@click.option("--mqtt", "mqtt_url", help="Publish telemetry to mqtt://host:port[/prefix].")
+@click.option("--mqtt", "mqtt_url", metavar="URL", help="Publish telemetry to mqtt://host:port[/prefix].")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["save", "spawn", "connect", "off"]),
               default="save", show_default=True,
               help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")

@@ -32,12 +32,13 @@ class HomeType(click.ParamType):
 
 def json_option(what: str):
     """``--json``: print ``what`` as JSON instead of the table."""
-    return click.option("--json", "as_json", is_flag=True, help=f"Print {what} as JSON.")
+    return click.option("--json", "as_json", is_flag=True,
+                        help=f"Print {what} (JSON) instead of the text report.")
 
 
 def plan_name_option(help_text: str):
     """``--plan-name``: which plan of a plan.json (one spelling: noisy_grid)."""
-    return click.option("--plan-name", default="optimized", show_default=True,
+    return click.option("--plan-name", metavar="NAME", default="optimized", show_default=True,
                         help=f"{help_text}: {PLAN_NAMES_HELP}.")
 
 

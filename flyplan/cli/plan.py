@@ -13,7 +13,7 @@ from flyplan.cli.progress import ConsoleProgress
 
 @click.command()
 @site_argument()
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Folder for plan.json, report.json, report.md, maps, terrain.tif and the "
                    "mission files (default: out/<site name>).")
 @json_option("report.json")

@@ -14,19 +14,19 @@ from flyplan.cli.rescore import CLOCK_OFFSET_HELP
 
 @click.command()
 @site_argument()
-@click.option("--executed", "source", required=True, type=click.Path(),
+@click.option("--executed", "source", metavar="SOURCE", required=True, type=click.Path(),
               help="What was flown: any source that rescore accepts.")
-@click.option("--photos", "photos_dir", type=click.Path(),
+@click.option("--photos", "photos_dir", metavar="DIR", type=click.Path(),
               help="Folder of photos to pair with the log given as --executed.")
 @click.option("--clock-offset-s", type=float, default=0.0, show_default=True,
               help=CLOCK_OFFSET_HELP)
-@click.option("--plan", "plan_file", type=click.Path(dir_okay=False),
+@click.option("--plan", "plan_file", metavar="PLAN.json", type=click.Path(dir_okay=False),
               help="The original plan.json: its photos not taken seed the optimiser.")
 @plan_name_option("Which plan of the original plan file")
 @click.option("--images", "n_images", type=click.IntRange(min=1),
               help="Photos in the re-fly (default: the planned photos not taken, else "
                    "the grid's count times the share not reconstructable).")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", metavar="DIR", required=True, type=click.Path(file_okay=False),
               help="Folder for the re-fly's plan.json, report.json, report.md, "
                    "coverage.png and mission files.")
 @json_option("report.json")

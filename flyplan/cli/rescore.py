@@ -14,17 +14,17 @@ CLOCK_OFFSET_HELP = ("Seconds added to photo times that are not UTC (camera cloc
 
 @click.command()
 @click.argument("source", type=click.Path())
-@click.option("--site", "site_file", required=True, type=click.Path(dir_okay=False),
+@click.option("--site", "site_file", metavar="SITE.yaml", required=True, type=click.Path(dir_okay=False),
               help="The site file the flight was planned for (terrain, frame, home).")
-@click.option("--photos", "photos_dir", type=click.Path(),
+@click.option("--photos", "photos_dir", metavar="DIR", type=click.Path(),
               help="Folder of photos to pair with the log SOURCE (by capture time).")
 @click.option("--clock-offset-s", type=float, default=0.0, show_default=True,
               help=CLOCK_OFFSET_HELP)
-@click.option("--plan", "plan_file", type=click.Path(dir_okay=False),
+@click.option("--plan", "plan_file", metavar="PLAN.json", type=click.Path(dir_okay=False),
               help="plan.json to match the executed photos to (default for a flight "
                    "record: plan.json beside its flight folder).")
 @plan_name_option("Which plan of the plan file to match to")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Where rescore.json, rescore.md and coverage.png go "
                    "(default out/rescore/<source name>).")
 @json_option("the re-score")

@@ -11,7 +11,7 @@ from flyplan.cli.options import json_option, site_argument
 
 @click.command()
 @site_argument()
-@click.option("--plan", "plans", multiple=True,
+@click.option("--plan", "plans", multiple=True, metavar="NAME|PLAN.json",
               help="grid, noisy_grid (or noisy-grid), arc or a PLAN.json (repeatable; "
                    "default: all three baselines).")
 @json_option("the scores")

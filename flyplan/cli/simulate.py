@@ -13,12 +13,12 @@ from flyplan.cli.progress import ConsoleProgress
 
 @click.command()
 @site_argument()
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", metavar="DIR", required=True, type=click.Path(file_okay=False),
               help="The site's output folder: plan.json is read from (or planned into) it; "
                    "results go to DIR/sim/.")
-@click.option("--plans", default="grid,noisy_grid,arc,optimized", show_default=True,
+@click.option("--plans", metavar="NAMES", default="grid,noisy_grid,arc,optimized", show_default=True,
               help="Comma-separated plans of DIR/plan.json to simulate.")
-@click.option("--flight", "flight_dir", type=click.Path(file_okay=False),
+@click.option("--flight", "flight_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Simulate a flight's executed poses (DIR/flight) instead of plans; its "
                    "rendered photos (--render-photos) are used when present.")
 @click.option("--fast", is_flag=True, help="Triangulate from the true poses instead of "

@@ -11,7 +11,7 @@ from flyplan.cli.options import json_option
 
 @click.command()
 @click.argument("tsp_file", metavar="FILE.tsp", type=click.Path(dir_okay=False))
-@click.option("--time-limit", "time_limit_s", default=300.0, show_default=True,
+@click.option("--time-limit", "time_limit_s", metavar="S", default=300.0, show_default=True,
               type=click.FloatRange(min=0, min_open=True),
               help="Seconds (> 0) for the exact solver before it returns its best tour and "
                    "gap.")
