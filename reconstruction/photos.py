@@ -20,6 +20,11 @@ from reconstruction.options import SimOptions
 from reconstruction.render import Intrinsics, intrinsics_for, render, rotation_cam_from_world
 from reconstruction.truth import Truth, make_truth
 
+PLAN_PHOTO_INTERVAL_S = 4.0  # capture times of a plan's photos, one every this often
+SEED_STRIDE = 100_003  # a prime: each batch of photos gets its own noise seed
+EARTH_TONE_RGB = (1.0, 0.93, 0.82)  # the rendered grey, slightly warm
+JPEG_QUALITY = 92
+
 
 @dataclass(frozen=True, eq=False)
 class SimPose:
@@ -54,7 +59,7 @@ def plan_poses(bundle: SiteBundle, views: np.ndarray, options: SimOptions,
     return [SimPose(f"IMG_{k + 1:04d}.jpg", views[k, :3].copy(), R[k], tags[k], float(lat[k]),
                     float(lon[k]), float(tags[k, 2]),
                     float(tags[k, 2] - bundle.home_alt_amsl_m), float(az_true[k]),
-                    float(views[k, 4]), 0.0, t0 + 4.0 * k) for k in range(len(views))]
+                    float(views[k, 4]), 0.0, t0 + PLAN_PHOTO_INTERVAL_S * k) for k in range(len(views))]
 
 
 def flight_poses(bundle: SiteBundle, flight_dir: Path) -> list[SimPose]:
@@ -143,14 +148,12 @@ def render_photos(camera: Camera, truth: Truth, poses: list[SimPose], intr: Intr
         chunk = poses[k0:k0 + batch]
         imgs = render(truth, intr, np.array([p.centre_enu_m for p in chunk]),
                       np.array([p.R for p in chunk]), options.noise_dn,
-                      seed=options.seed * 100_003 + k0)
+                      seed=options.seed * SEED_STRIDE + k0)
         for p, img in zip(chunk, imgs):
-            # earth tones: the same grey in three channels, slightly warm
-            rgb = np.stack([img, (img * 0.93).astype(np.uint8), (img * 0.82).astype(np.uint8)],
-                           axis=-1)
+            rgb = np.stack([(img * k).astype(np.uint8) for k in EARTH_TONE_RGB], axis=-1)
             exif, xmp = photo_tags(p, camera.name, camera.focal_length_mm)
             tmp = photo_dir / (p.name + ".part")
-            Image.fromarray(rgb).save(tmp, format="JPEG", quality=92, exif=exif, xmp=xmp)
+            Image.fromarray(rgb).save(tmp, format="JPEG", quality=JPEG_QUALITY, exif=exif, xmp=xmp)
             tmp.replace(photo_dir / p.name)
         progress(min(k0 + batch, len(poses)), len(poses))
     return [p.name for p in poses]

@@ -21,6 +21,11 @@ from reconstruction.photos import SimPose, render_photos
 from reconstruction.render import Intrinsics
 from reconstruction.truth import Truth, rendered_gsd_m
 
+PAIR_SAMPLE_POINTS = 20_000  # surface points that decide which footprints overlap
+TOLERANCE_GSD = 5.0  # default completeness radius, in rendered GSDs
+OUTLIER_GSD = 50.0  # errors beyond this many rendered GSDs are outliers ...
+OUTLIER_MIN_M = 0.5  # ... but never below half a metre
+
 
 
 def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: list[SimPose],
@@ -43,7 +48,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         if missing:
             raise InputFileError(f"{photo_dir}: photos missing: {', '.join(missing[:5])}")
     timings["render_s"] = time.perf_counter() - t0
-    sample = ref.points[ref.in_roi][:: max(1, int(ref.in_roi.sum() // 20000))]
+    sample = ref.points[ref.in_roi][:: max(1, int(ref.in_roi.sum() // PAIR_SAMPLE_POINTS))]
     C = np.array([p.centre_enu_m for p in poses])
     R = np.array([p.R for p in poses])
     pairs = footprint_pairs(names, intr, C, R, sample)
@@ -87,10 +92,10 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     full = align.then(fine)
     gsd = metrics["rendered_gsd_m"]
     dist = ev.surface_distance(truth, pts)
-    tol = options.tolerance_m if options.tolerance_m is not None else 5.0 * gsd
+    tol = options.tolerance_m if options.tolerance_m is not None else TOLERANCE_GSD * gsd
     from planner.geometry import points_in_polygon
     in_roi = points_in_polygon(pts[:, :2], truth.roi_enu_m)  # the survey area, as the paper
-    acc = ev.accuracy(dist[in_roi], outlier_m=max(50.0 * gsd, 0.5))
+    acc = ev.accuracy(dist[in_roi], outlier_m=max(OUTLIER_GSD * gsd, OUTLIER_MIN_M))
     metrics["n_points_roi"] = int(in_roi.sum())
     comp, comp_steep, done = ev.completeness(ref, pts, tol)
     cam_err = np.linalg.norm(full.apply(np.array([model.centres[p.name] for p in reg]))

@@ -3,6 +3,8 @@ terrains and sites, small site files, and the built-in SITL over real UDP on 127
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -22,6 +24,13 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 CASE1 = REPO / "configs" / "case1_spillway.yaml"
 DEMO = REPO / "configs" / "demo.yaml"
+
+
+def fly_plan(*args, cwd=None, timeout_s: float = 300) -> subprocess.CompletedProcess:
+    """Run ``python -m flyplan ARGS`` (the ``fly-plan`` command) in ``cwd`` (default: the
+    repository), capturing its text output."""
+    return subprocess.run([sys.executable, "-m", "flyplan", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd or REPO, timeout=timeout_s)
 
 
 def shared(*parts: str) -> Path:

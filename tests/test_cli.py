@@ -1,18 +1,14 @@
 """The fly-plan CLI: score output and the one-line errors for bad input."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 import yaml
 
-from tests.helpers import CASE1, REPO, small_site
+from tests.helpers import CASE1, fly_plan, small_site
 
 
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "flyplan", *args], capture_output=True,
-                          text=True, cwd=cwd or REPO, timeout=300)
+run = fly_plan
 
 
 def test_score_json_has_table4_keys(tmp_path):

@@ -4,20 +4,16 @@ option documented; one spelling of the plan names; the main form in ``--help``."
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import click
 import pytest
 
 from flyplan.cli import main
 from flyplan.cli.exitcodes import EXIT_UNSAFE, EXIT_USAGE
-from tests.helpers import REPO, small_site
+from tests.helpers import REPO, fly_plan, small_site
 
 
-def run(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "flyplan", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd or REPO, timeout=300)
+run = fly_plan
 
 
 def one_line_usage_error(r, needle: str) -> None:

@@ -76,12 +76,3 @@ def site_summary(bundle: SiteBundle) -> dict:
         "weights": {"coverage": s.weights.coverage, "functional": s.weights.functional},
         "origin": {"lat_deg": lat, "lon_deg": lon},
     }
-
-
-def table4(result: dict) -> str:
-    """Plain-text table like the paper's Table 4."""
-    lines = [f"{'plan':<14}{'images':>7}{'fitness':>9}{'viewable %':>12}{'reconstructable %':>19}"]
-    for name, r in result["plans"].items():
-        lines.append(f"{name:<14}{r['n_images']:>7d}{r['fitness']:>9.4f}"
-                     f"{100 * r['coverage']:>12.2f}{100 * r['functional_coverage']:>19.2f}")
-    return "\n".join(lines)
