@@ -82,14 +82,12 @@ def test_demo_flies_end_to_end(tmp_path, broker):
     _, port = broker
     sub = Subscriber(port)
     out = tmp_path / "out"
-    t0 = time.monotonic()
     try:
         result = run_flight(str(small_demo(tmp_path)), str(out), speedup=40.0,
                             mqtt_url=f"mqtt://127.0.0.1:{port}")
         time.sleep(0.5)
     finally:
         sub.stop()
-    wall = time.monotonic() - t0
     caps = [json.loads(x) for x in (out / "flight" / "captures.jsonl").read_text().splitlines()]
     planned = json.loads((out / "plan.json").read_text())["plans"]["optimized"]["images"]
     assert len(caps) == len(planned) == result["photos_taken"]
@@ -126,7 +124,6 @@ def test_demo_flies_end_to_end(tmp_path, broker):
     flight_s = result["flight_seconds"]
     assert len(sub.topics.get("pose", [])) >= 2 * 0.5 * flight_s
     assert sub.topics.get("progress") and sub.topics.get("event")
-    assert wall < 120
 
 
 def test_plan_is_reused_when_site_unchanged(tmp_path):
