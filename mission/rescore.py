@@ -47,6 +47,14 @@ def match_poses(executed: np.ndarray, planned: np.ndarray, max_distance_m: float
     return [(int(r), int(c)) for r, c in zip(rows, cols) if d[r, c] <= max_distance_m]
 
 
+def _error_model(executed: np.ndarray, planned: np.ndarray, match: str):
+    """The execution error model of the matched photos (None with fewer than 3)."""
+    from planner.errormodel import MIN_SAMPLES, ErrorModel, residuals
+    if len(executed) < MIN_SAMPLES:
+        return None
+    return ErrorModel(residuals(executed, planned), sources=(f"matched by {match}",))
+
+
 def _stats(x: np.ndarray) -> dict:
     if len(x) == 0:
         return {"mean": None, "median": None, "p95": None, "max": None}
@@ -87,8 +95,10 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
                "azimuth_error_deg": round(float(az_err[k]), 3),
                "elevation_error_deg": round(float(el_err[k]), 3)}
               for k, (e, p) in enumerate(pairs)]
+    fitted = _error_model(executed[ei], planned_views[pi], match)
     return {
         "planned": planned.summary(), **result,
+        **({"error_model": fitted.as_dict()} if fitted is not None else {}),
         "photos_planned": int(len(planned_views)),
         "pose_errors": {
             "matched": len(pairs), "match": match,
