@@ -181,20 +181,22 @@ def _with_fixed(pop: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
              progress: Callable[[int, float, float], None] | None = None,
              min_clearance_m: float = 0.0, fixed_views: np.ndarray | None = None,
-             seed_views: np.ndarray | None = None) -> GAResult:
+             seed_views: np.ndarray | None = None, scorer=None) -> GAResult:
     """Run the genetic algorithm on ``site``; ``progress(g, best, mean)`` per generation.
 
     ``min_clearance_m``: the clean-up also drops images closer than this to the terrain.
     ``fixed_views`` (m, 5): photos already taken; each plan is scored together with them,
     so only what they leave uncovered earns fitness (a re-fly of the gaps). The result's
     scores are then the combined ones. ``seed_views``: replaces the grid in the seeding.
+    ``scorer``: the population fitness (default ``site.scorer()``; a
+    :class:`planner.errormodel.RobustScorer` optimises under an execution error model).
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
     bounds = site.bounds()
     bounds[3] = (0.0, 360.0 - 1e-9)
     n = n_images or site.survey.n_images or len(baselines.grid(site))
-    scorer = site.scorer()
+    scorer = site.scorer() if scorer is None else scorer
     fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)
     pop = initial_population(site, n, params, rng, bounds, seed_views)
     fit = scorer.score_population(_with_fixed(pop, fixed))[2]
