@@ -16,8 +16,11 @@ from flyplan.actions.fly import free_udp_port
 from mission import encode
 from mission.build import VehicleConfig, build_mission
 from mission.frames import LocalFrame, utm_crs_wkt
+from planner.camera import Camera
 from planner.site import Site, Survey
+from planner.synthetic import fractal_noise
 from planner.terrain import dem_from_array, make_terrain
+from reconstruction.truth import Truth, add_detail
 from sitl import SimConfig, SimVehicle
 
 REPO = Path(__file__).resolve().parents[1]
@@ -149,4 +152,30 @@ def upload_raw(conn, items):
                                        it.autocontinue, it.param1, it.param2, it.param3,
                                        it.param4, int(round(it.x * k)), int(round(it.y * k)),
                                        it.z, 0)
+
+
+# --- reconstruction: a tiny rendered scene ---------------------------------------------
+CAM = Camera(6.17, 5.0, 4608, 3456, name="test camera")  # a small compact camera
+
+
+def tiny_truth(seed: int = 2) -> Truth:
+    """A 40 m x 40 m rough mound at 0.2 m with a 12 m square ROI in the middle."""
+    res = 0.2
+    n = 201
+    x = (np.arange(n) - n // 2) * res
+    gx, gy = np.meshgrid(x, x)
+    h = 100.0 + 3.0 * np.exp(-(gx ** 2 + gy ** 2) / 150.0) + \
+        0.4 * fractal_noise((n, n), res, np.random.default_rng(seed), beta=3.0)
+    h = add_detail(h, res, 0.02, seed)
+    roi = np.array([[-6.0, -6.0], [6.0, -6.0], [6.0, 6.0], [-6.0, 6.0]])
+    return Truth(h, float(x[0]), float(x[0]), res, roi, texture_seed=seed)
+
+
+def ring_views(n: int = 8, radius_m: float = 9.0, height_m: float = 118.0,
+               elevation_deg: float = -62.0) -> np.ndarray:
+    """Cameras on a circle looking at the centre (convergent, good geometry)."""
+    a = np.radians(np.arange(n) * 360.0 / n)
+    x, y = radius_m * np.sin(a), radius_m * np.cos(a)
+    az = (np.degrees(a) + 180.0) % 360.0
+    return np.column_stack([x, y, np.full(n, height_m), az, np.full(n, elevation_deg)])
 

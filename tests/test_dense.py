@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner import evaluate as ev
-from planner.render import intrinsics_for, render, rotation_cam_from_world
+from reconstruction import evaluate as ev
+from reconstruction.render import intrinsics_for, render, rotation_cam_from_world
 from reconstruction.dense import (DenseOptions, backproject, camera_matrix, choose_neighbours,
                                   dense_cloud, fuse, pair_depth)
-from tests.test_simulate import CAM, ring_views, tiny_truth
+from tests.helpers import CAM, ring_views, tiny_truth
 
 pytest.importorskip("cv2")
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from planner import baselines
 from planner.errormodel import (ErrorModel, RobustScorer, residuals, robustness_measured)
 from planner.errors import PlanError
-from tests.conftest import make_site
+from tests.helpers import make_site
 
 
 def _model(seed=0, m=20, bias_up_m=-0.7):

@@ -13,7 +13,7 @@ import time
 import pytest
 
 from mission.errors import ConfigError
-from mission.mqtt import MqttPublisher, check_broker, mqtt_from_url
+from mission.flight.mqtt import MqttPublisher, check_broker, mqtt_from_url
 
 USER, PASSWORD = "pilot", "s3cret:with@odd/chars"
 

@@ -11,38 +11,11 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from planner.camera import Camera
-from planner.synthetic import fractal_noise
 from reconstruction import evaluate as ev
 from reconstruction.render import intrinsics_for, render, rotation_cam_from_world
-from reconstruction.truth import Truth, add_detail
-from tests.helpers import REPO, small_demo
+from tests.helpers import CAM, REPO, ring_views, small_demo, tiny_truth
 
 pytest.importorskip("pycolmap")
-
-CAM = Camera(6.17, 5.0, 4608, 3456, name="test camera")
-
-
-def tiny_truth(seed: int = 2) -> Truth:
-    """A 40 m x 40 m rough mound at 0.2 m with a 12 m square ROI in the middle."""
-    res = 0.2
-    n = 201
-    x = (np.arange(n) - n // 2) * res
-    gx, gy = np.meshgrid(x, x)
-    h = 100.0 + 3.0 * np.exp(-(gx ** 2 + gy ** 2) / 150.0) + \
-        0.4 * fractal_noise((n, n), res, np.random.default_rng(seed), beta=3.0)
-    h = add_detail(h, res, 0.02, seed)
-    roi = np.array([[-6.0, -6.0], [6.0, -6.0], [6.0, 6.0], [-6.0, 6.0]])
-    return Truth(h, float(x[0]), float(x[0]), res, roi, texture_seed=seed)
-
-
-def ring_views(n: int = 8, radius_m: float = 9.0, height_m: float = 118.0,
-               elevation_deg: float = -62.0) -> np.ndarray:
-    """Cameras on a circle looking at the centre (convergent, good geometry)."""
-    a = np.radians(np.arange(n) * 360.0 / n)
-    x, y = radius_m * np.sin(a), radius_m * np.cos(a)
-    az = (np.degrees(a) + 180.0) % 360.0
-    return np.column_stack([x, y, np.full(n, height_m), az, np.full(n, elevation_deg)])
 
 
 def test_render_is_deterministic_and_sees_the_terrain():
