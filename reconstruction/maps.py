@@ -84,8 +84,8 @@ def rerun_recording(path: Path, truth: Truth, ref: ev.Reference, done: np.ndarra
     rec = rr.RecordingStream("fly-plan-sim", recording_id=f"sim-{label}")
     rec.save(str(path))
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    from mission.flight.rerun_log import grid_mesh
-    step = max(1, int(np.ceil(np.sqrt(truth.height_m.size / 250_000))))
+    from mission.flight.rerun_log import grid_mesh, mesh_step
+    step = mesh_step(truth.height_m.size)
     verts, tris = grid_mesh(truth.height_m, truth.x0_m, truth.y0_m, truth.resolution_m, step)
     n_cells = truth.height_m.size
     grid_done = done[:n_cells].reshape(truth.shape)[::step, ::step].ravel()

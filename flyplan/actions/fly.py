@@ -90,9 +90,10 @@ def site_fingerprint(site_path: Path) -> str:
     return h.hexdigest()
 
 
-def plan_or_reuse(bundle: SiteBundle, out_dir: Path, progress=None
-                  ) -> tuple[np.ndarray, dict, bool]:
-    """The optimised views (tour order) and report, re-using ``out_dir`` when it is current."""
+def plan_or_reuse(bundle: SiteBundle, out_dir: Path, progress=None,
+                  timings: dict[str, float] | None = None) -> tuple[np.ndarray, dict, bool]:
+    """The optimised views (tour order) and report, re-using ``out_dir`` when it is current
+    (``timings``: stages already timed, such as loading the site, for ``timings_s``)."""
     fp = site_fingerprint(bundle.config.path)
     report_path, plan_path = out_dir / "report.json", out_dir / "plan.json"
     if report_path.is_file() and plan_path.is_file():
@@ -102,14 +103,14 @@ def plan_or_reuse(bundle: SiteBundle, out_dir: Path, progress=None
                 return read_plans(plan_path, bundle.frame)["optimized"], report, True
         except (ValueError, KeyError, MissionError):
             pass  # an unreadable old plan is planned again
-    report = plan_site(bundle, out_dir, progress)
+    report = plan_site(bundle, out_dir, progress, timings)
     report["fingerprint"] = fp
     write_json_atomic(report_path, report)
     return read_plans(plan_path, bundle.frame)["optimized"], report, False
 
 
 @dataclass
-class _Link:
+class _FlightLink:
     """Where the flight goes: the MAVSDK/pymavlink URL, the recorder's URL, where MAVSDK
     forwards the vehicle's stream, and the built-in vehicle (None with --connect)."""
 
@@ -120,7 +121,7 @@ class _Link:
 
 
 def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-                     flight_dir: Path) -> _Link:
+                     flight_dir: Path) -> _FlightLink:
     api, gcs = free_udp_port(), free_udp_port()
     log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
     cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
@@ -129,20 +130,20 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
                     battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name))
     if opts.sitl_faults is not None:
         cfg.faults = opts.sitl_faults
-    return _Link(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{gcs}", None, SimVehicle(cfg))
+    return _FlightLink(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{gcs}", None, SimVehicle(cfg))
 
 
 def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-          flight_dir: Path) -> _Link:
+          flight_dir: Path) -> _FlightLink:
     """The built-in vehicle, or the links to the vehicle at ``opts.connect``."""
     if opts.connect is None:
         return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir)
     if opts.record_url is not None or autopilot == "ardupilot":
         # ArduPilot over pymavlink: the record listens where the ground-station stream goes.
-        return _Link(opts.connect, opts.record_url or ARDUPILOT_RECORD_URL)
+        return _FlightLink(opts.connect, opts.record_url or ARDUPILOT_RECORD_URL)
     # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
     port = free_udp_port()
-    return _Link(opts.connect, f"udpin:127.0.0.1:{port}", f"udpout://127.0.0.1:{port}")
+    return _FlightLink(opts.connect, f"udpin:127.0.0.1:{port}", f"udpout://127.0.0.1:{port}")
 
 
 def _publisher(bundle: SiteBundle, opts: FlightOptions, record: FlightRecord,
@@ -163,7 +164,7 @@ def _publisher(bundle: SiteBundle, opts: FlightOptions, record: FlightRecord,
     return publisher, on_status
 
 
-def _fly(mission: Mission, link: _Link, record: FlightRecord, on_status: Callable,
+def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool) -> None:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all."""
     recorder = LinkRecorder(link.record_url, record).start()
@@ -251,10 +252,12 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     hook_fields = {k: options.pop(k) for k in list(options) if k in FlightHooks.__annotations__}
     hooks = hooks or FlightHooks(**hook_fields)
     opts = FlightOptions(**options)
+    t_load = time.perf_counter()
     bundle = _load(site_file, opts.autopilot)
+    timings = {"load": round(time.perf_counter() - t_load, 3)}
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
-    views, report, reused = plan_or_reuse(bundle, out, hooks.progress)
+    views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
     mission = make_mission(bundle, views)
     report["home"] = home_lla(bundle)
     write_json_atomic(out / "report.json", report)

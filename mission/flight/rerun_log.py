@@ -21,6 +21,14 @@ def _point_colours(score) -> np.ndarray:
     return _COLOURS[idx]
 
 
+MESH_VERTICES_MAX = 250_000  # a viewer stays fluid below this many terrain vertices
+
+
+def mesh_step(n_cells: int) -> int:
+    """Every how many cells a terrain mesh keeps a vertex, to stay under the cap."""
+    return max(1, int(np.ceil(np.sqrt(n_cells / MESH_VERTICES_MAX))))
+
+
 def grid_mesh(height_m: np.ndarray, x0_m: float, y0_m: float, resolution_m: float,
               step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (V, 3) float32 and triangles (F, 3) uint32 of every ``step``-th cell of a
@@ -64,7 +72,7 @@ def log_flight(path, site, planned_views: np.ndarray, planned_score,
     rec.save(str(path))
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     t = site.terrain
-    step = max(1, int(np.ceil(np.sqrt(t.height_m.size / 250_000))))
+    step = mesh_step(t.height_m.size)
     cam = site.camera
     pin = dict(focal_length=cam.focal_length_px, width=cam.image_width_px,
                height=cam.image_height_px, image_plane_distance=3.0)
