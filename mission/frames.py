@@ -84,3 +84,19 @@ def alt_rel_m(alt_amsl_m, home_alt_amsl_m: float):
 def alt_amsl_m(alt_rel_m_, home_alt_amsl_m: float):
     """Altitude above mean sea level from altitude above home."""
     return np.asarray(alt_rel_m_, float) + home_alt_amsl_m
+
+
+def local_offset_to_lonlat_deg(ref_lon_deg: float, ref_lat_deg: float, east_m, north_m
+                               ) -> tuple[np.ndarray, np.ndarray]:
+    """WGS84 lon/lat of east/north offsets (metres) from a reference point.
+
+    The azimuthal equidistant projection centred on the reference: the map projection PX4
+    uses for ``vehicle_local_position`` (x north, y east of ``ref_lat``/``ref_lon``), exact
+    in distance and bearing from the reference, unlike a flat earth of radius 6378137.
+    """
+    from pyproj import CRS, Transformer
+    aeqd = CRS.from_proj4(f"+proj=aeqd +lat_0={ref_lat_deg} +lon_0={ref_lon_deg} "
+                          f"+datum=WGS84 +units=m")
+    to_geo = Transformer.from_crs(aeqd, CRS.from_epsg(4326), always_xy=True)
+    lon, lat = to_geo.transform(np.asarray(east_m, float), np.asarray(north_m, float))
+    return np.asarray(lon), np.asarray(lat)

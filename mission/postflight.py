@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from mission.errors import ConfigError
-from mission.poses import (ExecutedPose, NoPoseError, PoseLog, fill_altitudes, read_source)
+from mission.logs import (ExecutedPose, NoPoseError, PoseLog, fill_altitudes, read_source)
 from mission.record import read_captures
 from mission.rescore import captures_to_views, rescore, write_rescore
 from mission.site import SiteBundle

@@ -12,7 +12,8 @@ from mission.site import SiteBundle
 def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     """Executed views (n, 5) in the local frame from capture records (WGS84, true azimuth).
 
-    A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead.
+    A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead; one
+    with neither is refused in one line naming it.
     """
     if not captures:
         return np.zeros((0, 5))
@@ -21,9 +22,19 @@ def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     e, n = bundle.frame.lonlat2enu(lon, lat)
     az = bundle.frame.true2grid_azimuth_deg(np.array([c["azimuth_deg"] for c in captures]),
                                             e, n)
-    up = [c["alt_amsl_m"] if c.get("alt_amsl_m") is not None
-          else c["alt_rel_m"] + bundle.home_alt_amsl_m for c in captures]
+    up = [_altitude_amsl_m(c, k, bundle.home_alt_amsl_m) for k, c in enumerate(captures)]
     return np.column_stack([e, n, up, az, [c["elevation_deg"] for c in captures]])
+
+
+def _altitude_amsl_m(capture: dict, k: int, home_alt_amsl_m: float) -> float:
+    """A capture's altitude above mean sea level, from either altitude it has."""
+    if capture.get("alt_amsl_m") is not None:
+        return float(capture["alt_amsl_m"])
+    if capture.get("alt_rel_m") is not None:
+        return float(capture["alt_rel_m"]) + home_alt_amsl_m
+    from mission.logs import NoPoseError
+    raise NoPoseError(f"capture {capture.get('name') or k}: no altitude (neither alt_amsl_m "
+                      f"nor alt_rel_m): a photo needs one to be scored")
 
 
 def match_poses(executed: np.ndarray, planned: np.ndarray, max_distance_m: float = 25.0,

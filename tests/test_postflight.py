@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mission.poses import (NoPoseError, camera_attitude_deg, gps_to_unix_s, read_log,
+from mission.logs import (NoPoseError, camera_attitude_deg, gps_to_unix_s, read_log,
                            read_source)
 from tests.conftest import REPO, shared
 from tests.test_flight import small_demo
@@ -48,7 +48,7 @@ def test_dji_photos_give_their_exif_and_xmp_pose():
 
 
 def test_dji_photo_tags_hold_the_flight_angles():
-    from mission.poses import read_photo_tags
+    from mission.logs import read_photo_tags
     tags = read_photo_tags(shared(*DJI) / "images" / "100_0005_0018.tif")
     x = tags["xmp"]
     assert (float(x["FlightRollDegree"]), float(x["FlightPitchDegree"]),

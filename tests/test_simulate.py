@@ -183,7 +183,7 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     md = (out / "sim" / "report.md").read_text()
     assert "| grid | 6 (6) |" in md
     # the photos carry their pose as a drone's do: the post-flight reader reads them back
-    from mission.poses import read_source
+    from mission.logs import read_source
     log = read_source(out / "sim" / "grid" / "photos")
     assert len(log.poses) == 6 and "gimbal" in log.poses[0].source
     assert log.poses[0].elevation_deg == pytest.approx(-65.0, abs=0.01)
