@@ -365,3 +365,15 @@ def test_dataflash_layouts_of_every_vintage(vintage, tmp_path):
 def test_dataflash_takes_the_mount_logged_right_after_each_photo(tmp_path):
     log = read_log(df_log(tmp_path / "m.bin", "copter-4.5", mnt_before=(-10.0, 5.0)))
     assert [round(p.elevation_deg, 2) for p in log.poses] == [c[1] for c in CAMS]
+
+
+def test_px4_local_offsets_map_to_wgs84_by_azimuthal_equidistance():
+    """PX4's map projection keeps distance and bearing from the reference exact."""
+    from pyproj import Geod
+
+    from mission.frames import local_offset_to_lonlat_deg
+    east, north = np.array([0.0, 800.0, -1500.0]), np.array([0.0, 600.0, 2000.0])
+    lon, lat = local_offset_to_lonlat_deg(LON0, LAT0, east, north)
+    az, _, dist = Geod(ellps="WGS84").inv(np.full(3, LON0), np.full(3, LAT0), lon, lat)
+    assert dist == pytest.approx(np.hypot(east, north), abs=1e-3)
+    assert wrap(az[1] - np.degrees(np.arctan2(800, 600))) == pytest.approx(0, abs=1e-6)

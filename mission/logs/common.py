@@ -199,18 +199,27 @@ def reported_camera_attitude(rpy_deg, vehicle: Attitudes | None, t_s: float, gim
     """((azimuth, elevation, roll), how) of an attitude a capture message reports.
 
     PX4's ``camera_capture.q`` (and CAMERA_IMAGE_CAPTURED) is the camera's attitude when a
-    gimbal reported one within the last second, else the vehicle's (PX4
-    src/modules/camera_feedback); the built-in simulator and older autopilots give the
-    vehicle's. So: an attitude equal to the vehicle's at that instant is the vehicle's,
-    composed with ``gimbal`` (pitch, yaw, yaw_earth) where one was logged; any other is the
-    camera's own. Without a vehicle attitude to compare, ``default_is_vehicle`` decides.
+    gimbal reported one within the last second (the gimbal's own, or heading x gimbal in
+    follow mode: either way its pitch is the gimbal's), else the vehicle's (PX4
+    src/modules/camera_feedback); ArduPilot's CAMERA_FEEDBACK, the built-in simulator's
+    ``camera_capture`` and older autopilots give the vehicle's. So: with ``gimbal``
+    (pitch, yaw, yaw_earth) known, an attitude whose pitch is the gimbal's is the camera's
+    and any other the vehicle's, composed with the gimbal; without one, an attitude equal
+    to the vehicle's at that instant is the vehicle's (a camera fixed to the body) and
+    any other the camera's. Nothing to compare with: ``default_is_vehicle`` decides.
     """
     roll, pitch, yaw = rpy_deg
     near = vehicle.near(t_s) if vehicle is not None else []
-    is_vehicle = any(same_attitude(rpy_deg, v) for v in near) if near else default_is_vehicle
+    has_gimbal = gimbal is not None and math.isfinite(gimbal[0])
+    if has_gimbal:
+        is_vehicle = abs(pitch - gimbal[0]) > SAME_ATTITUDE_DEG
+    elif near:
+        is_vehicle = any(same_attitude(rpy_deg, v) for v in near)
+    else:
+        is_vehicle = default_is_vehicle
     if not is_vehicle:
         return (yaw % 360.0, pitch, roll), "camera"
-    if gimbal is not None and math.isfinite(gimbal[0]):
+    if has_gimbal:
         return camera_attitude_deg(roll, pitch, yaw, *gimbal), "vehicle + gimbal"
     return camera_attitude_deg(roll, pitch, yaw), "vehicle, fixed camera"
 

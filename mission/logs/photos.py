@@ -198,7 +198,7 @@ class _Tally:
     """Counts and notes of a folder as it is read."""
 
     def __init__(self, n: int):
-        self.n, self.skipped, self.tags, self.nadir = n, {}, 0, 0
+        self.n, self.skipped, self.tags, self.nadir, self.from_log = n, {}, 0, 0, 0
         self.notes, self.console, self.not_utc = [], [], []
 
     def skip(self, name: str, reason: str, why: str) -> None:
@@ -210,8 +210,9 @@ class _Tally:
     def summary(self) -> str:
         k = sum(self.skipped.values())
         why = f" ({', '.join(f'{v} {r}' for r, v in self.skipped.items())})" if k else ""
+        log = f", {self.from_log} with attitude from the log" if self.from_log else ""
         return (f"{self.n} photos read, {k} skipped{why}, {self.tags} with attitude from "
-                f"tags, {self.nadir} assumed nadir")
+                f"tags{log}, {self.nadir} assumed nadir")
 
 
 def _one(p: Path, clock_offset_s: float, log: PoseLog | None, tally: _Tally):
@@ -232,15 +233,18 @@ def _one(p: Path, clock_offset_s: float, log: PoseLog | None, tally: _Tally):
     pose = track.pose_at(got.t_unix_s, f"photo time + {log.kind} track", p.name)
     if pose is None:
         lo, hi = track.span_s
-        tally.skip(p.name, "out of the log's time span", f"time {iso_utc(got.t_unix_s)} outside the log "
-                   f"({iso_utc(lo)} to {iso_utc(hi)}); try --clock-offset-s")
+        tally.skip(p.name, "out of the log's time span",
+                   f"time {iso_utc(got.t_unix_s)} outside the log ({iso_utc(lo)} to "
+                   f"{iso_utc(hi)}); try --clock-offset-s")
         return None
     own = got.pose
     if own is not None and "gimbal" in own.source:
         # the photo knows its gimbal: keep its camera angles, the log's position
         pose = replace(pose, azimuth_deg=own.azimuth_deg, elevation_deg=own.elevation_deg,
                        roll_deg=own.roll_deg, source=pose.source + " + photo gimbal")
-    tally.tags += own is not None and "gimbal" in own.source
+    own_gimbal = own is not None and "gimbal" in own.source
+    tally.tags += own_gimbal
+    tally.from_log += not own_gimbal
     return pose
 
 

@@ -1,13 +1,17 @@
 """Camera attitude from the XMP tags drone and camera vendors document.
 
-| vendor | tags | convention |
-| --- | --- | --- |
-| DJI | ``drone-dji:GimbalPitchDegree``, ``GimbalYawDegree``, ``GimbalRollDegree`` | gimbal, earth frame; pitch -90 nadir |
-| Parrot (Anafi) | ``drone-parrot:CameraPitchDegree``, ``CameraYawDegree``, ``CameraRollDegree`` | camera, earth frame; pitch -90 nadir |
-| Skydio | ``drone-skydio:CameraOrientationNED`` {``Pitch``, ``Yaw``, ``Roll``} | camera in NED; pitch -90 nadir |
-| senseFly, MicaSense, Sequoia (Pix4D ``Camera`` namespace) | ``Camera:Yaw``, ``Camera:Pitch``, ``Camera:Roll`` | Pix4D's: pitch 0 nadir, 90 forward; yaw 0 image top north |
-| DJI, vehicle only | ``drone-dji:FlightRollDegree``, ``FlightPitchDegree``, ``FlightYawDegree`` | body; camera fixed looking down |
-| MicaSense DLS | ``DLS:Yaw``, ``DLS:Pitch``, ``DLS:Roll`` (radians) | the irradiance sensor, body-fixed; camera fixed looking down |
+- DJI: ``drone-dji:GimbalPitchDegree``, ``GimbalYawDegree``, ``GimbalRollDegree``: the
+  gimbal in the earth frame, pitch -90 nadir;
+- Parrot (Anafi): ``drone-parrot:CameraPitchDegree``, ``CameraYawDegree``,
+  ``CameraRollDegree``: the camera in the earth frame, pitch -90 nadir;
+- Skydio: ``drone-skydio:CameraOrientationNED`` {``Pitch``, ``Yaw``, ``Roll``}: the
+  camera in NED, pitch -90 nadir;
+- senseFly, MicaSense, Parrot Sequoia (Pix4D's ``Camera`` namespace): ``Camera:Yaw``,
+  ``Camera:Pitch``, ``Camera:Roll`` in Pix4D's convention: pitch 0 nadir, 90 looking
+  forward; yaw 0 with the image top to the north;
+- vehicle only, camera fixed looking down: DJI ``drone-dji:FlightRollDegree``,
+  ``FlightPitchDegree``, ``FlightYawDegree``; MicaSense's irradiance sensor ``DLS:Yaw``,
+  ``DLS:Pitch``, ``DLS:Roll`` (radians).
 
 Namespaces are matched by their usual prefixes (as every vendor writes them).
 """
