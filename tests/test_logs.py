@@ -304,7 +304,7 @@ def test_ardupilot_camera_feedback_angles_are_the_vehicles(tmp_path):
 CAMS = [(10, -60.0, 30.0), (20, -45.0, 200.0), (30, -90.0, 90.0)]  # (sample, pitch, yaw E)
 
 
-def df_log(path, vintage, mnt_before=None):
+def df_log(path, vintage, mnt_before=None, trig=False):
     """A DataFlash log in ``vintage``'s layout: 40 samples at 10 Hz, a photo at each
     CAMS sample (and, where the vintage logs MNT, the mount right after it)."""
     layout = lw.DF_LAYOUTS[vintage]
@@ -330,6 +330,9 @@ def df_log(path, vintage, mnt_before=None):
             if "MNT" in layout and mnt_before is not None:
                 w.write("MNT", **tf, Pitch=mnt_before[0], YawE=mnt_before[1])
             img += 1
+            if trig:  # with a feedback pin: TRIG at the trigger, CAM at the flash
+                w.write("TRIG", **tf, GPSTime=ms - 20, GPSWeek=week, Lat=lat, Lng=lon,
+                        Alt=amsl, RelAlt=30.0, Roll=3.0, Pitch=4.0, Yaw=250.0)
             w.write("CAM", **tf, I=0, Img=img, GPSTime=ms, GPSWeek=week, Lat=lat, Lng=lon,
                     Alt=amsl, RelAlt=30.0, GPSAlt=amsl, R=3.0, P=4.0, Y=250.0, Roll=3.0,
                     Pitch=4.0, Yaw=250.0)
@@ -360,6 +363,11 @@ def test_dataflash_layouts_of_every_vintage(vintage, tmp_path):
             assert wrap(p.azimuth_deg - 250.0) == pytest.approx(0, abs=0.01)
     if not has_mnt:
         assert any("fixed" in n and "nadir" in n for n in log.notes)
+
+
+def test_dataflash_trig_and_cam_of_one_shutter_are_one_photo(tmp_path):
+    log = read_log(df_log(tmp_path / "t.bin", "plane-3.8", trig=True))
+    assert len(log.poses) == 3 and {p.source.split()[1] for p in log.poses} == {"CAM"}
 
 
 def test_dataflash_takes_the_mount_logged_right_after_each_photo(tmp_path):

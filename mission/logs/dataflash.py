@@ -160,7 +160,12 @@ def _mount_for(scan: _Scan, t_cam: float | None, after_k: int):
 def _poses(scan: _Scan, off: float) -> tuple[list[ExecutedPose], bool]:
     """One pose per CAM/TRIG; and whether any had no mount (fixed camera assumed)."""
     poses, fixed, count = [], False, {"CAM": 0, "TRIG": 0}
+    # With a feedback pin ArduPilot logs TRIG at the trigger and CAM at the flash of the
+    # same shutter: then CAM, the moment of exposure, is the photo.
+    has_cam = any(typ == "CAM" for typ, *_ in scan.cams)
     for typ, m, t_boot, after_k in scan.cams:
+        if has_cam and typ == "TRIG":
+            continue
         count[typ] += 1
         week = _field(m, "GPSWeek", default=0)
         t = gps_to_unix_s(week, m.GPSTime) if week > 0 else \
