@@ -195,28 +195,29 @@ class Attitudes:
 
 
 def reported_camera_attitude(rpy_deg, vehicle: Attitudes | None, t_s: float, gimbal,
-                             default_is_vehicle: bool) -> tuple[tuple[float, float, float], str]:
+                             default_is_vehicle: bool, gimbal_first: bool = False
+                             ) -> tuple[tuple[float, float, float], str]:
     """((azimuth, elevation, roll), how) of an attitude a capture message reports.
 
     PX4's ``camera_capture.q`` (and CAMERA_IMAGE_CAPTURED) is the camera's attitude when a
     gimbal reported one within the last second (the gimbal's own, or heading x gimbal in
     follow mode: either way its pitch is the gimbal's), else the vehicle's (PX4
     src/modules/camera_feedback); ArduPilot's CAMERA_FEEDBACK, the built-in simulator's
-    ``camera_capture`` and older autopilots give the vehicle's. So: with ``gimbal``
-    (pitch, yaw, yaw_earth) known, an attitude whose pitch is the gimbal's is the camera's
-    and any other the vehicle's, composed with the gimbal; without one, an attitude equal
-    to the vehicle's at that instant is the vehicle's (a camera fixed to the body) and
-    any other the camera's. Nothing to compare with: ``default_is_vehicle`` decides.
+    ``camera_capture`` and older autopilots give the vehicle's. So: an attitude equal to
+    the vehicle's logged within a second of the shutter is the vehicle's (composed with
+    ``gimbal`` (pitch, yaw, yaw_earth) where one is known, else a camera fixed to the
+    body), any other the camera's; one whose pitch is the gimbal's at the shutter is the
+    camera's, any other the vehicle's. ``gimbal_first``: which test is asked first, where
+    both can be (a ULog holds the gimbal topic PX4 itself read, a tlog only the gimbal
+    telemetry of a few hertz); with neither, ``default_is_vehicle`` decides.
     """
     roll, pitch, yaw = rpy_deg
     near = vehicle.near(t_s) if vehicle is not None else []
     has_gimbal = gimbal is not None and math.isfinite(gimbal[0])
-    if has_gimbal:
-        is_vehicle = abs(pitch - gimbal[0]) > SAME_ATTITUDE_DEG
-    elif near:
-        is_vehicle = any(same_attitude(rpy_deg, v) for v in near)
-    else:
-        is_vehicle = default_is_vehicle
+    by_gimbal = abs(pitch - gimbal[0]) > SAME_ATTITUDE_DEG if has_gimbal else None
+    by_vehicle = any(same_attitude(rpy_deg, v) for v in near) if near else None
+    order = (by_gimbal, by_vehicle) if gimbal_first else (by_vehicle, by_gimbal)
+    is_vehicle = next((x for x in order if x is not None), default_is_vehicle)
     if not is_vehicle:
         return (yaw % 360.0, pitch, roll), "camera"
     if has_gimbal:

@@ -79,7 +79,7 @@ def read_tlog(path: Path) -> PoseLog:
     track = _tlog_track(scan.pos, scan.att, gim, earth)
     att = Attitudes(np.array([a[0] for a in scan.att]), np.array([a[1:] for a in scan.att])) \
         if scan.att else None
-    poses = _captured(scan, att, track) + _feedback(scan, att, track)
+    poses = _captured(scan, att) + _feedback(scan, att)
     hows = {p.source.rsplit("(", 1)[-1].rstrip(")") for p in poses}
     shutters = [ts for ts, _ in scan.captured + scan.feedback]  # the log's own clock
     poses += _triggers(scan, track, shutters)
@@ -111,16 +111,20 @@ def _scan(path: Path) -> _Scan:
     return scan
 
 
-def _gimbal_at(track: Track | None, t: float):
-    """(pitch, yaw, yaw_earth) of the track's gimbal at ``t``, or None."""
-    if track is None or not len(track):
+def _gimbal_at(scan: _Scan, t: float):
+    """(pitch, yaw, yaw_earth) of the gimbal report nearest ``t`` (within a second), or
+    None. Nearest, not last before: gimbal telemetry comes at a few hertz, and during a
+    photo hold the report just after the shutter is steadier than one from the slew."""
+    gim, earth = scan.gimbal()
+    if gim is None:
         return None
-    k = int(np.clip(np.searchsorted(track.t_unix_s, t), 0, len(track) - 1))
-    gp, gy = float(track.gimbal_pitch_deg[k]), float(track.gimbal_yaw_deg[k])
-    return (gp, gy, track.gimbal_yaw_earth) if math.isfinite(gp) else None
+    k = int(np.argmin(np.abs(gim[:, 0] - t)))
+    if abs(gim[k, 0] - t) > SAME_SHUTTER_S:
+        return None
+    return float(gim[k, 1]), float(gim[k, 2]), earth
 
 
-def _captured(scan: _Scan, att, track) -> list[ExecutedPose]:
+def _captured(scan: _Scan, att) -> list[ExecutedPose]:
     poses, seen = [], set()
     for ts, m in scan.captured:
         if m.image_index in seen:  # a capture re-sent on request is one photo
@@ -128,7 +132,7 @@ def _captured(scan: _Scan, att, track) -> list[ExecutedPose]:
         seen.add(m.image_index)
         t = m.time_utc / 1e6 if m.time_utc > 1e15 else ts
         (az, el, roll), how = reported_camera_attitude(
-            quaternion_to_euler_deg(m.q), att, ts, _gimbal_at(track, ts),
+            quaternion_to_euler_deg(m.q), att, ts, _gimbal_at(scan, ts),
             default_is_vehicle=False)  # the MAVLink message is defined as the camera's
         poses.append(ExecutedPose(t, m.lat / 1e7, m.lon / 1e7, m.alt / 1e3,
                                   m.relative_alt / 1e3, az, el, roll,
@@ -136,12 +140,12 @@ def _captured(scan: _Scan, att, track) -> list[ExecutedPose]:
     return poses
 
 
-def _feedback(scan: _Scan, att, track) -> list[ExecutedPose]:
+def _feedback(scan: _Scan, att) -> list[ExecutedPose]:
     poses = []
     for ts, m in scan.feedback:
         t = m.time_usec / 1e6 if m.time_usec > 1e15 else ts
         rpy = (float(m.roll), float(m.pitch), float(m.yaw))
-        (az, el, roll), how = reported_camera_attitude(rpy, att, ts, _gimbal_at(track, ts),
+        (az, el, roll), how = reported_camera_attitude(rpy, att, ts, _gimbal_at(scan, ts),
                                                        default_is_vehicle=True)
         poses.append(ExecutedPose(t, m.lat / 1e7, m.lng / 1e7, float(m.alt_msl),
                                   float(m.alt_rel), az, el, roll,

@@ -67,7 +67,8 @@ def _captures(topics: dict, to_utc) -> tuple[list[ExecutedPose], set[str]]:
         rpy = quaternion_to_euler_deg([cap[f"q[{i}]"][k] for i in range(4)])
         g = (*_sample_at(gim, t_log), gim[3]) if gim is not None else None
         (az, el, cr), how = reported_camera_attitude(rpy, att, t_log, g,
-                                                     default_is_vehicle=gim is None)
+                                                     default_is_vehicle=gim is None,
+                                                     gimbal_first=True)
         hows.add(how)
         poses.append(ExecutedPose(t_utc, float(cap["lat"][k]), float(cap["lon"][k]),
                                   float(cap["alt"][k]), None, az, el, cr,
