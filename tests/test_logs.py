@@ -385,3 +385,15 @@ def test_px4_local_offsets_map_to_wgs84_by_azimuthal_equidistance():
     az, _, dist = Geod(ellps="WGS84").inv(np.full(3, LON0), np.full(3, LAT0), lon, lat)
     assert dist == pytest.approx(np.hypot(east, north), abs=1e-3)
     assert wrap(az[1] - np.degrees(np.arctan2(800, 600))) == pytest.approx(0, abs=1e-6)
+
+
+def test_a_dataflash_log_cut_short_says_where_it_ends(tmp_path):
+    path = df_log(tmp_path / "full.bin", "copter-4.5")
+    data = path.read_bytes()
+    cut = tmp_path / "cut.bin"
+    cut.write_bytes(data[:int(len(data) * 0.6) + 1])
+    log = read_log(cut)
+    assert len(log.poses) == 2
+    note = next(n for n in log.notes if "log ends early" in n)
+    assert 2.5 < float(note.split("t = ")[1].split(" s")[0]) < 4.0
+    assert not any("log ends early" in n for n in read_log(path).notes)
