@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import InputFileError
-from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, ExecutedPose, PoseLog, Track,
-                                 finish, make_track, reported_camera_attitude)
+from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, ExecutedPose,
+                                 PoseLog, Track, finish, make_track, reported_camera_attitude)
 from mission.record import quaternion_to_euler_deg
 
 SAME_SHUTTER_S = 1.0
@@ -71,7 +71,9 @@ class _Scan:
 
 def read_tlog(path: Path) -> PoseLog:
     """Captures and track of a MAVLink telemetry log (timestamps: the tlog's own, UTC)."""
-    scan = _scan(path)
+    said = Captured("pymavlink")
+    with said.quiet():
+        scan = _scan(path)
     if scan.n_messages == 0:
         raise InputFileError(f"{path}: not a MAVLink log (no MAVLink packet in its "
                              f"{Path(path).stat().st_size} bytes)")
@@ -86,7 +88,9 @@ def read_tlog(path: Path) -> PoseLog:
     notes = [FIXED_CAMERA_NOTE] if "vehicle, fixed camera" in hows else []
     why = ("CAMERA_TRIGGER events outside the position track" if scan.trig else
            "no CAMERA_IMAGE_CAPTURED, CAMERA_FEEDBACK or CAMERA_TRIGGER message")
-    return finish(path, "tlog", poses, track, notes, no_capture_why=why)
+    warnings = said.warnings()
+    return finish(path, "tlog", poses, track, notes + warnings, no_capture_why=why,
+                  console=warnings)
 
 
 def _scan(path: Path) -> _Scan:
