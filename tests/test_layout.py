@@ -28,12 +28,11 @@ FORBIDDEN = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 100
 
-# Known offenders, being fixed on other branches (sitl/vehicle.py: the simulator split,
-# which also drops its import of mission; mission/poses.py: the log readers' split into
-# mission/logs/). The lead empties this list once those branches have merged.
+# Known offenders, being fixed on another branch (sitl/vehicle.py: the simulator split,
+# which also drops its import of mission). The lead empties this list once that branch
+# has merged.
 KNOWN_OFFENDERS = {
-    "sitl/vehicle.py": {"imports", "module_lines", "function_lines"},
-    "mission/poses.py": {"module_lines"},
+    "sitl/vehicle.py": {"imports", "module_lines"},
 }
 
 

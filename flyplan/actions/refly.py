@@ -16,7 +16,7 @@ from flyplan.reports.figures import coverage_png
 from flyplan.reports.markdown import refly_markdown
 from mission.files.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
 from mission.files.exports import write_exports
-from mission.poses import PoseLog
+from mission.logs import PoseLog
 from mission.refly import not_taken, optimise_refly, refly_image_count
 from mission.rescore import captures_to_views
 from mission.site import SiteBundle

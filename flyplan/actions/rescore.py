@@ -15,7 +15,7 @@ from mission.errors import ConfigError, InputFileError
 from mission.files.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
 from mission.flight.record import read_captures
-from mission.poses import ExecutedPose, NoPoseError, PoseLog, fill_altitudes, read_source
+from mission.logs import ExecutedPose, NoPoseError, PoseLog, fill_altitudes, read_source
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
 

@@ -19,7 +19,7 @@ from typing import Callable
 
 from mission import encode
 from mission.errors import MissionError
-from mission.frames import flat_earth_enu_m
+from mission.frames import lonlat_to_local_offset_m
 from mission.build import Mission
 from mission.flight.record import LinkRecorder
 
@@ -45,7 +45,7 @@ class FlightStatus:
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
-    east, north = flat_earth_enu_m(lat1, lon1, lat2, lon2)
+    east, north = lonlat_to_local_offset_m(lon1, lat1, lon2, lat2)
     return math.hypot(float(east), float(north))
 
 
