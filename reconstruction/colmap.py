@@ -25,7 +25,8 @@ from reconstruction.render import Intrinsics, project
 @dataclass(frozen=True, eq=False)
 class SparseModel:
     """The reconstruction: ``points`` (k, 3) in COLMAP's frame, per-point reprojection
-    error (px) and track length; estimated camera centres by image name; timings (s)."""
+    error (px) and track length; estimated camera centres and ``rotations``
+    (R_cam_from_world, (3, 3)) by image name; timings (s)."""
 
     points: np.ndarray
     error_px: np.ndarray
@@ -34,6 +35,7 @@ class SparseModel:
     n_images: int
     timings_s: dict = field(default_factory=dict)
     mode: str = "incremental"
+    rotations: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def footprint_pairs(names: list[str], intr: Intrinsics, centre_enu_m: np.ndarray,
@@ -130,9 +132,10 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
     err = np.array([p.error for p in pts.values()])
     tl = np.array([p.track.length() for p in pts.values()])
-    centres = {im.name: np.asarray(im.projection_center()) for im in rec.images.values()
-               if im.has_pose}
-    return SparseModel(xyz, err, tl, centres, len(names), timings, mode)
+    posed = [im for im in rec.images.values() if im.has_pose]
+    centres = {im.name: np.asarray(im.projection_center()) for im in posed}
+    rotations = {im.name: np.asarray(im.cam_from_world().rotation.matrix()) for im in posed}
+    return SparseModel(xyz, err, tl, centres, len(names), timings, mode, rotations)
 
 
 def _known_pose_model(pycolmap, db_path: Path, known_poses: dict):

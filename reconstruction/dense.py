@@ -142,6 +142,12 @@ def pair_depth(img_ref: np.ndarray, img_other: np.ndarray, K: np.ndarray,
     d_max = int(math.ceil(abs(bf) / z_lo)) + 2
     num = min(options.max_disparities, max(16, int(math.ceil((d_max - d_min) / 16)) * 16))
     bs = options.block_size_px
+    # SGBM needs the search to fit in the (rectified) row: a pair whose disparities exceed
+    # the image width (a wide baseline at close range) matches a shorter range, or nothing.
+    room = a.shape[1] - d_min - bs // 2 - 1
+    if room < 16:
+        return np.full((h, w), np.nan, np.float32)
+    num = min(num, room // 16 * 16)
     sgbm = cv2.StereoSGBM_create(minDisparity=d_min, numDisparities=num, blockSize=bs,
                                  P1=8 * bs * bs, P2=32 * bs * bs,
                                  disp12MaxDiff=options.lr_max_diff_px,

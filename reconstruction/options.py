@@ -11,7 +11,9 @@ class SimOptions:
     camera's; ``detail_m``: std of the fractal relief added to the truth (default: one
     rendered GSD at the grid's distance); ``gps_noise_m``: horizontal GPS error of the
     photos' tags (vertical 1.5x) for plans; ``tolerance_m``: completeness radius (default:
-    five rendered GSDs); ``fast``: triangulate from the true poses instead of mapping."""
+    five rendered GSDs); ``fast``: triangulate from the true poses instead of mapping;
+    ``dense``: the dense step (OpenCV semi-global matching from the sparse model's poses,
+    :mod:`reconstruction.dense`) after the sparse one."""
 
     scale: float = 0.25
     detail_m: float | None = None
@@ -19,6 +21,7 @@ class SimOptions:
     gps_noise_m: float = 0.5
     tolerance_m: float | None = None
     fast: bool = False
+    dense: bool = True
     max_features: int = 4096
     threads: int = 2
     seed: int = 1

@@ -57,7 +57,8 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
                else "incremental", "image_pairs": len(pairs),
                "image_size_px": [intr.width_px, intr.height_px],
                "rendered_gsd_m": rendered_gsd_m(bundle, intr),
-               "truth_resolution_m": truth.resolution_m, "cloud": "sparse (COLMAP)"}
+               "truth_resolution_m": truth.resolution_m,
+               "cloud": "sparse (COLMAP)" + (" + dense (OpenCV SGBM)" if options.dense else "")}
     try:
         model = reconstruct(photo_dir, names, intr, out_dir / "work", pairs, known,
                             options.threads, options.max_features,
@@ -91,19 +92,14 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     icp_rot = float(np.degrees(np.arccos(np.clip((np.trace(fine.R) - 1) / 2, -1, 1))))
     full = align.then(fine)
     gsd = metrics["rendered_gsd_m"]
-    dist = ev.surface_distance(truth, pts)
     tol = options.tolerance_m if options.tolerance_m is not None else TOLERANCE_GSD * gsd
-    from planner.geometry import points_in_polygon
-    in_roi = points_in_polygon(pts[:, :2], truth.roi_enu_m)  # the survey area, as the paper
-    acc = ev.accuracy(dist[in_roi], outlier_m=max(OUTLIER_GSD * gsd, OUTLIER_MIN_M))
-    metrics["n_points_roi"] = int(in_roi.sum())
-    comp, comp_steep, done = ev.completeness(ref, pts, tol)
+    acc, dist, done = evaluate_cloud(truth, ref, pts, gsd, tol)
+    comp = acc["completeness"]
     cam_err = np.linalg.norm(full.apply(np.array([model.centres[p.name] for p in reg]))
                              - np.array([p.centre_enu_m for p in reg]), axis=1)
     timings["evaluation_s"] = time.perf_counter() - t0
     metrics.update({
-        "n_points": int(len(pts)), **acc, "completeness": comp,
-        "completeness_steep": comp_steep, "completeness_tolerance_m": tol,
+        "n_points": int(len(pts)), **acc, "completeness_tolerance_m": tol,
         "alignment": {"scale": full.scale, "translation_m": full.t.tolist(),
                       "icp_shift_m": icp_shift, "icp_rotation_deg": icp_rot},
         "camera_centre_error_m": {"median": float(np.median(cam_err)),
@@ -111,6 +107,15 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         "mean_reprojection_error_px": float(np.mean(model.error_px)) if len(model.error_px)
         else None,
         "timings_s": {**timings, "total_s": float(sum(timings.values()))}})
+    if options.dense:
+        stage("dense", 0, 0)
+        t0 = time.perf_counter()
+        dense_pts, dense_metrics = dense_step(model, photo_dir, [p.name for p in reg], intr,
+                                              full, truth, ref, gsd, tol)
+        timings["dense_s"] = time.perf_counter() - t0
+        metrics.update(dense_metrics)
+        metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
+        np.save(out_dir / "cloud_dense_aligned.npy", dense_pts.astype(np.float32))
     stage("maps", 0, 0)
     write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
     write_bytes_atomic(out_dir / "completeness.png",
@@ -119,6 +124,47 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     np.save(out_dir / "cloud_aligned.npy", pts.astype(np.float32))
     write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
     return metrics
+
+
+def evaluate_cloud(truth: Truth, ref: ev.Reference, pts: np.ndarray, gsd: float,
+                   tol: float) -> tuple[dict, np.ndarray, np.ndarray]:
+    """Accuracy over the ROI and completeness of an aligned cloud ``pts`` (k, 3): the
+    metrics, each point's signed distance to the truth and the reference points reached."""
+    from planner.geometry import points_in_polygon
+    dist = ev.surface_distance(truth, pts)
+    in_roi = points_in_polygon(pts[:, :2], truth.roi_enu_m)  # the survey area, as the paper
+    acc = ev.accuracy(dist[in_roi], outlier_m=max(OUTLIER_GSD * gsd, OUTLIER_MIN_M))
+    comp, comp_steep, done = ev.completeness(ref, pts, tol)
+    return ({**acc, "n_points_roi": int(in_roi.sum()), "completeness": comp,
+             "completeness_steep": comp_steep}, dist, done)
+
+
+def dense_step(model, photo_dir: Path, names: list[str], intr: Intrinsics, align,
+               truth: Truth, ref: ev.Reference, gsd: float, tol: float
+               ) -> tuple[np.ndarray, dict]:
+    """The dense cloud of the registered photos at the sparse model's poses, aligned to the
+    truth with the sparse cloud's similarity, and its ``dense_*`` metrics."""
+    from PIL import Image
+
+    from reconstruction.dense import camera_matrix, dense_cloud
+    empty = {"dense_points": 0, "dense_mean_error_m": None, "dense_p95_error_m": None,
+             "dense_completeness": 0.0, "dense_completeness_steep": 0.0}
+    names = [n for n in names if n in model.rotations]
+    if len(names) < 3 or len(model.points) == 0:
+        return np.zeros((0, 3)), empty
+    images = [np.asarray(Image.open(photo_dir / n).convert("L")) for n in names]
+    K = camera_matrix(intr.focal_px, intr.cx_px, intr.cy_px)
+    cloud = dense_cloud(images, K, np.array([model.rotations[n] for n in names]),
+                        np.array([model.centres[n] for n in names]), model.points)
+    if len(cloud.points) == 0:
+        return np.zeros((0, 3)), {**empty, "dense_pairs": cloud.n_pairs}
+    pts = align.apply(cloud.points)
+    m, _, _ = evaluate_cloud(truth, ref, pts, gsd, tol)
+    return pts, {"dense_points": int(len(pts)), "dense_points_roi": m["n_points_roi"],
+                 "dense_pairs": cloud.n_pairs, "dense_mean_error_m": m["mean_error_m"],
+                 "dense_std_error_m": m["std_error_m"], "dense_p95_error_m": m["p95_error_m"],
+                 "dense_completeness": m["completeness"],
+                 "dense_completeness_steep": m["completeness_steep"]}
 
 
 def clean_json(d):

@@ -151,10 +151,18 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     assert m["registered_images"] == 6 and m["n_points"] > 100
     assert m["mean_error_m"] < 2 * m["rendered_gsd_m"]
     assert 0 < m["completeness"] <= 1
+    # The dense step (on by default): many more points, as accurate, more complete.
+    for key in ("dense_points", "dense_mean_error_m", "dense_p95_error_m",
+                "dense_completeness", "dense_completeness_steep"):
+        assert key in m, key
+    assert m["dense_points"] > 10 * m["n_points"]
+    assert m["dense_mean_error_m"] < 2 * m["rendered_gsd_m"]
+    assert m["dense_completeness"] > m["completeness"], m
+    assert (out / "sim" / "grid" / "cloud_dense_aligned.npy").is_file()
     for f in ("error.png", "completeness.png", "sim.rrd", "work/sparse.ply"):
         assert (out / "sim" / "grid" / f).is_file(), f
     md = (out / "sim" / "report.md").read_text()
-    assert "| grid | 6 (6) |" in md
+    assert "| grid | 6 (6) |" in md and "| grid (dense) | 6 (6) |" in md
     # the photos carry their pose as a drone's do: the post-flight reader reads them back
     from mission.logs import read_source
     log = read_source(out / "sim" / "grid" / "photos")

@@ -100,12 +100,14 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
     lines = [f"# Reconstruction simulation: {report['site']}", "",
              f"Rendered at {opts['scale']} of the camera's pixels per side; COLMAP "
              f"{'triangulation from the true poses (fast)' if opts['fast'] else 'incremental mapping'}"
-             f", sparse cloud. Completeness: share of the ROI's true surface area within the "
-             f"tolerance of a reconstructed point (sparse, so not the paper's dense figure).",
+             f"; sparse cloud{' and dense cloud (OpenCV SGBM, fused over >= 3 photos)' if opts.get('dense') else ''}. "
+             f"Completeness: share of the ROI's true surface area within the tolerance of a "
+             f"reconstructed point; the paper's figures are dense.",
              "", "| View plan | Images (registered) | Points | Gaussian mean error (cm) | "
              "Std (cm) | 95th pct (cm) | Completeness (%) | Steep faces (%) | paper: mean / "
              "std / p95 (cm), completeness (%) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    dense_rows = []
     for name, m in report["plans"].items():
         def cm(key):
             v = m.get(key)
@@ -118,13 +120,22 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
             f"{m.get('n_points', 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
             f"{cm('p95_error_m')} | {100 * (m.get('completeness') or 0):.2f} | "
             f"{'–' if cs is None else f'{100 * cs:.2f}'} | {ptxt} |")
+        if "dense_points" in m:
+            dc, ds = m.get("dense_completeness"), m.get("dense_completeness_steep")
+            dense_rows.append(
+                f"| {name} (dense) | {m['n_images']} ({m.get('registered_images', 0)}) | "
+                f"{m['dense_points']} | {cm('dense_mean_error_m')} | {cm('dense_std_error_m')} | "
+                f"{cm('dense_p95_error_m')} | {100 * (dc or 0):.2f} | "
+                f"{'–' if ds is None else f'{100 * ds:.2f}'} | {ptxt} |")
+    lines += dense_rows
     lines += ["", "Stage timings (s):", "", "| View plan | render | features | matching | "
-              "mapping | evaluation | total |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+              "mapping | evaluation | dense | total |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, m in report["plans"].items():
         t = m.get("timings_s", {})
         lines.append(f"| {name} | " + " | ".join(
             f"{t[k]:.1f}" if k in t else "–" for k in ("render_s", "features_s", "matching_s",
-                                                       "mapping_s", "evaluation_s", "total_s"))
+                                                       "mapping_s", "evaluation_s", "dense_s", "total_s"))
             + " |")
     return "\n".join(lines) + "\n"
 

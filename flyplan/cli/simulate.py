@@ -34,9 +34,13 @@ from flyplan.cli.progress import ConsoleProgress
 @click.option("--seed", type=int, default=1, show_default=True,
               help="Seed of the truth's relief and albedo, the GPS error and the sensor "
                    "noise.")
+@click.option("--dense/--no-dense", default=True, show_default=True,
+              help="After the sparse cloud, a dense one: OpenCV semi-global matching on "
+                   "pairs rectified from the sparse model's poses, fused by depth "
+                   "consistency (CPU).")
 @json_option("report.json")
 def simulate(site_file, out_dir, plans, flight_dir, fast, scale, detail_m, tolerance_m,
-             gps_noise_m, seed, as_json) -> None:
+             gps_noise_m, seed, dense, as_json) -> None:
     """Render every photo of each plan (or of a flight), rebuild the site with COLMAP and
     measure accuracy and completeness against the truth (the paper's Table 11)."""
     from flyplan.actions.simulate import simulate_command
@@ -44,7 +48,7 @@ def simulate(site_file, out_dir, plans, flight_dir, fast, scale, detail_m, toler
     from reconstruction.pipeline import clean_json
 
     opts = SimOptions(scale=scale, detail_m=detail_m, tolerance_m=tolerance_m,
-                      gps_noise_m=gps_noise_m, fast=fast, seed=seed)
+                      gps_noise_m=gps_noise_m, fast=fast, seed=seed, dense=dense)
     with ConsoleProgress(as_json, transient=False) as bar:
         tasks: dict[tuple[str, str], int] = {}
 
