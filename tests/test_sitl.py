@@ -11,7 +11,7 @@ import pytest
 
 from mission import encode
 from sitl import Faults
-from tests.sitl_helpers import HOME_ALT, small_mission, start_vehicle, wait_for
+from tests.helpers import HOME_ALT, pymavlink_gcs, small_mission, start_vehicle, wait_for
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -93,15 +93,6 @@ def test_mavsdk_flies_a_mission_like_px4():
     assert not v.errors
 
 
-def _pymavlink(port: int):
-    from pymavlink import mavutil
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
-                                      source_component=190, dialect="ardupilotmega")
-    hb = conn.wait_heartbeat(timeout=10)
-    assert hb is not None
-    return conn
-
-
 def _autopilot_heartbeat(conn, timeout_s: float = 5.0):
     """The next HEARTBEAT of the autopilot itself (the camera and gimbal send theirs)."""
     end = time.monotonic() + timeout_s
@@ -113,6 +104,7 @@ def _autopilot_heartbeat(conn, timeout_s: float = 5.0):
 
 
 def _upload_raw(conn, items):
+    """Upload as QGC does: a NACK of a duplicate (INVALID_SEQUENCE) is not the end."""
     from pymavlink import mavutil
     conn.mav.mission_count_send(1, 1, len(items), 0)
     while True:
@@ -150,7 +142,7 @@ def test_pymavlink_flies_a_mission_like_arducopter():
     items = encode.ardupilot_items(mission, sortie)
     v = start_vehicle(autopilot="ardupilot", speedup=10.0)
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         hb = _autopilot_heartbeat(conn)
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
         assert _upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
@@ -250,7 +242,7 @@ def test_upload_survives_packet_loss_and_latency():
     from pymavlink import mavutil
     v = start_vehicle(autopilot="ardupilot", faults=Faults(packet_loss=0.15, latency_s=0.05))
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         result = None
         for _ in range(5):  # a lost MISSION_COUNT or ACK: the ground station tries again
             try:
@@ -270,7 +262,7 @@ def test_low_battery_returns_to_launch():
     M = mavutil.mavlink
     v = start_vehicle(faults=Faults(battery_start_percent=16.0), battery_minutes=0.5)
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         # PX4's NAV_TAKEOFF altitude is AMSL
         conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0,
@@ -289,7 +281,7 @@ def test_link_drop_and_gps_glitch_are_visible():
     v = start_vehicle(speedup=2.0, faults=Faults(link_drop_at_s=12.0, gps_glitch_at_s=4.0,
                                                  gps_glitch_m=40.0, gps_glitch_for_s=4.0))
     try:
-        conn = _pymavlink(v.cfg.gcs_port)
+        conn = pymavlink_gcs(v.cfg.gcs_port)
         jumps = []
         last = None
         t0 = time.monotonic()
@@ -324,7 +316,7 @@ def test_mavproxy_lists_the_uploaded_mission(tmp_path):
     v = start_vehicle(autopilot="ardupilot")
     saved = tmp_path / "saved.waypoints"
     try:
-        conn = _pymavlink(v.cfg.api_port)
+        conn = pymavlink_gcs(v.cfg.api_port)
         assert _upload_raw(conn, items) == 0
         conn.close()
         master, slave = pty.openpty()  # MAVProxy reads commands from a terminal

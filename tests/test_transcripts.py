@@ -14,7 +14,7 @@ import pytest
 
 from sitl import transcript
 from tests.conftest import REPO
-from tests.sitl_helpers import start_vehicle
+from tests.helpers import start_vehicle
 
 GOLDEN = REPO / "tests" / "golden" / "transcripts"
 COMPONENTS = ("the built-in vehicle adds a MAVLink camera (100) and gimbal (154) so that "
