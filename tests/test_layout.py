@@ -31,9 +31,7 @@ MAX_FUNCTION_LINES = 100
 # Known offenders, being fixed on another branch (sitl/vehicle.py: the simulator split,
 # which also drops its import of mission). The lead empties this list once that branch
 # has merged.
-KNOWN_OFFENDERS = {
-    "sitl/vehicle.py": {"imports", "module_lines"},
-}
+KNOWN_OFFENDERS: dict[str, set[str]] = {}
 
 
 def python_files(root: Path) -> list[Path]:
