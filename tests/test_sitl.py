@@ -213,6 +213,38 @@ def test_pymavlink_flies_a_mission_like_arducopter():
     assert set(nav_seqs[:2]) <= reached
 
 
+def test_mavsdk_finds_the_camera_and_the_gimbal():
+    """The camera and gimbal are MAVLink components MAVSDK discovers (has_camera and
+    has_gimbal true), whatever the autopilot."""
+    from mavsdk.asyncio.plugins.camera import CameraAsync
+    from mavsdk.asyncio.plugins.gimbal import GimbalAsync
+    v = start_vehicle(autopilot="ardupilot")
+
+    async def lists():
+        m, system = await _mavsdk_connect(v.cfg.api_port)
+        cam, gim = CameraAsync(system), GimbalAsync(system)
+        try:
+            async def first(gen, pred):
+                async for x in gen:
+                    if pred(x):
+                        return x
+            cams = await asyncio.wait_for(first(cam.subscribe_camera_list(),
+                                                lambda c: len(c.cameras) > 0), 20)
+            gims = await asyncio.wait_for(first(gim.subscribe_gimbal_list(),
+                                                lambda g: len(g.gimbals) > 0), 20)
+            return cams, gims
+        finally:
+            del cam, gim, system
+            gc.collect()
+            del m
+    try:
+        cams, gims = asyncio.run(asyncio.wait_for(lists(), 50))
+    finally:
+        v.stop()
+    assert [c.component_id for c in cams.cameras] == [100]
+    assert gims.gimbals and gims.gimbals[0].gimbal_id >= 0
+
+
 def test_rejected_upload_is_reported_to_mavsdk():
     from mavsdk.asyncio.plugins.mission import MissionAsync
     from mavsdk.plugins.mission import MissionError
