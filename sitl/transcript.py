@@ -530,8 +530,9 @@ STEPS = (("components", _components), ("requests", _requests),
          ("land", _land), ("kill", _kill))
 
 
-def play(url: str, autopilot: str, steps=STEPS) -> dict:
-    """Play the script; returns {step: normalised answers}."""
+def play(url: str, autopilot: str, steps=STEPS, boot_wait_s: float = 30.0) -> dict:
+    """Play the script; returns {step: normalised answers}. ``boot_wait_s``: how long to
+    leave an ArduPilot alone after its first heartbeat."""
     client = Client(url, autopilot)
     try:
         client.conn.wait_heartbeat(timeout=60)
@@ -539,7 +540,7 @@ def play(url: str, autopilot: str, steps=STEPS) -> dict:
             # ArduPilot streams on a link only what the ground station asks for (MAVProxy
             # asks stream by stream, once the vehicle has booted: a request during its
             # boot has crashed ArduCopter SITL with a floating-point exception here).
-            client.pump(30.0)
+            client.pump(boot_wait_s)
             for stream in (M.MAV_DATA_STREAM_RAW_SENSORS, M.MAV_DATA_STREAM_EXTENDED_STATUS,
                            M.MAV_DATA_STREAM_POSITION, M.MAV_DATA_STREAM_EXTRA1,
                            M.MAV_DATA_STREAM_EXTRA2, M.MAV_DATA_STREAM_EXTRA3):

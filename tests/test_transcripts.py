@@ -47,7 +47,7 @@ def test_builtin_vehicle_answers_the_script_as_the_real_autopilot(autopilot):
     v = start_vehicle(autopilot=autopilot, speedup=4.0)
     try:
         got = transcript.play(f"udpin:127.0.0.1:{v.cfg.gcs_port}", autopilot,
-                              STEPS[autopilot])
+                              STEPS[autopilot], boot_wait_s=1.0)
     finally:
         v.stop()
     diff = transcript.differences(golden, got, ALLOWED[autopilot])
