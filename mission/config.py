@@ -67,6 +67,7 @@ class SurveyConfig:
     agl_m: tuple[float, float]
     elevation_deg: tuple[float, float]
     grid_azimuth_deg: float | None
+    altitude_mode: str | None = None  # terrain | constant; None: by relief
 
 
 @dataclass(frozen=True)
@@ -353,7 +354,7 @@ def _camera(top: _Reader) -> CameraConfig:
 
 def _survey(top: _Reader) -> SurveyConfig:
     s = top.sub("survey", ("gsd_m", "max_gsd_m", "n_images", "front_overlap", "side_overlap",
-                           "agl_m", "elevation_deg", "grid_azimuth_deg"))
+                           "agl_m", "elevation_deg", "grid_azimuth_deg", "altitude_mode"))
     gsd = s.number("gsd_m", lo=0, lo_open=True)
     max_gsd = s.number("max_gsd_m", 1.5 * gsd, lo=gsd)
     n_raw = s.raw("n_images", "auto")
@@ -365,7 +366,8 @@ def _survey(top: _Reader) -> SurveyConfig:
         side_overlap=s.number("side_overlap", 0.60, lo=0, hi=1, hi_open=True),
         agl_m=s.pair("agl_m", [10, 120], lo=0.5, hi=1000),
         elevation_deg=s.pair("elevation_deg", [-90, -30], lo=-90, hi=0),
-        grid_azimuth_deg=s.number("grid_azimuth_deg", None, lo=0, hi=360, hi_open=True))
+        grid_azimuth_deg=s.number("grid_azimuth_deg", None, lo=0, hi=360, hi_open=True),
+        altitude_mode=s.string("altitude_mode", None, choices=("terrain", "constant")))
 
 
 def _optimizer(top: _Reader) -> OptimizerConfig:

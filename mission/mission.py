@@ -1,16 +1,26 @@
 """From a tour of camera poses to a safe autopilot mission.
 
-A :class:`Mission` is: take off vertically at home to the first photo's altitude, fly to
-each photo waypoint (vehicle yaw = azimuth, gimbal pitch = elevation), hold there until
-yaw and gimbal have settled, take the photo, and return to home and land. Long missions
-are split into battery-sized sorties that each start and end at home.
+A :class:`Mission` is: take off vertically at home, fly to each photo waypoint (vehicle
+yaw = azimuth, gimbal pitch = elevation), hold there until yaw and gimbal have settled,
+take the photo, and return to home and land. Long missions are split into battery-sized
+sorties that each start and end at home.
 
-Before anything leaves the laptop, :func:`check_mission` proves that every waypoint and
-every straight leg (take-off and return included), sampled at the terrain's resolution,
-keeps ``min_clearance_m`` above the terrain and at most ``max_agl_m`` above it, and stays
-inside the geofence; an unsafe mission is refused with a message naming the leg or
-waypoint, the value found and the limit. Lifting a leg over terrain is done only when
-``lift_legs`` is set, by inserting transit waypoints above both ends.
+Altitudes over steep ground: where the straight take-off leg (home to the first photo)
+or return leg (last photo to home) would come closer than ``min_clearance_m`` to the raw
+DEM or rise above ``max_agl_m``, transit waypoints drape it over the terrain
+(:func:`drape_leg`): the vehicle climbs above home, follows the slope at a height inside
+the limits, and comes back to ``rtl_alt_m`` above home before the return-to-launch.
+Photo-to-photo legs are draped the same way only when ``lift_legs`` is set.
+
+Before anything leaves the laptop, :func:`build_mission` proves that every waypoint and
+every straight leg (take-off and return included), sampled at half the raw DEM's cell,
+keeps ``min_clearance_m`` above the raw DEM and at most ``max_agl_m`` above it, stays
+inside the geofence, and that every sortie fits the battery. An unsafe mission is
+refused with :class:`MissionSafetyError` (the one error for "planned, but unsafe"),
+whose message names every violation of the most severe kind found (clearance and
+underground, then height above ground, then geofence, then battery): the leg or
+waypoint, the value found and the limit. :func:`refusal_reason` gives that message
+for a plan without raising, for tables that flag plans that cannot be flown.
 
 Altitudes: waypoints carry ``alt_amsl_m`` (the DEM's datum) and ``alt_rel_m`` (above
 home, as MAVLink's GLOBAL_RELATIVE_ALT frame wants). Yaw is from true north.
@@ -20,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
@@ -29,8 +40,41 @@ from planner.geometry import points_in_polygon
 from planner.terrain import Terrain
 
 
+SEVERITY = ("clearance", "agl", "geofence", "battery")  # most severe first
+MAX_LISTED = 12
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One broken safety limit: ``kind`` in :data:`SEVERITY`, ``message`` where and by
+    how much."""
+
+    kind: str
+    message: str
+
+
 class MissionSafetyError(MissionError, ValueError):
-    """A mission that would break a safety limit; the message says where and by how much."""
+    """A mission that would break a safety limit: the plan exists but must not be flown.
+
+    ``violations``: every violation of the most severe kind found (the message lists the
+    first :data:`MAX_LISTED`).
+    """
+
+    def __init__(self, message: str, violations: tuple[Violation, ...] = ()):
+        super().__init__(message)
+        self.violations = violations or (Violation("clearance", message),)
+
+    @classmethod
+    def from_violations(cls, found: list[Violation]) -> "MissionSafetyError":
+        """The error for the most severe kind among ``found`` (not empty)."""
+        worst = min(SEVERITY.index(f.kind) for f in found)
+        top = tuple(f for f in found if SEVERITY.index(f.kind) == worst)
+        text = "; ".join(f.message for f in top[:MAX_LISTED])
+        if len(top) > MAX_LISTED:
+            text += f"; and {len(top) - MAX_LISTED} more"
+        if len(top) > 1:
+            text = f"{len(top)} {SEVERITY[worst]} violations: {text}"
+        return cls(text, top)
 
 
 @dataclass(frozen=True)
@@ -183,34 +227,140 @@ def _path_points(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> lis
 def sortie_time_s(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> tuple[float, float]:
     """(flight time s, distance m) of one sortie through ``wps``."""
     pts = _path_points(home, wps, v)
-    t = sum(leg_time_s(a, b, v) for a, b in zip(pts, pts[1:]))
-    t += sum(w.loiter_time_s + (v.photo_time_s if w.photo >= 0 else 0.0) for w in wps)
+    t = _points_time_s(pts, v)
+    t += sum(_stop_time_s(w, v) for w in wps)
     dist = sum(float(np.linalg.norm(b - a)) for a, b in zip(pts, pts[1:]))
     return t, dist
 
 
-def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig) -> list[Sortie]:
-    """Greedy split into sorties whose flight time fits the usable battery."""
-    sorties, current = [], []
-    for w in wps:
-        trial = current + [w]
-        t, _ = sortie_time_s(home, trial, v)
-        if t > v.usable_time_s and current:
-            t0, d0 = sortie_time_s(home, current, v)
-            sorties.append(Sortie(tuple(current), t0, d0))
-            current = [w]
-            t, _ = sortie_time_s(home, current, v)
+def _points_time_s(pts: list[np.ndarray], v: VehicleConfig) -> float:
+    return sum(leg_time_s(a, b, v) for a, b in zip(pts, pts[1:]))
+
+
+def _stop_time_s(w: Waypoint, v: VehicleConfig) -> float:
+    return w.loiter_time_s + (v.photo_time_s if w.photo >= 0 else 0.0)
+
+
+Transit = Callable[[int, bool], list[Waypoint]]
+
+
+def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig,
+                  transit: Transit | None = None) -> tuple[list[Sortie], list[Violation]]:
+    """Greedy split into sorties whose flight time fits the usable battery.
+
+    ``transit(k, outbound)``: the transit waypoints flown before waypoint k when a sortie
+    starts there (outbound) or after it when one ends there; their time counts. A single
+    waypoint that does not fit alone is a battery violation (its sortie is kept).
+    """
+    tr = transit or (lambda k, outbound: [])
+    head = lambda k: _points_time_s(  # noqa: E731 - from home to waypoint k
+        [home, np.array([home[0], home[1], (tr(k, True) or [wps[k]])[0].alt_amsl_m])]
+        + [w.enu_m for w in tr(k, True)] + [wps[k].enu_m], v)
+    tail = lambda k: _points_time_s(_path_points(  # noqa: E731 - from waypoint k home
+        home, [wps[k]] + tr(k, False), v)[2:], v)
+    sorties, bad = [], []
+    start, body = 0, _stop_time_s(wps[0], v)
+
+    def close(first: int, last: int) -> None:
+        seq = tr(first, True) + wps[first:last + 1] + tr(last, False)
+        t, d = sortie_time_s(home, seq, v)
+        sorties.append(Sortie(tuple(seq), t, d))
+        if t > v.usable_time_s and first == last:
+            bad.append(Violation("battery", (
+                f"photo {wps[first].photo}: a sortie to it and back takes {t / 60:.1f} min, "
+                f"more than the battery allows ({v.battery_minutes:g} min less "
+                f"{100 * v.reserve_fraction:.0f} % reserve = {v.usable_time_s / 60:.1f} min)")))
+
+    for k in range(1, len(wps)):
+        step = leg_time_s(wps[k - 1].enu_m, wps[k].enu_m, v) + _stop_time_s(wps[k], v)
+        if head(start) + body + step + tail(k) > v.usable_time_s:
+            close(start, k - 1)
+            start, body = k, _stop_time_s(wps[k], v)
         else:
-            current = trial
-        if t > v.usable_time_s:
-            raise MissionSafetyError(
-                f"photo {w.photo}: a sortie to it and back takes {t / 60:.1f} min, more than "
-                f"the battery allows ({v.battery_minutes:g} min less "
-                f"{100 * v.reserve_fraction:.0f} % reserve = {v.usable_time_s / 60:.1f} min)")
-    if current:
-        t, d = sortie_time_s(home, current, v)
-        sorties.append(Sortie(tuple(current), t, d))
-    return sorties
+            body += step
+    close(start, len(wps) - 1)
+    return sorties, bad
+
+
+TRANSIT_MARGIN_M = 10.0
+
+
+def _transit_band_m(v: VehicleConfig) -> tuple[float, float]:
+    """(lo, hi) height above the ground for transit waypoints: inside the limits by a
+    margin, so that the legs between them keep inside too."""
+    margin = min(TRANSIT_MARGIN_M, 0.25 * (v.max_agl_m - v.min_clearance_m))
+    return v.min_clearance_m + margin, v.max_agl_m - margin
+
+
+def _leg_ok(terrain: Terrain, a: np.ndarray, b: np.ndarray, v: VehicleConfig) -> bool:
+    clear = terrain.clearance_along_m(a, b)
+    return bool(clear.min() >= v.min_clearance_m - 1e-6 and clear.max() <= v.max_agl_m + 1e-6)
+
+
+def drape_leg(terrain: Terrain, a: np.ndarray, b: np.ndarray, v: VehicleConfig,
+              depth: int = 0) -> list[np.ndarray]:
+    """Via points (k, 3) strictly between a and b so that each straight piece keeps
+    between ``min_clearance_m`` and ``max_agl_m`` over the raw DEM.
+
+    Bisection: a leg that breaks a limit gets its midpoint moved into the transit band
+    (:func:`_transit_band_m`) over the ground there, and both halves are draped in turn,
+    down to one DEM cell. Returns [] when the leg is fine as it is; pieces that still
+    break a limit are left for the safety check to refuse.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if _leg_ok(terrain, a, b, v):
+        return []
+    if depth >= 16 or np.hypot(*(b[:2] - a[:2])) < terrain.raw_resolution_m:
+        return []
+    m = 0.5 * (a + b)
+    lo_t, hi_t = _transit_band_m(v)
+    lo = float(terrain.ground_max_at(m[0], m[1])) + lo_t
+    hi = max(lo, float(terrain.raw_height_at(m[0], m[1])) + hi_t)
+    m[2] = min(max(m[2], lo), hi)
+    return drape_leg(terrain, a, m, v, depth + 1) + [m] + drape_leg(terrain, m, b, v, depth + 1)
+
+
+def _transit_waypoint(p: np.ndarray, like: Waypoint, frame: LocalFrame,
+                      home_alt_amsl_m: float) -> Waypoint:
+    """A transit waypoint (no photo, no hold) at p, with the vehicle and gimbal already
+    turned as for the photo ``like`` it leads to or comes from."""
+    lon, lat = frame.enu2lonlat(p[0], p[1])
+    return replace(like, photo=-1, east_m=float(p[0]), north_m=float(p[1]),
+                   alt_amsl_m=float(p[2]), alt_rel_m=float(p[2] - home_alt_amsl_m),
+                   lat_deg=float(lat), lon_deg=float(lon), loiter_time_s=0.0)
+
+
+def transit_planner(terrain: Terrain, frame: LocalFrame, home: np.ndarray,
+                    home_alt_amsl_m: float, wps: list[Waypoint], v: VehicleConfig) -> Transit:
+    """``transit(k, outbound)`` for :func:`split_sorties`: the draped take-off or return
+    waypoints of a sortie that starts or ends at waypoint k; [] where the plain path
+    (vertical climb, straight leg; straight return at ``rtl_alt_m``) keeps the limits."""
+    cache: dict[tuple[int, bool], list[Waypoint]] = {}
+    lo_t, hi_t = _transit_band_m(v)
+
+    def outbound(w: Waypoint) -> list[np.ndarray]:
+        climb = np.array([home[0], home[1], w.alt_amsl_m])
+        if w.alt_amsl_m - home[2] <= v.max_agl_m and _leg_ok(terrain, climb, w.enu_m, v):
+            return []
+        top = np.array([home[0], home[1], home[2] + min(max(w.alt_amsl_m - home[2], lo_t),
+                                                         hi_t)])
+        return [top] + drape_leg(terrain, top, w.enu_m, v)
+
+    def inbound(w: Waypoint) -> list[np.ndarray]:
+        pts = _path_points(home, [w], v)[2:-1]  # from w to above home, at the RTL height
+        if all(_leg_ok(terrain, a, b, v) for a, b in zip(pts, pts[1:])):
+            return []
+        top = np.array([home[0], home[1], home[2] + min(max(v.rtl_alt_m, lo_t), hi_t)])
+        return drape_leg(terrain, w.enu_m, top, v) + [top]
+
+    def transit(k: int, is_out: bool) -> list[Waypoint]:
+        if (k, is_out) not in cache:
+            pts = outbound(wps[k]) if is_out else inbound(wps[k])
+            cache[(k, is_out)] = [_transit_waypoint(p, wps[k], frame, home_alt_amsl_m)
+                                  for p in pts]
+        return cache[(k, is_out)]
+
+    return transit
 
 
 FENCE_MARGIN_M = 10.0
@@ -242,33 +392,50 @@ def geofence_polygon_enu(frame: LocalFrame, roi_enu_m: np.ndarray, v: VehicleCon
 
 
 def _leg_names(wps: list[Waypoint], n_path: int, rtl_extra: bool) -> list[str]:
-    names = ["take-off climb", f"leg to photo {wps[0].photo}"]
-    names += [f"leg photo {a.photo} -> photo {b.photo}" for a, b in zip(wps, wps[1:])]
+    label = [f"photo {w.photo}" if w.photo >= 0 else "transit waypoint" for w in wps]
+    names = ["take-off climb", f"leg to {label[0]}"]
+    names += [f"leg {a} -> {b}" for a, b in zip(label, label[1:])]
     if rtl_extra:
-        names.append(f"return climb after photo {wps[-1].photo}")
+        names.append(f"return climb after {label[-1]}")
     names += ["return leg to home", "landing descent"]
     return names[:n_path - 1]
 
 
+def _clearance_message(where: str, clearance_m: float, v: VehicleConfig) -> str:
+    state = "under the ground" if clearance_m < 0 else "below"
+    return (f"{where}: clearance {clearance_m:.1f} m above the terrain, {state} "
+            f"min_clearance_m = {v.min_clearance_m:g} m")
+
+
+def check_photos(terrain: Terrain, fence_enu: np.ndarray, wps: list[Waypoint],
+                 v: VehicleConfig) -> list[Violation]:
+    """Every photo waypoint's violations: height above the raw DEM outside
+    [``min_clearance_m``, ``max_agl_m``], or outside the fence."""
+    found = []
+    for w in wps:
+        agl = w.alt_amsl_m - float(terrain.raw_height_at(w.east_m, w.north_m))
+        where = f"photo waypoint {w.photo}" if w.photo >= 0 else "transit waypoint"
+        if agl < v.min_clearance_m:
+            state = "under the ground" if agl < 0 else "below"
+            found.append(Violation("clearance", f"{where}: {agl:.1f} m above the terrain, "
+                                   f"{state} min_clearance_m = {v.min_clearance_m:g} m"))
+        elif agl > v.max_agl_m:
+            found.append(Violation("agl", f"{where}: {agl:.1f} m above the terrain, above "
+                                   f"max_agl_m = {v.max_agl_m:g} m"))
+        if not points_in_polygon(np.array([[w.east_m, w.north_m]]), fence_enu)[0]:
+            found.append(Violation("geofence", f"{where} lies outside the geofence"))
+    return found
+
+
 def check_sortie(terrain: Terrain, fence_enu: np.ndarray, home: np.ndarray,
-                 wps: list[Waypoint], v: VehicleConfig) -> tuple[float, float]:
-    """Raise :class:`MissionSafetyError` at the first violation; else (min clearance, max AGL).
+                 wps: list[Waypoint], v: VehicleConfig
+                 ) -> tuple[float, float, list[Violation]]:
+    """(min clearance, max AGL, violations) of one sortie: its waypoints and every leg.
 
     The take-off and landing segments start at the ground, so the clearance test begins
     ``min_clearance_m`` above home and the AGL test covers the whole path.
     """
-    for w in wps:
-        agl = w.alt_amsl_m - float(terrain.height_at(w.east_m, w.north_m))
-        if agl < v.min_clearance_m:
-            raise MissionSafetyError(
-                f"photo waypoint {w.photo}: {agl:.1f} m above the terrain, below "
-                f"min_clearance_m = {v.min_clearance_m:g} m")
-        if agl > v.max_agl_m:
-            raise MissionSafetyError(
-                f"photo waypoint {w.photo}: {agl:.1f} m above the terrain, above "
-                f"max_agl_m = {v.max_agl_m:g} m")
-        if not points_in_polygon(np.array([[w.east_m, w.north_m]]), fence_enu)[0]:
-            raise MissionSafetyError(f"photo waypoint {w.photo} lies outside the geofence")
+    found = check_photos(terrain, fence_enu, wps, v)
     pts = _path_points(home, wps, v)
     rtl_extra = len(pts) == len(wps) + 5
     names = _leg_names(wps, len(pts), rtl_extra)
@@ -278,23 +445,20 @@ def check_sortie(terrain: Terrain, fence_enu: np.ndarray, home: np.ndarray,
         clear = terrain.clearance_along_m(a, b)
         if k in ground_legs:
             # Vertical over home: only the part above min_clearance counts.
-            top = max(a[2], b[2]) - float(terrain.height_at(a[0], a[1]))
+            top = max(a[2], b[2]) - float(terrain.raw_height_at(a[0], a[1]))
             clear = clear[clear >= min(v.min_clearance_m, top)]
             if clear.size == 0:
                 continue
         if clear.min() < v.min_clearance_m - 1e-6:
-            raise MissionSafetyError(
-                f"{names[k]}: clearance {clear.min():.1f} m above the terrain, below "
-                f"min_clearance_m = {v.min_clearance_m:g} m")
+            found.append(Violation("clearance", _clearance_message(names[k], clear.min(), v)))
         if clear.max() > v.max_agl_m + 1e-6:
-            raise MissionSafetyError(
-                f"{names[k]}: {clear.max():.1f} m above the terrain, above max_agl_m = "
-                f"{v.max_agl_m:g} m")
+            found.append(Violation("agl", f"{names[k]}: {clear.max():.1f} m above the terrain, "
+                                   f"above max_agl_m = {v.max_agl_m:g} m"))
         xy = np.linspace(a[:2], b[:2], 16)
         if not points_in_polygon(xy, fence_enu).all():
-            raise MissionSafetyError(f"{names[k]} leaves the geofence")
+            found.append(Violation("geofence", f"{names[k]} leaves the geofence"))
         min_clear, max_agl = min(min_clear, clear.min()), max(max_agl, clear.max())
-    return float(min_clear), float(max_agl)
+    return float(min_clear), float(max_agl), found
 
 
 def lift_legs(terrain: Terrain, home: np.ndarray, wps: list[Waypoint], frame: LocalFrame,
@@ -322,6 +486,7 @@ def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
     """Waypoints, sorties and the safety check for views (n, 5) already in tour order.
 
     ``search_box_enu_m`` (2, 2): the planner's horizontal bounds, for the default fence.
+    Raises :class:`MissionSafetyError` with every violation of the most severe kind.
     """
     if len(views) == 0:
         raise MissionError("the plan has no images to fly")
@@ -331,15 +496,37 @@ def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
     if v.lift_legs:
         wps, notes = lift_legs(terrain, home, wps, frame, home_alt_amsl_m, v)
     fence = geofence_polygon_enu(frame, terrain.roi_enu_m, v, search_box_enu_m)
+    found: list[Violation] = []
     if not points_in_polygon(home[None, :2], fence)[0]:
-        raise MissionSafetyError("home lies outside the geofence")
-    sorties = split_sorties(home, wps, v)
+        found.append(Violation("geofence", "home lies outside the geofence"))
+    transit = transit_planner(terrain, frame, home, home_alt_amsl_m, wps, v)
+    sorties, bad = split_sorties(home, wps, v, transit)
+    found += bad
     clear, agl = math.inf, -math.inf
     for s in sorties:
-        c, a = check_sortie(terrain, fence, home, list(s.waypoints), v)
+        c, a, more = check_sortie(terrain, fence, home, list(s.waypoints), v)
         clear, agl = min(clear, c), max(agl, a)
+        found += more
+    if found:
+        raise MissionSafetyError.from_violations(found)
+    n_transit = sum(1 for s in sorties for w in s.waypoints if w.photo < 0)
+    if n_transit:
+        notes.append(f"{n_transit} transit waypoints drape the legs to and from home over "
+                     f"the terrain")
     hlon, hlat = frame.enu2lonlat(home[0], home[1])
     flon, flat = frame.enu2lonlat(fence[:, 0], fence[:, 1])
     return Mission(float(hlat), float(hlon), float(home_alt_amsl_m), tuple(map(float, home)),
                    tuple(sorties), tuple(zip(map(float, flon), map(float, flat))), v,
                    clear, agl, tuple(notes))
+
+
+def refusal_reason(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
+                   home_enu_m: np.ndarray, home_alt_amsl_m: float, v: VehicleConfig,
+                   search_box_enu_m: np.ndarray | None = None) -> str | None:
+    """Why the plan views (n, 5), in tour order, cannot be flown (the refusal's message),
+    or None when its mission passes every check. For score and plan tables."""
+    try:
+        build_mission(views, frame, terrain, home_enu_m, home_alt_amsl_m, v, search_box_enu_m)
+    except MissionSafetyError as exc:
+        return str(exc)
+    return None

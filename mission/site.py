@@ -129,10 +129,11 @@ def build_site(config: SiteConfig) -> SiteBundle:
     if not (xmin <= hxy[0] <= xmax and ymin <= hxy[1] <= ymax):
         raise ConfigError(f"{config.path}: home ({hxy[0]:.1f} m E, {hxy[1]:.1f} m N of the "
                           f"ROI centroid) lies outside the planning terrain")
-    hz = float(terrain.height_at(hxy[0], hxy[1]))
-    sv = config.survey
+    hz = float(terrain.raw_height_at(hxy[0], hxy[1]))  # the real ground, not the smoothed
+    sv, veh = config.survey, config.vehicle
     survey = Survey(sv.gsd_m, sv.max_gsd_m, sv.front_overlap, sv.side_overlap, sv.agl_m,
-                    sv.elevation_deg, sv.n_images, sv.grid_azimuth_deg)
+                    sv.elevation_deg, sv.n_images, sv.grid_azimuth_deg, sv.altitude_mode,
+                    veh.min_clearance_m, veh.max_agl_m)
     w = config.optimizer.weights
     site = Site(config.name, terrain, camera, survey, np.array([hxy[0], hxy[1], hz]),
                 Weights(w.coverage, w.functional), config.scoring.occlusion,

@@ -7,9 +7,16 @@ Grid geometry (as QGroundControl's Survey and Mission Planner fly it): lines alo
 ROI's long axis (or ``grid_azimuth_deg``), the outer lines on the ROI's edges and the
 first and last photo of each line on the ROI's edge, so that the ROI's rim is seen in
 overlapping images too. Line spacing is at most (1 - side_overlap) x footprint width,
-photo spacing at most (1 - front_overlap) x footprint height, at the altitude that gives
-``gsd_m`` for nadir photos above the ROI's mean ground. The camera's long side lies
-across track. Lines are flown serpentine.
+photo spacing at most (1 - front_overlap) x footprint height, at the height that gives
+``gsd_m`` for nadir photos. The camera's long side lies across track. Lines are flown
+serpentine.
+
+Heights follow the site's altitude mode (:attr:`planner.site.Site.altitude_mode`): in
+``terrain`` mode every photo sits at the grid height above the raw ground under it (a
+grid draped over the DEM, as QGroundControl's terrain follow flies it); in ``constant``
+mode at the grid height above the ROI's mean ground. Every baseline then goes through
+:meth:`planner.site.Site.clip_views`, so no photo is closer to the raw ground than the
+survey's limits allow.
 """
 
 from __future__ import annotations
@@ -40,6 +47,14 @@ def line_azimuth_deg(site: Site) -> float:
     return long_axis_azimuth_deg(site.terrain.roi_enu_m)
 
 
+def _heights_m(site: Site, xy: np.ndarray) -> np.ndarray:
+    """Grid-height ``up_m`` for photos at xy (n, 2) in the site's altitude mode."""
+    h = site.grid_agl_m
+    if site.altitude_mode == "terrain":
+        return site.ground_m(xy[:, 0], xy[:, 1]) + h
+    return np.full(len(xy), site.ground_ref_m + h)
+
+
 def _spaced(lo: float, hi: float, max_step: float) -> np.ndarray:
     """Evenly spaced positions from lo to hi, both included, steps <= max_step."""
     if hi - lo <= 1e-9:
@@ -64,7 +79,6 @@ def grid(site: Site, front_scale: float = 1.0) -> np.ndarray:
     u, v = pts @ along, pts @ across
     lines = _spaced(v.min(), v.max(), side_step)
     half_band = (lines[1] - lines[0]) / 2 if len(lines) > 1 else fp_w / 2
-    up = site.ground_ref_m + h
     rows = []
     for k, line in enumerate(lines):
         band = np.abs(v - line) <= half_band + 1e-9
@@ -77,8 +91,10 @@ def grid(site: Site, front_scale: float = 1.0) -> np.ndarray:
             heading = (az + 180.0) % 360.0
         for s in stations:
             xy = s * along + line * across
-            rows.append([xy[0], xy[1], up, heading, -90.0])
-    return np.array(rows, dtype=np.float64)
+            rows.append([xy[0], xy[1], 0.0, heading, -90.0])
+    views = np.array(rows, dtype=np.float64)
+    views[:, 2] = _heights_m(site, views[:, :2])
+    return site.clip_views(views)
 
 
 def fold_elevation(views: np.ndarray) -> np.ndarray:
@@ -108,8 +124,10 @@ def perturb(views: np.ndarray, rng: np.random.Generator, noise_m: float,
 
 def noisy_grid(site: Site, seed: int, noise_m: float = 5.0, noise_deg: float = 5.0
                ) -> np.ndarray:
-    """The grid with uniform +-5 m / +-5 degree noise, reproducible from ``seed``."""
-    return perturb(grid(site), np.random.default_rng(seed), noise_m, noise_deg)
+    """The grid with uniform +-5 m / +-5 degree noise, reproducible from ``seed``, clipped
+    to the site's bounds and height band."""
+    return site.clip_views(perturb(grid(site), np.random.default_rng(seed), noise_m,
+                                   noise_deg))
 
 
 def arc(site: Site, n_images: int | None = None) -> np.ndarray:
@@ -117,7 +135,7 @@ def arc(site: Site, n_images: int | None = None) -> np.ndarray:
 
     Same image count as the grid (or ``n_images``). About a sixth of the images go on
     each of two arcs; the nadir grid's photo spacing is stretched until the rest fit.
-    Each arc is a horizontal circular arc at the grid altitude, centred on the ROI's
+    Each arc is a circular arc at the grid height (draped in terrain mode), centred on the ROI's
     centroid, spanning 120 degrees around the across-track direction on its side of the
     site, its cameras tilted 20 degrees from nadir towards the centroid. Its radius puts
     the optical axes' ground points halfway between the centroid and the outer lines.
@@ -140,7 +158,6 @@ def arc(site: Site, n_images: int | None = None) -> np.ndarray:
     half_width = 0.5 * np.ptp(pts @ across)
     h = site.grid_agl_m
     radius = 0.5 * half_width + h * math.tan(math.radians(ARC_TILT_DEG))
-    up = site.ground_ref_m + h
     rows = []
     counts = (n_arc_total // 2, n_arc_total - n_arc_total // 2)
     for side, count in zip((1.0, -1.0), counts):
@@ -150,6 +167,8 @@ def arc(site: Site, n_images: int | None = None) -> np.ndarray:
         for off in offsets:
             b = math.radians(side_bearing + off)
             xy = centre + radius * np.array([math.sin(b), math.cos(b)])
-            rows.append([xy[0], xy[1], up, (math.degrees(b) + 180.0) % 360.0,
+            rows.append([xy[0], xy[1], 0.0, (math.degrees(b) + 180.0) % 360.0,
                          -90.0 + ARC_TILT_DEG])
-    return np.concatenate([base, np.array(rows)], axis=0)
+    arcs = np.array(rows)
+    arcs[:, 2] = _heights_m(site, arcs[:, :2])
+    return np.concatenate([base, site.clip_views(arcs)], axis=0)

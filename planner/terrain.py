@@ -125,6 +125,32 @@ def dem_from_array(height_m: np.ndarray, x_min_m: float, y_min_m: float, resolut
 
 
 @dataclass(frozen=True, eq=False)
+class HeightGrid:
+    """A height grid in the local frame: ``height_m`` (ny, nx), rows south to north, cell
+    (j, i) centred at (``x0_m + i*resolution_m``, ``y0_m + j*resolution_m``), no NaN."""
+
+    height_m: np.ndarray
+    x0_m: float
+    y0_m: float
+    resolution_m: float
+
+    def height_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Bilinear height at ENU positions (any shape); clamped at the edges."""
+        return _bilinear(self.height_m, self.x0_m, self.y0_m, self.resolution_m,
+                         np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float))
+
+    def max_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """The highest of the four cells around ENU positions (any shape)."""
+        g = self.height_m
+        ny, nx = g.shape
+        fx = np.clip((np.asarray(x_m, float) - self.x0_m) / self.resolution_m, 0.0, nx - 1.0)
+        fy = np.clip((np.asarray(y_m, float) - self.y0_m) / self.resolution_m, 0.0, ny - 1.0)
+        i0, j0 = np.floor(fx).astype(np.int64), np.floor(fy).astype(np.int64)
+        i1, j1 = np.minimum(i0 + 1, nx - 1), np.minimum(j0 + 1, ny - 1)
+        return np.maximum(np.maximum(g[j0, i0], g[j0, i1]), np.maximum(g[j1, i0], g[j1, i1]))
+
+
+@dataclass(frozen=True, eq=False)
 class Terrain:
     """The planning terrain in the local frame.
 
@@ -134,6 +160,10 @@ class Terrain:
     but no terrain point is made there. Points: ``point_enu_m`` (T, 3) and unit
     ``normal_enu`` (T, 3) for the cells inside the ROI; ``point_cell`` (T, 2) holds
     their (j, i); ``point_index`` (ny, nx) int32 maps a cell to its point or -1.
+
+    Safety uses the real ground, not the smoothed planning grid: ``raw`` holds the DEM's
+    own cells under the planning grid (default: the planning grid itself, for a terrain
+    built from heights alone).
     """
 
     height_m: np.ndarray
@@ -149,6 +179,7 @@ class Terrain:
     n_nodata_cells: int
     n_roi_nodata_cells: int
     info: dict = field(default_factory=dict)
+    raw: HeightGrid | None = None
 
     @property
     def n_points(self) -> int:
@@ -174,20 +205,36 @@ class Terrain:
         return _bilinear(self.height_m, self.x0_m, self.y0_m, self.resolution_m,
                          np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float))
 
+    @property
+    def raw_resolution_m(self) -> float:
+        return self.resolution_m if self.raw is None else self.raw.resolution_m
+
+    def raw_height_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """The raw DEM's height (bilinear between its own cells) at ENU positions."""
+        if self.raw is None:
+            return self.height_at(x_m, y_m)
+        return self.raw.height_at(x_m, y_m)
+
+    def ground_max_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """The highest of the four raw DEM cells around ENU positions: an upper bound of
+        the raw ground there, whichever way the DEM is interpolated."""
+        grid = self.raw or HeightGrid(self.height_m, self.x0_m, self.y0_m, self.resolution_m)
+        return grid.max_at(x_m, y_m)
+
     def clearance_along_m(self, start_enu_m: np.ndarray, end_enu_m: np.ndarray,
                           step_m: float | None = None) -> np.ndarray:
-        """Height above the terrain of samples along the straight segment start -> end.
+        """Height above the raw DEM of samples along the straight segment start -> end.
 
-        Sampled every ``step_m`` (default: the grid resolution), both ends included.
-        Returns (k,) clearances in metres; a negative value means the segment is below
-        the terrain there.
+        Sampled every ``step_m`` (default: half the raw DEM's resolution, so that every
+        raw cell the leg crosses is sampled), both ends included. Returns (k,) clearances
+        in metres; a negative value means the segment is below the ground there.
         """
         start, end = np.asarray(start_enu_m, float), np.asarray(end_enu_m, float)
-        step = step_m or self.resolution_m
+        step = step_m or 0.5 * self.raw_resolution_m
         n = max(2, int(math.ceil(np.linalg.norm(end[:2] - start[:2]) / step)) + 1)
         t = np.linspace(0.0, 1.0, n)[:, None]
         pts = start + t * (end - start)
-        return pts[:, 2] - self.height_at(pts[:, 0], pts[:, 1])
+        return pts[:, 2] - self.raw_height_at(pts[:, 0], pts[:, 1])
 
     def line_of_sight(self, a_enu_m: np.ndarray, b_enu_m: np.ndarray, tolerance_m: float = 0.0
                       ) -> bool:
@@ -220,6 +267,85 @@ def _bilinear(grid: np.ndarray, x0: float, y0: float, res: float, x: np.ndarray,
             + (grid[j1, i0] * (1 - wx) + grid[j1, i1] * wx) * wy)
 
 
+MIN_VALID_FRACTION = 0.5  # a coarse cell is valid where at least half its area is
+
+
+def _cell_centre_grid(dem: DemGrid, xmin: float, ymin: float, xmax: float, ymax: float,
+                      origin_xy_m: tuple[float, float]) -> HeightGrid:
+    """The raw DEM cells whose centres cover [xmin, xmax] x [ymin, ymax] (local frame, grown
+    by two cells), unresampled, rows south to north; nodata filled with the nearest valid
+    height. A rotated raster is sampled bilinearly at its own resolution instead."""
+    from scipy import ndimage
+
+    ox, oy = origin_xy_m
+    a, b, c, d, e, f = dem.transform
+    res = dem.resolution_m
+    rows, cols = dem.height_m.shape
+    if b == 0.0 and d == 0.0 and a > 0 and e < 0:
+        c0 = max(0, int(math.floor((xmin + ox - c) / a - 0.5)) - 2)
+        c1 = min(cols - 1, int(math.ceil((xmax + ox - c) / a - 0.5)) + 2)
+        r0 = max(0, int(math.floor((ymax + oy - f) / e - 0.5)) - 2)
+        r1 = min(rows - 1, int(math.ceil((ymin + oy - f) / e - 0.5)) + 2)
+        block = dem.height_m[r0:r1 + 1, c0:c1 + 1][::-1]
+        x0 = c + a * (c0 + 0.5) - ox
+        y0 = f + e * (r1 + 0.5) - oy
+    else:
+        nx = int(math.ceil((xmax - xmin) / res)) + 5
+        ny = int(math.ceil((ymax - ymin) / res)) + 5
+        x0, y0 = xmin - 2 * res, ymin - 2 * res
+        gx, gy = np.meshgrid(x0 + ox + res * np.arange(nx), y0 + oy + res * np.arange(ny))
+        block = _sample(dem, gx, gy, order=1)
+    block = np.array(block, dtype=np.float64)
+    hole = ~np.isfinite(block)
+    if hole.all():
+        raise TerrainError(f"the ROI holds no valid DEM cell in {dem.source}")
+    if hole.any():
+        idx = ndimage.distance_transform_edt(hole, return_distances=False, return_indices=True)
+        block = block[idx[0], idx[1]]
+    return HeightGrid(np.ascontiguousarray(block), float(x0), float(y0), float(res))
+
+
+def _sample(dem: DemGrid, gx: np.ndarray, gy: np.ndarray, order: int,
+            source: np.ndarray | None = None) -> np.ndarray:
+    """``source`` (default the DEM's heights, raster order) at CRS positions gx, gy."""
+    from scipy import ndimage
+
+    a, b, c, d, e, f = dem.transform
+    det = a * e - b * d
+    col = (e * (gx - c) - b * (gy - f)) / det - 0.5
+    row = (-d * (gx - c) + a * (gy - f)) / det - 0.5
+    src = dem.height_m if source is None else source
+    return ndimage.map_coordinates(src, [row, col], order=order, mode="nearest")
+
+
+def masked_mean_resample(dem: DemGrid, gx: np.ndarray, gy: np.ndarray,
+                         resolution_m: float) -> np.ndarray:
+    """Heights at CRS positions gx, gy from cells ``resolution_m`` wide, nodata-aware.
+
+    A masked mean: the DEM's valid heights and its validity mask are box-averaged over
+    the coarse cell (when it spans more than 1.5 DEM cells, so that a coarse grid does
+    not alias) and interpolated bilinearly, each on its own; the height is their ratio
+    where at least ``MIN_VALID_FRACTION`` of the cell is valid, NaN elsewhere. Nodata
+    never spreads beyond the cells it covers.
+    """
+    from scipy import ndimage
+
+    valid = np.isfinite(dem.height_m)
+    heights = np.where(valid, dem.height_m, 0.0)
+    weight = valid.astype(np.float64)
+    factor = resolution_m / dem.resolution_m
+    if factor > 1.5:
+        size = int(round(factor)) | 1  # odd, so that the average stays centred
+        heights = ndimage.uniform_filter(heights, size=size, mode="nearest")
+        weight = ndimage.uniform_filter(weight, size=size, mode="nearest")
+    total = _sample(dem, gx, gy, 1, heights)
+    frac = _sample(dem, gx, gy, 1, weight)
+    ok = frac >= MIN_VALID_FRACTION - 1e-9
+    out = np.full(gx.shape, np.nan)
+    out[ok] = total[ok] / frac[ok]
+    return out
+
+
 def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, float],
                  resolution_m: float, margin_m: float) -> Terrain:
     """Crop ``dem`` to the ROI plus ``margin_m``, resample to ``resolution_m``, make points.
@@ -227,6 +353,8 @@ def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, 
     ``roi_enu_m``: (k, 2) ROI polygon in the local frame, whose origin sits at
     ``origin_xy_m`` in the DEM's CRS. The ROI must overlap the DEM; cells of the ROI
     that are nodata carry no terrain point (counted in ``n_roi_nodata_cells``).
+    Resampling is a masked mean (:func:`masked_mean_resample`). The raw DEM under the
+    planning grid is kept beside it (``raw``), for clearance over the real ground.
     """
     from scipy import ndimage
 
@@ -255,19 +383,10 @@ def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, 
         raise TerrainError(
             f"the ROI overlaps the DEM {dem.source} in fewer than 3x3 planning cells "
             f"at {resolution_m} m")
-    source = dem.height_m
-    factor = resolution_m / dem.resolution_m
-    if factor > 1.5:  # average before sampling so that a coarse grid does not alias
-        size = int(round(factor)) | 1  # odd, so that the average stays centred
-        source = ndimage.uniform_filter(source, size=size, mode="nearest")
     xs = x0 + resolution_m * np.arange(nx) + ox
     ys = y0 + resolution_m * np.arange(ny) + oy
     gx, gy = np.meshgrid(xs, ys)
-    a, b, c, d, e, f = dem.transform
-    det = a * e - b * d
-    col = (e * (gx - c) - b * (gy - f)) / det - 0.5
-    row = (-d * (gx - c) + a * (gy - f)) / det - 0.5
-    height = ndimage.map_coordinates(source, [row, col], order=1, mode="nearest", cval=np.nan)
+    height = masked_mean_resample(dem, gx, gy, resolution_m)
     nodata = ~np.isfinite(height)
     cell_xy = np.stack([gx.ravel() - ox, gy.ravel() - oy], axis=1)
     in_roi = points_in_polygon(cell_xy, roi).reshape(ny, nx)
@@ -278,6 +397,8 @@ def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, 
     if nodata.any():
         idx = ndimage.distance_transform_edt(nodata, return_distances=False, return_indices=True)
         height = height[idx[0], idx[1]]
+    raw = _cell_centre_grid(dem, x0, y0, x0 + (nx - 1) * resolution_m,
+                            y0 + (ny - 1) * resolution_m, origin_xy_m)
     normal_grid = normals_from_heights(height, resolution_m)
     pts_mask = in_roi & ~nodata
     jj, ii = np.nonzero(pts_mask)
@@ -293,6 +414,7 @@ def make_terrain(dem: DemGrid, roi_enu_m: np.ndarray, origin_xy_m: tuple[float, 
         n_roi_nodata_cells=n_roi_nodata,
         info={"dem": dem.source, "dem_resolution_m": dem.resolution_m,
               "dem_nodata_cells": dem.n_nodata, "reprojected_from": dem.reprojected_from},
+        raw=raw,
     )
 
 
