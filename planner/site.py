@@ -144,6 +144,7 @@ class Site:
         out[:, 0] = np.clip(out[:, 0], b[0, 0], b[0, 1])
         out[:, 1] = np.clip(out[:, 1], b[1, 0], b[1, 1])
         out[:, 3] %= 360.0
+        out[out[:, 3] >= 360.0, 3] = 0.0  # -1e-15 % 360 rounds to 360
         out[:, 4] = np.clip(out[:, 4], b[4, 0], b[4, 1])
         lo, hi = self.up_band_m(out[:, 0], out[:, 1])
         out[:, 2] = np.clip(out[:, 2], lo, hi)

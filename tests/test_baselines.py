@@ -62,3 +62,87 @@ def test_arc_plan_same_count_with_tilted_arcs(site):
     to_centre = np.degrees(np.arctan2(-tilted[:, 0], -tilted[:, 1])) % 360
     assert np.allclose((to_centre - tilted[:, 3] + 180) % 360 - 180, 0.0, atol=1e-6)
     assert site.scorer().score(a).coverage > 0.95
+
+
+# --- terrain following ---------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from planner.errors import PlanError  # noqa: E402
+from planner.site import Survey  # noqa: E402
+
+
+_SLOPE = {}
+
+
+def _slope_site(**kw):
+    """A 3:4 slope rising east (60 m over the ROI) with a 15 m cliff on it, 1 m cells
+    planned at 2 m: relief far above the grid height."""
+    from planner.terrain import dem_from_array, make_terrain
+
+    if "t" not in _SLOPE:
+        x = (np.arange(161) - 80) * 1.0
+        h = np.tile(0.75 * x + 15.0 * (x > 10), (161, 1))
+        roi = np.array([[-40.0, -40.0], [40.0, -40.0], [40.0, 40.0], [-40.0, 40.0]])
+        _SLOPE["t"] = make_terrain(dem_from_array(h, -80.5, -80.5, 1.0, "", "slope"), roi,
+                                   (0.0, 0.0), 2.0, 30.0)
+    return make_site(_SLOPE["t"], preset("dji_phantom4_pro"), gsd_m=0.005, agl_m=(12.0, 40.0),
+                     min_clearance_m=5.0, max_agl_m=60.0, **kw)
+
+
+def test_steep_site_follows_the_terrain_and_flat_sites_stay_constant(site):
+    steep = _slope_site()
+    assert steep.altitude_mode == "terrain" and site.altitude_mode == "constant"
+    assert _slope_site(altitude_mode="constant").altitude_mode == "constant"
+    with pytest.raises(PlanError, match="altitude_mode"):
+        Survey(0.01, 0.02, altitude_mode="sideways")
+
+
+def test_baselines_are_draped_over_the_raw_dem():
+    s = _slope_site()
+    t = s.terrain
+    g = baselines.grid(s)
+    agl = g[:, 2] - t.raw_height_at(g[:, 0], g[:, 1])
+    assert np.allclose(agl, s.grid_agl_m)  # the grid height above the ground under it
+    assert np.ptp(g[:, 2]) > 50.0
+    for views in (baselines.noisy_grid(s, 3), baselines.arc(s)):
+        agl = views[:, 2] - t.raw_height_at(views[:, 0], views[:, 1])
+        assert agl.min() >= 12.0 - 1e-9 and agl.max() <= 40.0 + 1e-9
+        assert np.all(views[:, 2] >= t.ground_max_at(views[:, 0], views[:, 1]) + 5.0 - 1e-9)
+
+
+_SITES = {}
+VIEW = st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(-500, 500),
+                 st.floats(-720, 720), st.floats(-120, 60))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(VIEW, min_size=1, max_size=20), st.sampled_from(["terrain", "constant"]))
+def test_clip_views_keeps_every_photo_in_the_band_over_the_raw_dem(rows, mode):
+    s = _SITES.setdefault(mode, _slope_site(altitude_mode=mode))
+    t = s.terrain
+    out = s.clip_views(np.array(rows, float))
+    b = s.bounds()
+    assert np.all((out[:, 0] >= b[0, 0]) & (out[:, 0] <= b[0, 1]))
+    assert np.all((out[:, 3] >= 0) & (out[:, 3] < 360))
+    assert np.all((out[:, 4] >= -90) & (out[:, 4] <= -30))
+    ground = t.raw_height_at(out[:, 0], out[:, 1])
+    # Never closer than min_clearance_m to the highest raw cell around the camera ...
+    assert np.all(out[:, 2] - t.ground_max_at(out[:, 0], out[:, 1]) >= 5.0 - 1e-9)
+    # ... nor above max_agl_m over the ground, unless a cliff leaves no room.
+    cliff = t.ground_max_at(out[:, 0], out[:, 1]) + 5.0 > ground + 60.0
+    assert np.all((out[:, 2] - ground <= 60.0 + 1e-9) | cliff)
+    if mode == "terrain":
+        agl = out[:, 2] - ground
+        assert np.all((agl >= 12.0 - 1e-9) & ((agl <= 40.0 + 1e-9) | cliff))
+    again = s.clip_views(out)
+    assert np.allclose(again, out)  # clipping is idempotent
+
+
+def test_random_views_fill_the_band():
+    s = _slope_site()
+    v = s.random_views(500, np.random.default_rng(0))
+    assert np.allclose(s.clip_views(v), v)
+    agl = v[:, 2] - s.terrain.raw_height_at(v[:, 0], v[:, 1])
+    assert agl.min() < 15.0 and agl.max() > 37.0
