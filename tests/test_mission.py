@@ -248,3 +248,63 @@ def test_export_cli_and_vehicle_errors(tmp_path):
         r = subprocess.run([sys.executable, "-m", "sitl.cli", "score", str(bad)],
                            capture_output=True, text=True, cwd=REPO)
         assert r.returncode == 2 and needle in r.stderr, r.stderr
+
+
+# --- steep ground: raw-DEM checks, draped transit legs, refusals by severity --------
+
+from mission.mission import refusal_reason  # noqa: E402
+from planner.terrain import dem_from_array, make_terrain  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def slope():
+    """A 2:1 slope rising east: 160 m of relief over 80 m, more than max_agl_m."""
+    x = (np.arange(201) - 100) * 1.0
+    return terrain_from_heights(1400.0 + np.tile(2.0 * x, (201, 1)), 1.0, 40.0, margin=40.0)
+
+
+def test_take_off_and_return_are_draped_over_a_steep_slope(slope, frame):
+    home = np.array([-35.0, 0.0, 1330.0])
+    views = np.array([[30.0, -5.0, 1500.0, 0.0, -90.0], [35.0, 5.0, 1510.0, 90.0, -90.0]])
+    m = build_mission(views, frame, slope, home, 1330.0, VehicleConfig())
+    wps = m.sorties[0].waypoints
+    assert [w.photo for w in wps if w.photo >= 0] == [0, 1]
+    assert wps[0].photo == -1 and wps[-1].photo == -1  # transit out and back
+    assert (wps[0].east_m, wps[0].north_m) == (-35.0, 0.0)  # straight up above home first
+    assert wps[-1].alt_amsl_m == pytest.approx(1330.0 + 30.0)  # back at rtl_alt_m
+    assert 5.0 - 1e-6 <= m.min_clearance_found_m and m.max_agl_found_m <= 120.0 + 1e-6
+    assert m.notes
+    # The straight mission (no draping) would climb 170 m above home.
+    assert views[0, 2] - home[2] > 120.0
+
+
+def test_refusal_names_every_violation_of_the_most_severe_kind(flat, frame):
+    bad = VIEWS.copy()
+    bad[0, 2] = 1390.0  # under the ground
+    bad[1, 2] = 1403.0  # below min_clearance_m
+    bad[2, 2] = 1600.0  # above max_agl_m
+    with pytest.raises(MissionSafetyError) as err:
+        mission(flat, frame, bad, battery_minutes=0.3)  # and no sortie fits the battery
+    kinds = {v.kind for v in err.value.violations}
+    assert kinds == {"clearance"}
+    text = str(err.value)
+    assert "photo waypoint 0: -10.0 m above the terrain, under the ground" in text
+    assert "photo waypoint 1: 3.0 m" in text
+    assert "max_agl_m" not in text and "battery" not in text
+    high = VIEWS.copy()
+    high[2, 2] = 1600.0
+    assert "photo waypoint 2: 200.0 m above the terrain, above max_agl_m" in refusal_reason(
+        high, frame, flat, HOME, 1400.0, VehicleConfig(battery_minutes=0.3))
+    assert refusal_reason(VIEWS, frame, flat, HOME, 1400.0, VehicleConfig()) is None
+
+
+def test_clearance_is_checked_over_the_raw_dem_not_the_planning_grid(frame):
+    h = np.full((161, 161), 1400.0)
+    h[100, 100] = 1425.0  # a 1 m mast the 4 m planning grid averages away
+    dem = dem_from_array(h, -80.5, -80.5, 1.0, "", "mast")
+    roi = np.array([[-40.0, -40.0], [40.0, -40.0], [40.0, 40.0], [-40.0, 40.0]])
+    t = make_terrain(dem, roi, (0.0, 0.0), 4.0, 40.0)
+    assert t.height_at(20.0, 20.0) < 1410.0 and t.raw_height_at(20.0, 20.0) == 1425.0
+    views = np.array([[20.0, 20.0, 1428.0, 0.0, -90.0]])
+    with pytest.raises(MissionSafetyError, match=r"photo waypoint 0: 3.0 m above the terrain"):
+        build_mission(views, frame, t, HOME, 1400.0, VehicleConfig())
