@@ -115,3 +115,41 @@ def test_tsp_cli_json():
     doc = json.loads(r.stdout)  # nothing but JSON on stdout (HiGHS' banner silenced)
     assert {"name", "n", "length", "optimal", "lower_bound", "seconds"} <= set(doc)
     assert doc["optimal"] and doc["length"] == 6859
+
+
+# --- large tours ------------------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from planner.tsp import _nearest_neighbour, fast_tour, one_tree_bound  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(4, 300), st.integers(0, 10_000), st.booleans())
+def test_heuristic_tour_is_a_permutation_no_longer_than_nearest_neighbour(n, seed, lattice):
+    rng = np.random.default_rng(seed)
+    if lattice:  # survey grids: many equal distances
+        k = int(np.ceil(np.sqrt(n)))
+        pts = np.stack(np.meshgrid(np.arange(k), np.arange(k)), -1).reshape(-1, 2)[:n] * 10.0
+    else:
+        pts = rng.uniform(0, 1000, (n, 3))
+    d = euclidean_matrix(pts)
+    start = int(rng.integers(0, n))
+    t = fast_tour(d, start, time_limit_s=0.2, seed=seed)
+    assert t[0] == start and sorted(t) == list(range(n))
+    assert tour_length(d, t) <= tour_length(d, _nearest_neighbour(d, start)) + 1e-6
+
+
+def test_large_plan_gets_the_heuristic_with_a_valid_bound():
+    rng = np.random.default_rng(4)
+    d = euclidean_matrix(rng.uniform(0, 1000, (600, 2)))
+    t = solve_tsp(d, time_limit_s=3.0)
+    assert t.method == "heuristic" and sorted(t.order) == list(range(600))
+    assert t.length == t.length_m and 0 < t.lower_bound <= t.length_m
+    # Random uniform points: the tour is within a few percent of the optimum, so a bound
+    # within 10 % of it means both are good.
+    assert t.gap < 0.10
+    # Without time the bound is still valid (half the two shortest edges per node).
+    b = one_tree_bound(d, t.length_m, deadline_s=0.0)
+    assert 0 < b <= t.lower_bound + 1e-9
