@@ -716,10 +716,12 @@ def _add_subtour_cut(h, edge_id: np.ndarray, comp: np.ndarray) -> None:
 
 
 def _lp_cut_phase(h, d, iu, ju, edge_id, deadline_s, max_rounds=200) -> float:
-    """Solve the LP relaxation and add violated subtour cuts until none is left.
+    """Solve the LP relaxation and add violated subtour cuts until none is left, then
+    blossom cuts (:func:`_add_blossom_cuts`) while they are found.
 
-    Separation is exact: a set S with x(delta(S)) < 2 is found by max-flow from node 0
-    to every other node over the support graph (capacities x_e, scaled to integers).
+    Subtour separation is exact: a set S with x(delta(S)) < 2 is found by max-flow from
+    node 0 to every other node over the support graph (capacities x_e, scaled to
+    integers).
     Returns the LP bound (a valid lower bound on the tour length).
     """
     from scipy.sparse import csr_matrix
@@ -766,13 +768,58 @@ def _lp_cut_phase(h, d, iu, ju, edge_id, deadline_s, max_rounds=200) -> float:
                 if 1 < len(side) < n and key not in seen_sets:
                     seen_sets.add(key)
                     cuts.append(side)
-        if not cuts:
-            break
         for comp in cuts:
             if len(comp) > n // 2:  # the same cut, written on the smaller side
                 comp = np.setdiff1d(np.arange(n), comp)
             _add_subtour_cut(h, edge_id, comp)
+        if not cuts and not _add_blossom_cuts(h, x, iu, ju, edge_id, n):
+            break
     return bound
+
+
+def _add_blossom_cuts(h, x: np.ndarray, iu: np.ndarray, ju: np.ndarray, edge_id: np.ndarray,
+                      n: int) -> int:
+    """Add the violated 2-matching (blossom) inequalities the Padberg-Hong heuristic finds;
+    returns how many.
+
+    Handles are the connected components of the fractional edges (0 < x < 1); teeth the
+    edges at 1 that leave a handle. With an odd number k >= 3 of disjoint teeth,
+    x(E(H)) + sum x(teeth) <= |H| + (k - 1) / 2 holds for every tour but not for x (whose
+    left side is |H| + k / 2): the cut that closes the half-integral gaps of lattice
+    tours, which subtour cuts cannot.
+    """
+    import highspy
+
+    frac = np.nonzero((x > 1e-6) & (x < 1 - 1e-6))[0]
+    ones = np.nonzero(x >= 1 - 1e-6)[0]
+    if not len(frac):
+        return 0
+    added = 0
+    for handle in _components(n, np.stack([iu[frac], ju[frac]], axis=1)):
+        if len(handle) < 3:
+            continue
+        inside = np.zeros(n, bool)
+        inside[handle] = True
+        while True:  # an outside node on two teeth joins the handle (teeth stay disjoint)
+            a, b = iu[ones], ju[ones]
+            cross = inside[a] != inside[b]
+            outer = np.where(inside[a[cross]], b[cross], a[cross])
+            shared = np.unique(outer[np.bincount(outer, minlength=n)[outer] > 1])
+            if not len(shared):
+                break
+            inside[shared] = True
+        k = int(cross.sum())
+        if k < 3 or k % 2 == 0:
+            continue
+        members = np.nonzero(inside)[0]
+        ids = np.concatenate([edge_id[np.ix_(members, members)][np.triu_indices(len(members), 1)],
+                              ones[cross]])
+        rhs = len(members) + (k - 1) / 2
+        if x[ids].sum() > rhs + 1e-6:
+            h.addRow(-highspy.kHighsInf, float(rhs), len(ids), ids.astype(np.int32),
+                     np.ones(len(ids)))
+            added += 1
+    return added
 
 
 def _patch(comps: list[np.ndarray], d: np.ndarray, start: int) -> np.ndarray:

@@ -153,3 +153,12 @@ def test_large_plan_gets_the_heuristic_with_a_valid_bound():
     # Without time the bound is still valid (half the two shortest edges per node).
     b = one_tree_bound(d, t.length_m, deadline_s=0.0)
     assert 0 < b <= t.lower_bound + 1e-9
+
+
+def test_blossom_cuts_prove_an_odd_lattice_tour_optimal():
+    # A 7 x 7 survey grid and a home on the ground: the subtour LP leaves a gap there
+    # (odd lattices need one diagonal) that only 2-matching (blossom) cuts close.
+    p = np.stack(np.meshgrid(np.arange(7) * 10.0, np.arange(7) * 6.0), -1).reshape(-1, 2)
+    p = np.vstack([[-15.0, -10.0, 0.0], np.column_stack([p, np.full(49, 40.0)])])
+    t = solve_tsp(euclidean_matrix(p), time_limit_s=120)
+    assert t.optimal and t.method == "milp"
