@@ -442,7 +442,7 @@ def fast_tour(dist: np.ndarray, start: int = 0, time_limit_s: float = 10.0, seed
               neighbours: int = NEIGHBOURS) -> np.ndarray:
     """A good closed tour (n,) from ``start`` for large n, within ``time_limit_s``.
 
-    Stops early when 2,000 kicks (or n) in a row shorten nothing.
+    Stops early when 5 n kicks (at least 5,000) in a row shorten nothing.
     Nearest neighbour, then 2-opt and Or-opt (segments of 1-3 nodes, either way round)
     over each node's ``neighbours`` nearest nodes with don't-look bits, so a pass costs
     O(n k) move evaluations (the array tour makes an applied move O(n) at worst); then,
@@ -457,8 +457,8 @@ def fast_tour(dist: np.ndarray, start: int = 0, time_limit_s: float = 10.0, seed
     nbr = _neighbour_lists(d, neighbours)
     tour = _optimise_nl(d, _nearest_neighbour(d, int(start)), nbr)
     length, k, stalled = _length(d, tour), 0, 0
-    # Kicks until the time is up or n of them (at least 2,000) in a row found nothing.
-    while time.perf_counter() - t0 < time_limit_s and n >= 8 and stalled < max(n, 2000):
+    # Kicks until the time is up or 5 n of them (at least 5,000) in a row found nothing.
+    while time.perf_counter() - t0 < time_limit_s and n >= 8 and stalled < max(5 * n, 5000):
         tour, new = _perturb_nl(d, tour, nbr, 100, max(2, min(50, n // 8)), int(seed) + k)
         stalled = 0 if new < length - 1e-9 else stalled + 100
         length, k = min(length, new), k + 1
