@@ -150,6 +150,27 @@ class Site:
         out[:, 2] = np.clip(out[:, 2], lo, hi)
         return out
 
+    def reference_m(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """What ``agl_m`` is measured from at (x, y): the ground under the photo in
+        terrain mode, the ROI's mean ground in constant mode."""
+        if self.altitude_mode == "terrain":
+            return self.ground_m(x_m, y_m)
+        return np.full(np.shape(x_m), self.ground_ref_m)
+
+    def to_relative(self, views: np.ndarray) -> np.ndarray:
+        """Copy of views (n, 5) with ``up_m`` replaced by the height above
+        :meth:`reference_m`: the coordinates in which ``agl_m`` is a plain box, for an
+        optimiser that mutates heights (then :meth:`from_relative` and :meth:`clip_views`)."""
+        out = np.array(views, dtype=np.float64, copy=True).reshape(-1, 5)
+        out[:, 2] -= self.reference_m(out[:, 0], out[:, 1])
+        return out
+
+    def from_relative(self, views: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`to_relative` (at the views' own positions)."""
+        out = np.array(views, dtype=np.float64, copy=True).reshape(-1, 5)
+        out[:, 2] += self.reference_m(out[:, 0], out[:, 1])
+        return out
+
     def random_views(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """n views (n, 5) drawn uniformly in the bounds, ``up_m`` uniformly in the band
         at each position (so that random plans do not pile up on the band's edges)."""

@@ -146,3 +146,16 @@ def test_random_views_fill_the_band():
     assert np.allclose(s.clip_views(v), v)
     agl = v[:, 2] - s.terrain.raw_height_at(v[:, 0], v[:, 1])
     assert agl.min() < 15.0 and agl.max() > 37.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(VIEW, min_size=1, max_size=10), st.sampled_from(["terrain", "constant"]))
+def test_relative_heights_round_trip_and_measure_from_the_ground(rows, mode):
+    s = _SITES.setdefault(mode, _slope_site(altitude_mode=mode))
+    v = s.clip_views(np.array(rows, float))
+    rel = s.to_relative(v)
+    assert np.allclose(s.from_relative(rel), v)
+    if mode == "terrain":
+        assert np.allclose(rel[:, 2], v[:, 2] - s.terrain.raw_height_at(v[:, 0], v[:, 1]))
+    else:
+        assert np.allclose(rel[:, 2], v[:, 2] - s.ground_ref_m)
