@@ -1,6 +1,7 @@
 """Tours: time to the proven optimum beside LKH-3 and OR-Tools, and large tours in seconds.
 
     python benchmarks/tsp.py [--repeats 3] [--limit 120] [--large-limit 5] [--quick]
+                             [--part exact|large|all]
 
 Part 1, exact (one run, the same instances for every solver): TSPLIB instances of 48-150
 nodes and survey-grid (lattice) tours of up to 150 nodes: the grids of the shipped sites
@@ -203,6 +204,7 @@ def main() -> None:
     ap.add_argument("--large-limit", type=float, default=5.0,
                     help="time_limit_s of the large tours (s)")
     ap.add_argument("--quick", action="store_true", help="a few instances only")
+    ap.add_argument("--part", choices=("exact", "large", "all"), default="all")
     args = ap.parse_args()
     have_lkh, have_ort = _have("elkai"), _have("ortools")
     print(f"machine: {machine()}; LKH-3 (elkai): {'yes' if have_lkh else 'not installed'}; "
@@ -212,8 +214,10 @@ def main() -> None:
     warm = euclidean_matrix(np.random.default_rng(0).uniform(0, 1, (40, 2)))
     solve_tsp(warm, time_limit_s=2)
     solve_tsp(warm, time_limit_s=1, exact_max_nodes=10)
-    part_exact(args, have_lkh, have_ort)
-    part_large(args, have_lkh)
+    if args.part in ("exact", "all"):
+        part_exact(args, have_lkh, have_ort)
+    if args.part in ("large", "all"):
+        part_large(args, have_lkh)
 
 
 if __name__ == "__main__":
