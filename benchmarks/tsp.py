@@ -14,7 +14,7 @@ tour of that length). Neither of the other two proves anything.
 Part 2, large (above ``exact_max_nodes``): random uniform points of 1,345, 2,000 and
 5,000 nodes and the 1,976-photo grid of configs/mt_st_helens_full.yaml, solved with
 ``time_limit_s = --large-limit``: wall time (everything, the bound included), length,
-proven gap, and LKH-3's length and time with one run.
+proven gap, and LKH-3's length and time with one run (up to 2,500 nodes).
 
 ``elkai`` and ``ortools`` are benchmark-only (not fly-plan dependencies): install them
 beside it (``pip install elkai ortools``); a missing one is reported and skipped. Part 1
@@ -40,7 +40,8 @@ TSPLIB = ["att48", "berlin52", "st70", "pr76", "kroA100", "lin105", "ch130", "ch
           "kroA150"]
 SITES = ["demo", "case1_spillway", "alexandria_block"]
 LATTICES = [(7, 7), (9, 11), (12, 12)]
-SCALE = 1000.0  # metre instances go to LKH-3 and OR-Tools as integer millimetres
+SCALE = 1000.0
+LKH_MAX_NODES = 2500  # elkai passes the matrix as text: 5,000 nodes take minutes to parse  # metre instances go to LKH-3 and OR-Tools as integer millimetres
 
 
 def lattice(nx: int, ny: int) -> np.ndarray:
@@ -185,7 +186,7 @@ def part_large(args, have_lkh: bool) -> None:
         wall = time.perf_counter() - t0
         nn = _length(d, _nearest_neighbour(d, 0))
         lkh_len = lkh_s = "-"
-        if have_lkh:
+        if have_lkh and len(d) <= LKH_MAX_NODES:
             import elkai
             t1 = time.perf_counter()
             tour = elkai.DistanceMatrix(_integer(d, False)).solve_tsp(runs=1)
