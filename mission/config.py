@@ -1,17 +1,32 @@
 """Site files: YAML -> dict -> frozen dataclasses, unknown keys rejected, values checked.
 
-Every error is one line naming the file, the key, the value and what is allowed.
+Every error is one line naming the file, the key, the value and what is allowed. The
+survey, the fitness weights and the optimiser's parameters are the planner's own
+dataclasses (:class:`planner.site.Survey`, :class:`planner.scoring.Weights`,
+:class:`planner.ga.GAParams`), built from one rule per site-file key (``_SURVEY_RULES``,
+``_WEIGHT_RULES``, ``_GA_RULES``); a new planner field needs one line there, and its
+default comes from the planner's dataclass.
+
+YAML is read with a loader that refuses duplicate keys, bounds alias expansion (a
+"billion laughs" file is refused before anything walks it), reads ``1e-4`` as a number
+(YAML 1.2) and refuses integers too long to convert.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+import functools
 import math
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from mission.errors import ConfigError, InputFileError
+from planner.ga import GAParams
+from planner.scoring import Weights
+from planner.site import Survey
 
 _REQUIRED = object()
 
@@ -58,36 +73,6 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class SurveyConfig:
-    gsd_m: float
-    max_gsd_m: float
-    n_images: int | None
-    front_overlap: float
-    side_overlap: float
-    agl_m: tuple[float, float]
-    elevation_deg: tuple[float, float]
-    grid_azimuth_deg: float | None
-
-
-@dataclass(frozen=True)
-class WeightsConfig:
-    coverage: float
-    functional: float
-
-
-@dataclass(frozen=True)
-class OptimizerConfig:
-    population: int
-    crossover: float
-    mutation: float
-    dynamic_alpha: float
-    max_generations: int
-    seed: int
-    weights: WeightsConfig
-    tsp_time_limit_s: float
-
-
-@dataclass(frozen=True)
 class ScoringConfig:
     occlusion: bool
 
@@ -102,11 +87,29 @@ class SiteConfig:
     roi: RoiConfig
     home: HomeConfig | None
     camera: CameraConfig
-    survey: SurveyConfig
-    optimizer: OptimizerConfig
+    survey: Survey
+    optimizer: GAParams
+    weights: Weights
+    tsp_time_limit_s: float
     scoring: ScoringConfig
     vehicle: "object" = None  # mission.mission.VehicleConfig
     mqtt: "object" = None  # mission.mqtt.MqttConfig or None
+
+
+# Integers beyond this cannot be floats exactly; no key of a site file needs more.
+MAX_INT = 2 ** 53
+_REPR = reprlib.Repr()
+_REPR.maxstring, _REPR.maxother, _REPR.maxlist, _REPR.maxdict, _REPR.maxlevel = 60, 60, 6, 4, 3
+
+
+def show(value: Any) -> str:
+    """A short repr for error lines: long strings, lists and integers are cut."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        return f"<an integer of {int(value.bit_length() * math.log10(2)) + 1} digits>"
+    try:
+        return _REPR.repr(value)
+    except (ValueError, RecursionError):  # ints past Python's str limit, cycles
+        return f"<a {type(value).__name__}>"
 
 
 class _Reader:
@@ -122,14 +125,14 @@ class _Reader:
                 near = difflib.get_close_matches(str(key), allowed, n=1)
                 hint = f" (did you mean {near[0]!r}?)" if near else ""
                 raise ConfigError(
-                    f"{file}: unknown key {self.key(key)!r}{hint}; allowed here: "
+                    f"{file}: unknown key {show(self.key(key))}{hint}; allowed here: "
                     f"{', '.join(allowed)}")
 
     def key(self, key: str) -> str:
         return f"{self.path}.{key}" if self.path else str(key)
 
     def fail(self, key: str, value: Any, allowed: str):
-        raise ConfigError(f"{self.file}: {key} = {value!r}: {allowed}")
+        raise ConfigError(f"{self.file}: {key} = {show(value)}: {allowed}")
 
     def has(self, key: str) -> bool:
         return key in self.data and self.data[key] is not None
@@ -152,18 +155,23 @@ class _Reader:
         if v is None:
             return None
         kind = "an integer" if integer else "a number"
+        allowed = f"must be {kind}{_range_text(lo, hi, lo_open, hi_open)}"
         ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-        if isinstance(v, bool) or not ok_type or (not integer and not math.isfinite(v)):
-            self.fail(name, v, f"must be {kind}{_range_text(lo, hi, lo_open, hi_open)}")
+        if isinstance(v, bool) or not ok_type:
+            self.fail(name, v, allowed)
+        if isinstance(v, int) and abs(v) > MAX_INT:  # also keeps float() from overflowing
+            self.fail(name, v, f"{allowed}, at most 2**53 in size")
+        if not integer and not math.isfinite(v):
+            self.fail(name, v, allowed)
         if ((lo is not None and (v < lo or (lo_open and v == lo)))
                 or (hi is not None and (v > hi or (hi_open and v == hi)))):
-            self.fail(name, v, f"must be {kind}{_range_text(lo, hi, lo_open, hi_open)}")
+            self.fail(name, v, allowed)
         return int(v) if integer else float(v)
 
     def pair(self, key: str, default: Any, *, lo: float, hi: float) -> tuple[float, float]:
         v = self.raw(key, default)
         if not (isinstance(v, (list, tuple)) and len(v) == 2):
-            self.fail(self.key(key), v, f"must be a pair [low, high] within [{lo}, {hi}]")
+            self.fail(self.key(key), v, f"must be a pair [low, high] within [{lo:g}, {hi:g}]")
         a = self.number(key, value=v[0], lo=lo, hi=hi, label=f"{self.key(key)}[0]")
         b = self.number(key, value=v[1], lo=lo, hi=hi, label=f"{self.key(key)}[1]")
         if a > b:
@@ -189,6 +197,8 @@ class _Reader:
 
     def path_value(self, key: str) -> Path:
         v = self.string(key)
+        if "\x00" in v or len(v) > 4096:
+            self.fail(self.key(key), v, "must be a file path")
         p = Path(v)
         return p if p.is_absolute() else (self.file.parent / p).resolve()
 
@@ -203,10 +213,99 @@ def _range_text(lo, hi, lo_open, hi_open) -> str:
     return f" in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
-def load_site_config(path: str | Path) -> SiteConfig:
-    """Read and check a site file."""
+# --- YAML -------------------------------------------------------------------------------
+
+# A site file has a few hundred nodes, a long inline polygon some tens of thousands.
+MAX_YAML_NODES = 200_000
+
+
+@functools.lru_cache(maxsize=1)
+def _yaml_loader():
+    """A SafeLoader class: duplicate keys refused, 1e-4 a number, alias expansion bounded."""
+    import re
+
     import yaml
 
+    class SiteLoader(yaml.SafeLoader):
+        def get_single_data(self):
+            node = self.get_single_node()
+            if node is None:
+                return None
+            _check_expansion(node)
+            return self.construct_document(node)
+
+        def construct_mapping(self, node, deep=False):
+            if isinstance(node, yaml.MappingNode):
+                seen = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        first = seen.get(key)
+                    except TypeError:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"a key must be a plain value, not {show(key)}",
+                            key_node.start_mark) from None
+                    if first is not None:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {show(key)} (first at line {first})",
+                            key_node.start_mark)
+                    seen[key] = key_node.start_mark.line + 1
+            return super().construct_mapping(node, deep)
+
+        def construct_yaml_int(self, node):
+            try:
+                return super().construct_yaml_int(node)
+            except ValueError:  # Python's 4300-digit limit on int(str)
+                raise yaml.constructor.ConstructorError(
+                    None, None, "an integer too long to read", node.start_mark) from None
+
+    SiteLoader.add_constructor("tag:yaml.org,2002:int", SiteLoader.construct_yaml_int)
+    SiteLoader.add_constructor("tag:yaml.org,2002:map", SiteLoader.construct_yaml_map)
+    # YAML 1.2 floats: 1e-4 and 1E5 without a dot or a signed exponent.
+    SiteLoader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+        list("-+0123456789"))
+    return SiteLoader
+
+
+def _check_expansion(root) -> None:
+    """Refuse a document whose aliases expand to more than MAX_YAML_NODES nodes."""
+    import yaml
+
+    count, stack = 0, [root]
+    while stack:
+        node = stack.pop()
+        count += 1
+        if count > MAX_YAML_NODES:
+            raise yaml.YAMLError(f"more than {MAX_YAML_NODES} values once aliases are "
+                                 f"expanded (an alias bomb?)")
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                stack.extend((k, v))
+
+
+def load_yaml(text: str, path: Path) -> Any:
+    """Parse YAML ``text`` with the site loader; ConfigError naming ``path`` otherwise."""
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: malformed YAML: nested too deeply") from None
+
+
+def load_site_config(path: str | Path) -> SiteConfig:
+    """Read and check a site file."""
     path = Path(path).resolve()
     if not path.is_file():
         raise InputFileError(f"{path}: site file not found")
@@ -214,14 +313,7 @@ def load_site_config(path: str | Path) -> SiteConfig:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: cannot read the site file ({exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
-    return parse_site_config(data, path)
+    return parse_site_config(load_yaml(text, path), path)
 
 
 _TOP = ("name", "terrain", "roi", "home", "camera", "survey", "optimizer", "scoring",
@@ -232,10 +324,14 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
     """Check a site file's parsed YAML ``data`` (``path`` names it in errors)."""
     top = _Reader(path, data, "", _TOP)
     name = top.string("name")
+    if len(name) > 200 or not name.isprintable():
+        top.fail("name", name, "must be one printable line of at most 200 characters")
+    ga, weights, tsp_s = _optimizer(top)
     return SiteConfig(
         path=path, name=name, terrain=_terrain(top), roi=_roi(top), home=_home(top),
-        camera=_camera(top), survey=_survey(top), optimizer=_optimizer(top),
-        scoring=_scoring(top), vehicle=_vehicle(top), mqtt=_mqtt(top))
+        camera=_camera(top), survey=_survey(top), optimizer=ga, weights=weights,
+        tsp_time_limit_s=tsp_s, scoring=_scoring(top), vehicle=_vehicle(top),
+        mqtt=_mqtt(top))
 
 
 def _existing_file(t: _Reader, key: str) -> Path:
@@ -303,23 +399,78 @@ def _roi(top: _Reader) -> RoiConfig:
 
 
 def check_lonlat_polygon(poly: Any, where: str) -> tuple[tuple[float, float], ...]:
-    """A list of >= 3 [lon, lat] pairs in range, as a tuple; ConfigError otherwise."""
+    """An open ring of >= 3 distinct [lon, lat] vertices, in range, simple (no edge
+    crosses another) and of non-zero area, as a tuple; ConfigError otherwise. A ring
+    given closed (last vertex = first) is opened."""
+    allowed = "must be a list of at least 3 [lon, lat] pairs"
     if not isinstance(poly, (list, tuple)) or len(poly) < 3:
-        raise ConfigError(f"{where} = {poly!r}: must be a list of at least 3 [lon, lat] pairs")
+        raise ConfigError(f"{where} = {show(poly)}: {allowed}")
     out = []
     for k, v in enumerate(poly):
         ok = (isinstance(v, (list, tuple)) and len(v) in (2, 3)
               and all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                      and math.isfinite(c) for c in v))
+                      and abs(c) <= MAX_INT and math.isfinite(c) for c in v))
         if not ok or not (-180 <= v[0] <= 180 and -90 <= v[1] <= 90):
-            raise ConfigError(f"{where}[{k}] = {v!r}: must be [lon, lat] with lon in "
+            raise ConfigError(f"{where}[{k}] = {show(v)}: must be [lon, lat] with lon in "
                               f"[-180, 180] and lat in [-90, 90] degrees")
         out.append((float(v[0]), float(v[1])))
     if out[0] == out[-1]:
         out.pop()
-    if len(out) < 3:
-        raise ConfigError(f"{where}: needs at least 3 distinct vertices")
+    if len(set(out)) < 3:
+        raise ConfigError(f"{where}: needs at least 3 distinct vertices, has {len(set(out))}")
+    if len(set(out)) < len(out):
+        raise ConfigError(f"{where}: a vertex appears twice; a polygon's ring must be simple")
+    crossing = first_self_intersection(out)
+    if crossing is not None:
+        i, j = crossing
+        raise ConfigError(f"{where}: edges {i}-{i + 1} and {j}-{(j + 1) % len(out)} cross; "
+                          f"the polygon must be simple (no edge crossing another)")
+    if _ring_area(out) == 0.0:
+        raise ConfigError(f"{where}: the vertices are collinear (zero area)")
     return tuple(out)
+
+
+def _ring_area(ring) -> float:
+    x = [p[0] for p in ring]
+    y = [p[1] for p in ring]
+    n = len(ring)
+    return 0.5 * abs(sum(x[i] * y[(i + 1) % n] - x[(i + 1) % n] * y[i] for i in range(n)))
+
+
+def first_self_intersection(ring) -> tuple[int, int] | None:
+    """The first pair (i, j) of non-adjacent edges i..i+1, j..j+1 of the closed ``ring``
+    that touch or cross, or None for a simple ring. Vectorised over j."""
+    import numpy as np
+
+    p = np.asarray(ring, dtype=float)
+    q = np.roll(p, -1, axis=0)
+    n = len(p)
+
+    def orient(a, b, c):
+        return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1])
+                       - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+
+    def within(a, b, c):  # c on the segment a-b, given collinear
+        return ((np.minimum(a[..., 0], b[..., 0]) <= c[..., 0])
+                & (c[..., 0] <= np.maximum(a[..., 0], b[..., 0]))
+                & (np.minimum(a[..., 1], b[..., 1]) <= c[..., 1])
+                & (c[..., 1] <= np.maximum(a[..., 1], b[..., 1])))
+
+    for i in range(n - 2):
+        j = np.arange(i + 2, n if i > 0 else n - 1)  # edge n-1 is adjacent to edge 0
+        if len(j) == 0:
+            continue
+        a, b, c, d = p[i], q[i], p[j], q[j]
+        o1, o2 = orient(a, b, c), orient(a, b, d)
+        o3, o4 = orient(c, d, a), orient(c, d, b)
+        hit = (o1 * o2 < 0) & (o3 * o4 < 0)
+        hit |= (o1 == 0) & within(a, b, c)
+        hit |= (o2 == 0) & within(a, b, d)
+        hit |= (o3 == 0) & within(c, d, np.broadcast_to(a, c.shape))
+        hit |= (o4 == 0) & within(c, d, np.broadcast_to(b, c.shape))
+        if hit.any():
+            return i, int(j[np.argmax(hit)])
+    return None
 
 
 def _home(top: _Reader) -> HomeConfig | None:
@@ -351,36 +502,78 @@ def _camera(top: _Reader) -> CameraConfig:
         sensor_height_mm=c.number("sensor_height_mm", None, lo=0, lo_open=True))
 
 
-def _survey(top: _Reader) -> SurveyConfig:
-    s = top.sub("survey", ("gsd_m", "max_gsd_m", "n_images", "front_overlap", "side_overlap",
-                           "agl_m", "elevation_deg", "grid_azimuth_deg"))
-    gsd = s.number("gsd_m", lo=0, lo_open=True)
-    max_gsd = s.number("max_gsd_m", 1.5 * gsd, lo=gsd)
+# One rule per site-file key of a planner dataclass: (reader, planner default, values
+# read so far) -> value. The dataclass's own default is passed in, so defaults live in
+# the planner only. Keys not listed keep the planner's default.
+Rule = Callable[[_Reader, Any, dict], Any]
+MAX_GSD_M = 10.0  # coarser than any drone survey; keeps the grid altitude finite
+
+_SURVEY_RULES: dict[str, Rule] = {
+    "gsd_m": lambda r, d, got: r.number("gsd_m", d, lo=0, lo_open=True, hi=MAX_GSD_M),
+    "max_gsd_m": lambda r, d, got: r.number(
+        "max_gsd_m", min(1.5 * got["gsd_m"], MAX_GSD_M), lo=got["gsd_m"], hi=MAX_GSD_M),
+    "n_images": lambda r, d, got: _n_images(r),
+    "front_overlap": lambda r, d, got: r.number("front_overlap", d, lo=0, hi=1, hi_open=True),
+    "side_overlap": lambda r, d, got: r.number("side_overlap", d, lo=0, hi=1, hi_open=True),
+    "agl_m": lambda r, d, got: r.pair("agl_m", list(d), lo=0.5, hi=1000),
+    "elevation_deg": lambda r, d, got: r.pair("elevation_deg", list(d), lo=-90, hi=0),
+    "grid_azimuth_deg": lambda r, d, got: r.number("grid_azimuth_deg", d, lo=0, hi=360,
+                                                   hi_open=True),
+}
+
+_WEIGHT_RULES: dict[str, Rule] = {
+    "coverage": lambda r, d, got: r.number("coverage", d, lo=0, hi=1e6),
+    "functional": lambda r, d, got: r.number("functional", d, lo=0, hi=1e6),
+}
+
+_GA_RULES: dict[str, Rule] = {
+    "population": lambda r, d, got: r.number("population", d, integer=True, lo=4),
+    "crossover": lambda r, d, got: r.number("crossover", d, lo=0, hi=1),
+    "mutation": lambda r, d, got: r.number("mutation", d, lo=0, hi=1),
+    "dynamic_alpha": lambda r, d, got: r.number("dynamic_alpha", d, lo=0, hi=1e6),
+    "max_generations": lambda r, d, got: r.number("max_generations", d, integer=True, lo=1),
+    "seed": lambda r, d, got: r.number("seed", d, integer=True, lo=0),
+}
+
+
+def _n_images(s: _Reader) -> int | None:
     n_raw = s.raw("n_images", "auto")
-    n_images = None if n_raw == "auto" else s.number("n_images", integer=True, lo=2,
-                                                     value=n_raw)
-    return SurveyConfig(
-        gsd_m=gsd, max_gsd_m=max_gsd, n_images=n_images,
-        front_overlap=s.number("front_overlap", 0.75, lo=0, hi=1, hi_open=True),
-        side_overlap=s.number("side_overlap", 0.60, lo=0, hi=1, hi_open=True),
-        agl_m=s.pair("agl_m", [10, 120], lo=0.5, hi=1000),
-        elevation_deg=s.pair("elevation_deg", [-90, -30], lo=-90, hi=0),
-        grid_azimuth_deg=s.number("grid_azimuth_deg", None, lo=0, hi=360, hi_open=True))
+    return None if n_raw == "auto" else s.number("n_images", integer=True, lo=2, value=n_raw)
 
 
-def _optimizer(top: _Reader) -> OptimizerConfig:
-    o = top.sub("optimizer", ("population", "crossover", "mutation", "dynamic_alpha",
-                              "max_generations", "seed", "weights", "tsp_time_limit_s"), {})
-    w = o.sub("weights", ("coverage", "functional"), {})
-    return OptimizerConfig(
-        population=o.number("population", 30, integer=True, lo=4),
-        crossover=o.number("crossover", 0.7, lo=0, hi=1),
-        mutation=o.number("mutation", 0.05, lo=0, hi=1),
-        dynamic_alpha=o.number("dynamic_alpha", 1.0, lo=0),
-        max_generations=o.number("max_generations", 200, integer=True, lo=1),
-        seed=o.number("seed", 1, integer=True, lo=0),
-        weights=WeightsConfig(w.number("coverage", 1.0, lo=0), w.number("functional", 1.0, lo=0)),
-        tsp_time_limit_s=o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True))
+def build_dataclass(cls: type, reader: _Reader, rules: dict[str, Rule]):
+    """``cls`` built from the keys of ``reader`` by ``rules``, the rest at its defaults.
+
+    A planner dataclass that refuses the combination in ``__post_init__`` (a
+    PlannerError, which is also a ValueError) becomes a ConfigError naming the section.
+    """
+    from planner.errors import PlannerError
+
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)
+                if f.default is not dataclasses.MISSING}
+    got: dict[str, Any] = {}
+    for key, rule in rules.items():
+        got[key] = rule(reader, defaults.get(key, _REQUIRED), got)
+    try:
+        return cls(**got)
+    except PlannerError as exc:
+        raise ConfigError(f"{reader.file}: {reader.path or '(top level)'}: {exc}") from None
+
+
+def _survey(top: _Reader) -> Survey:
+    return build_dataclass(Survey, top.sub("survey", tuple(_SURVEY_RULES)), _SURVEY_RULES)
+
+
+_OPTIMIZER_KEYS = tuple(_GA_RULES) + ("weights", "tsp_time_limit_s")
+
+
+def _optimizer(top: _Reader) -> tuple[GAParams, Weights, float]:
+    """The GA's parameters, the fitness weights and the TSP solver's time limit."""
+    o = top.sub("optimizer", _OPTIMIZER_KEYS, {})
+    weights = build_dataclass(Weights, o.sub("weights", tuple(_WEIGHT_RULES), {}),
+                              _WEIGHT_RULES)
+    tsp_s = o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True, hi=86400)
+    return build_dataclass(GAParams, o, _GA_RULES), weights, tsp_s
 
 
 def _scoring(top: _Reader) -> ScoringConfig:

@@ -22,10 +22,7 @@ PLAN_ORDER = ("grid", "noisy_grid", "arc", "optimized")
 
 
 def ga_params(bundle: SiteBundle) -> ga.GAParams:
-    o = bundle.config.optimizer
-    return ga.GAParams(population=o.population, crossover=o.crossover, mutation=o.mutation,
-                       dynamic_alpha=o.dynamic_alpha, max_generations=o.max_generations,
-                       seed=o.seed)
+    return bundle.config.optimizer  # the planner's GAParams, as the site file sets it
 
 
 def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], None] | None
@@ -42,7 +39,7 @@ def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], No
     tours = {}
     for name in PLAN_ORDER:
         views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
-                                                 bundle.config.optimizer.tsp_time_limit_s)
+                                                 bundle.config.tsp_time_limit_s)
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     rob = robustness(scorer, result.views, seed=seed)

@@ -117,7 +117,7 @@ def refly(bundle: SiteBundle, log: PoseLog, out_dir: str | Path,
     tour = None
     if len(views):
         views, tour = order_by_tour(site.home_enu_m, views,
-                                    bundle.config.optimizer.tsp_time_limit_s)
+                                    bundle.config.tsp_time_limit_s)
     combined = scorer.score(np.concatenate([executed, views]))
     mission = make_mission(bundle, views) if len(views) else None
     report = {

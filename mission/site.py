@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mission.config import SiteConfig, check_lonlat_polygon
+from mission.config import SiteConfig, check_lonlat_polygon, show
 from mission.errors import ConfigError, InputFileError
 from mission.frames import LocalFrame, utm_crs_wkt
 from planner.camera import Camera, preset
 from planner.errors import PlannerError
-from planner.geometry import polygon_centroid_m
-from planner.scoring import Weights
-from planner.site import Site, Survey
+from planner.geometry import polygon_area_m2, polygon_centroid_m
+from planner.site import Site
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,40 +38,62 @@ def read_roi_file(path: Path) -> tuple[tuple[float, float], ...]:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: cannot read the ROI file ({exc})") from None
     if path.suffix.lower() == ".kml":
-        try:
-            root = ET.fromstring(text)
-        except ET.ParseError as exc:
-            raise ConfigError(f"{path}: malformed KML ({exc})") from None
-        for el in root.iter():
-            if el.tag.split("}")[-1] == "Polygon":
-                for sub in el.iter():
-                    if sub.tag.split("}")[-1] == "coordinates" and sub.text:
-                        pts = [[float(c) for c in tok.split(",")[:2]]
-                               for tok in sub.text.split()]
-                        return check_lonlat_polygon(pts, f"{path}: Polygon coordinates")
-        raise ConfigError(f"{path}: no Polygon with coordinates in the KML file")
+        return _kml_ring(path, text)
+    return _geojson_ring(path, text)
+
+
+def _kml_ring(path: Path, text: str) -> tuple[tuple[float, float], ...]:
+    """The outer ring of the first KML Polygon that has coordinates."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ConfigError(f"{path}: malformed KML ({exc})") from None
+    for el in root.iter():
+        if el.tag.split("}")[-1] != "Polygon":
+            continue
+        for sub in el.iter():
+            if sub.tag.split("}")[-1] == "coordinates" and sub.text and sub.text.strip():
+                pts = []
+                for tok in sub.text.split():
+                    try:
+                        pts.append([float(c) for c in tok.split(",")[:2]])
+                    except ValueError:
+                        raise ConfigError(
+                            f"{path}: Polygon coordinates: {show(tok)} is not lon,lat[,alt] "
+                            f"(numbers in degrees, separated by commas)") from None
+                return check_lonlat_polygon(pts, f"{path}: Polygon coordinates")
+    raise ConfigError(f"{path}: no Polygon with coordinates in the KML file")
+
+
+def _geojson_ring(path: Path, text: str) -> tuple[tuple[float, float], ...]:
+    """The outer ring of the first GeoJSON Polygon or MultiPolygon."""
     try:
         doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"{path}: malformed GeoJSON ({exc})") from None
-    geoms = []
+    except (ValueError, RecursionError) as exc:
+        raise ConfigError(f"{path}: malformed GeoJSON ({str(exc)[:80]})") from None
     stack = [doc]
     while stack:
         g = stack.pop(0)
         if not isinstance(g, dict):
             continue
         kind = g.get("type")
-        if kind == "FeatureCollection":
-            stack.extend(g.get("features", []))
+        if kind == "FeatureCollection" and isinstance(g.get("features"), list):
+            stack.extend(g["features"])
         elif kind == "Feature":
             stack.append(g.get("geometry"))
         elif kind in ("Polygon", "MultiPolygon"):
-            geoms.append(g)
-    if not geoms:
-        raise ConfigError(f"{path}: no Polygon or MultiPolygon in the GeoJSON file")
-    g = geoms[0]
-    ring = g["coordinates"][0] if g["type"] == "Polygon" else g["coordinates"][0][0]
-    return check_lonlat_polygon(ring, f"{path}: polygon coordinates")
+            coords = g.get("coordinates")
+            depth = 1 if kind == "Polygon" else 2  # rings of a Polygon, of its first part
+            ring = coords
+            for _ in range(depth):
+                ring = ring[0] if isinstance(ring, list) and ring else None
+            if ring is None:
+                raise ConfigError(
+                    f"{path}: {kind} coordinates = {show(coords)}: must hold "
+                    f"{'a list of rings' if depth == 1 else 'a list of polygons'} of "
+                    f"[lon, lat] pairs")
+            return check_lonlat_polygon(ring, f"{path}: {kind} coordinates")
+    raise ConfigError(f"{path}: no Polygon or MultiPolygon in the GeoJSON file")
 
 
 def make_camera(config: SiteConfig) -> Camera:
@@ -106,6 +128,11 @@ def build_site(config: SiteConfig) -> SiteBundle:
         origin = (round(float(centroid[0]), 2), round(float(centroid[1]), 2))
         frame = LocalFrame(crs_wkt, *origin)
         roi_local = np.stack([e - origin[0], n - origin[1]], axis=1)
+        check_roi_area(config, roi_local)
+        grid_agl = camera.distance_for_gsd_m(config.survey.gsd_m)
+        margin = t.margin_m if t.margin_m is not None else \
+            max(10.0, 0.5 * camera.footprint_m(grid_agl)[0])
+        check_resources(config, camera, roi_local, margin)
         if t.synthetic is not None:
             s = t.synthetic
             heights = synthetic_heights(s.kind, s.size_m, s.resolution_m, s.seed)
@@ -114,9 +141,6 @@ def build_site(config: SiteConfig) -> SiteBundle:
             dem = dem_from_array(heights, origin[0] - nx * s.resolution_m / 2,
                                  origin[1] - ny * s.resolution_m / 2, s.resolution_m, crs_wkt,
                                  f"synthetic:{s.kind}(seed={s.seed})")
-        grid_agl = camera.distance_for_gsd_m(config.survey.gsd_m)
-        margin = t.margin_m if t.margin_m is not None else \
-            max(10.0, 0.5 * camera.footprint_m(grid_agl)[0])
         terrain = make_terrain(dem, roi_local, origin, t.planning_resolution_m, margin)
     except PlannerError as exc:
         raise ConfigError(f"{config.path}: {exc}") from None
@@ -130,16 +154,85 @@ def build_site(config: SiteConfig) -> SiteBundle:
         raise ConfigError(f"{config.path}: home ({hxy[0]:.1f} m E, {hxy[1]:.1f} m N of the "
                           f"ROI centroid) lies outside the planning terrain")
     hz = float(terrain.height_at(hxy[0], hxy[1]))
-    sv = config.survey
-    survey = Survey(sv.gsd_m, sv.max_gsd_m, sv.front_overlap, sv.side_overlap, sv.agl_m,
-                    sv.elevation_deg, sv.n_images, sv.grid_azimuth_deg)
-    w = config.optimizer.weights
-    site = Site(config.name, terrain, camera, survey, np.array([hxy[0], hxy[1], hz]),
-                Weights(w.coverage, w.functional), config.scoring.occlusion,
-                info={"margin_m": margin})
+    site = Site(config.name, terrain, camera, config.survey, np.array([hxy[0], hxy[1], hz]),
+                config.weights, config.scoring.occlusion, info={"margin_m": margin})
     if not math.isfinite(site.max_range_m):
         raise ConfigError(f"{config.path}: camera range is not finite")
     return SiteBundle(config, site, frame, hz, dem)
+
+
+# A site needs an ROI of at least this many planning cells (a smaller one has no point).
+MIN_ROI_CELLS = 4
+# Bytes per cell of the planning grid (heights, normals, indices), per cell of a
+# synthetic DEM, per view of each individual (5 float64 in parents, children and
+# scratch) and per terrain point of each individual scored (mask and counts).
+BYTES_PER_GRID_CELL = 96
+BYTES_PER_DEM_CELL = 32
+BYTES_PER_VIEW = 160
+BYTES_PER_POINT_PLAN = 3
+
+
+def check_roi_area(config: SiteConfig, roi_local: np.ndarray) -> None:
+    """Refuse an ROI smaller than MIN_ROI_CELLS planning cells."""
+    res = config.terrain.planning_resolution_m
+    area = polygon_area_m2(roi_local)
+    if area < MIN_ROI_CELLS * res * res:
+        key = "roi.file" if config.roi.file is not None else "roi.polygon_lonlat_deg"
+        raise ConfigError(
+            f"{config.path}: {key}: the ROI covers {area:.3g} m2, less than {MIN_ROI_CELLS} "
+            f"planning cells of {res:g} m ({MIN_ROI_CELLS * res * res:.3g} m2); enlarge it "
+            f"or lower terrain.planning_resolution_m")
+
+
+def memory_bytes() -> int:
+    """Physical memory of this machine (8 GiB where the OS does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return 8 << 30
+
+
+def estimate_images(config: SiteConfig, camera: Camera, roi_local: np.ndarray) -> int:
+    """The optimised plan's image count: the site file's, or the grid's (estimated from
+    the footprint and overlaps over the ROI's bounding box)."""
+    if config.survey.n_images is not None:
+        return config.survey.n_images
+    sv = config.survey
+    fw, fh = camera.footprint_m(camera.distance_for_gsd_m(sv.gsd_m))
+    w, h = np.ptp(roi_local, axis=0)
+    side = max(fw * (1 - sv.side_overlap), 1e-3)
+    front = max(fh * (1 - sv.front_overlap), 1e-3)
+    return int((math.ceil(max(w, h) / side) + 1) * (math.ceil(max(w, h) / front) + 1))
+
+
+def check_resources(config: SiteConfig, camera: Camera, roi_local: np.ndarray,
+                    margin_m: float) -> None:
+    """Refuse, before anything is allocated, a site whose terrain and optimiser would need
+    more than half this machine's memory; the message names the biggest consumer."""
+    t = config.terrain
+    res = t.planning_resolution_m
+    w, h = np.ptp(roi_local, axis=0)
+    cells = ((w + 2 * margin_m) / res + 1) * ((h + 2 * margin_m) / res + 1)
+    points = polygon_area_m2(roi_local) / (res * res)
+    n = estimate_images(config, camera, roi_local)
+    pop = config.optimizer.population
+    parts = {"terrain.planning_resolution_m": (cells * BYTES_PER_GRID_CELL, res),
+             "survey.n_images": (pop * n * BYTES_PER_VIEW, n),
+             "optimizer.population": (pop * points * BYTES_PER_POINT_PLAN, pop)}
+    if t.synthetic is not None:
+        s = t.synthetic
+        dem_cells = (s.size_m[0] / s.resolution_m + 1) * (s.size_m[1] / s.resolution_m + 1)
+        parts["terrain.synthetic.resolution_m"] = (dem_cells * BYTES_PER_DEM_CELL,
+                                                   s.resolution_m)
+    need = sum(b for b, _ in parts.values())
+    have = memory_bytes()
+    if need <= have / 2:
+        return
+    key, (_, value) = max(parts.items(), key=lambda kv: kv[1][0])
+    raise ConfigError(
+        f"{config.path}: {key} = {value:g}: the plan would need about {need / 2**30:.3g} GiB "
+        f"of memory ({points:.3g} terrain points x {n} images x population {pop}, "
+        f"{cells:.3g} grid cells), more than half of this machine's {have / 2**30:.3g} GiB")
 
 
 def _synthetic_crs(crs: str | None, centre_lonlat: np.ndarray) -> str:
