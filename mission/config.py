@@ -257,9 +257,8 @@ def _yaml_loader():
         def construct_yaml_int(self, node):
             try:
                 return super().construct_yaml_int(node)
-            except ValueError:  # Python's 4300-digit limit on int(str)
-                raise yaml.constructor.ConstructorError(
-                    None, None, "an integer too long to read", node.start_mark) from None
+            except ValueError:  # past Python's 4300-digit limit on int(str): no number
+                return TooLongInteger(sum(ch.isdigit() for ch in node.value))
 
     SiteLoader.add_constructor("tag:yaml.org,2002:int", SiteLoader.construct_yaml_int)
     SiteLoader.add_constructor("tag:yaml.org,2002:map", SiteLoader.construct_yaml_map)
@@ -271,22 +270,44 @@ def _yaml_loader():
     return SiteLoader
 
 
+class TooLongInteger:
+    """An integer of a YAML file too long for Python to read; every check refuses it."""
+
+    def __init__(self, digits: int):
+        self.digits = digits
+
+    def __repr__(self) -> str:
+        return f"<an integer of {self.digits} digits>"
+
+
+class AliasBomb(ValueError):
+    """YAML whose aliases expand past MAX_YAML_NODES; ``key`` is where."""
+
+    def __init__(self, key: str):
+        super().__init__(key)
+        self.key = key
+
+
 def _check_expansion(root) -> None:
-    """Refuse a document whose aliases expand to more than MAX_YAML_NODES nodes."""
+    """Refuse a document whose aliases expand to more than MAX_YAML_NODES nodes, naming
+    the key (two levels deep) under which the expansion happens. The walk stops at the
+    limit, so a "billion laughs" costs no more than a large honest file."""
     import yaml
 
-    count, stack = 0, [root]
+    count, stack = 0, [(root, "", 0)]
     while stack:
-        node = stack.pop()
+        node, key, depth = stack.pop()
         count += 1
         if count > MAX_YAML_NODES:
-            raise yaml.YAMLError(f"more than {MAX_YAML_NODES} values once aliases are "
-                                 f"expanded (an alias bomb?)")
+            raise AliasBomb(key or "(top level)")
         if isinstance(node, yaml.SequenceNode):
-            stack.extend(node.value)
+            stack.extend((v, key, depth + 1) for v in node.value)
         elif isinstance(node, yaml.MappingNode):
             for k, v in node.value:
-                stack.extend((k, v))
+                name = key
+                if depth < 2 and isinstance(k, yaml.ScalarNode):
+                    name = f"{key}.{k.value}" if key else str(k.value)
+                stack.extend(((k, key, depth + 1), (v, name, depth + 1)))
 
 
 def load_yaml(text: str, path: Path) -> Any:
@@ -300,6 +321,9 @@ def load_yaml(text: str, path: Path) -> Any:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+    except AliasBomb as exc:
+        raise ConfigError(f"{path}: {exc.key}: its aliases (*name) expand to more than "
+                          f"{MAX_YAML_NODES} values; write the values out") from None
     except RecursionError:
         raise ConfigError(f"{path}: malformed YAML: nested too deeply") from None
 

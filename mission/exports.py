@@ -220,14 +220,19 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     The site file (for the terrain, the frame, home and vehicle) defaults to the one the
     plan file names. The plan's images are flown in the order they are stored.
     """
-    from mission.errors import ConfigError
+    from mission.errors import ConfigError, InputFileError
     from mission.mission import build_mission
     from mission.planfile import read_plans
     from mission.site import load_site
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r}: use one of {', '.join(FORMATS)}")
-    plan_path = Path(plan_path)
+    plan_path, out_path = Path(plan_path), Path(out_path)
+    if not plan_path.is_file():
+        raise InputFileError(f"{plan_path}: plan file not found")
+    if not out_path.parent.is_dir():
+        raise InputFileError(f"{out_path}: folder not found ({out_path.parent}); create it "
+                             f"first")
     if site_path is None:
         try:
             site_path = json.loads(plan_path.read_text(encoding="utf-8"))["site"]["file"]
@@ -242,7 +247,6 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     m = build_mission(plans[plan_name], bundle.frame, s.terrain, s.home_enu_m,
                       bundle.home_alt_amsl_m, bundle.config.vehicle, s.bounds()[:2])
     roi_ll = np.stack(bundle.frame.enu2lonlat(*s.terrain.roi_enu_m.T), axis=1)
-    out_path = Path(out_path)
     paths = []
     for k, srt in enumerate(m.sorties, start=1):
         path = out_path if len(m.sorties) == 1 else out_path.with_name(

@@ -9,6 +9,7 @@ back needs either the local coordinates or lat/lon/alt_amsl.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -34,35 +35,61 @@ def images_to_json(views: np.ndarray, frame: LocalFrame) -> list[dict]:
     return out
 
 
+# What a plan image may hold: (low, high) per key. Elevation -90 is nadir, 0 the
+# horizon (the planner never looks up); azimuths beyond one turn either way are typos.
+IMAGE_RANGES = {
+    "east_m": (-1e6, 1e6), "north_m": (-1e6, 1e6), "up_m": (-1000.0, 1e5),
+    "lat_deg": (-90.0, 90.0), "lon_deg": (-180.0, 180.0), "alt_amsl_m": (-1000.0, 1e5),
+    "azimuth_deg": (-360.0, 360.0), "azimuth_true_deg": (-360.0, 360.0),
+    "elevation_deg": (-90.0, 0.0),
+}
+
+
+def _image_value(im: dict, key: str, where: str) -> float:
+    """``im[key]`` as a float within IMAGE_RANGES; ConfigError naming the value otherwise."""
+    from mission.config import show
+
+    v = im[key]
+    lo, hi = IMAGE_RANGES[key]
+    allowed = f"must be a number in [{lo:g}, {hi:g}]"
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+            (isinstance(v, int) and abs(v) > 2 ** 53):
+        raise ConfigError(f"{where}.{key} = {show(v)}: {allowed}")
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ConfigError(f"{where}.{key} = {show(v)}: {allowed}")
+    return float(v)
+
+
 def images_from_json(images: list, frame: LocalFrame | None, where: str) -> np.ndarray:
     """List of image dicts -> views (n, 5)."""
     if not isinstance(images, list) or not images:
         raise ConfigError(f"{where}: 'images' must be a non-empty list")
     rows = []
     for k, im in enumerate(images):
+        at = f"{where}: images[{k}]"
         if not isinstance(im, dict):
-            raise ConfigError(f"{where}: images[{k}] must be a mapping")
+            raise ConfigError(f"{at} must be a mapping")
         try:
             if "east_m" in im:
-                e, n, u = float(im["east_m"]), float(im["north_m"]), float(im["up_m"])
-                az = float(im["azimuth_deg"])
+                e, n, u = (_image_value(im, key, at) for key in ("east_m", "north_m", "up_m"))
+                az = _image_value(im, "azimuth_deg", at)
             elif frame is not None:
-                ee, nn = frame.lonlat2enu(float(im["lon_deg"]), float(im["lat_deg"]))
-                e, n, u = float(ee), float(nn), float(im["alt_amsl_m"])
-                az = float(frame.true2grid_azimuth_deg(float(im["azimuth_true_deg"]), e, n)) \
-                    if "azimuth_true_deg" in im else float(im["azimuth_deg"])
+                lat, lon = _image_value(im, "lat_deg", at), _image_value(im, "lon_deg", at)
+                ee, nn = frame.lonlat2enu(lon, lat)
+                e, n, u = float(ee), float(nn), _image_value(im, "alt_amsl_m", at)
+                az = float(frame.true2grid_azimuth_deg(
+                    _image_value(im, "azimuth_true_deg", at), e, n)) \
+                    if "azimuth_true_deg" in im else _image_value(im, "azimuth_deg", at)
             else:
                 raise KeyError("east_m")
-            rows.append([e, n, u, az, float(im["elevation_deg"])])
+            rows.append([e, n, u, az, _image_value(im, "elevation_deg", at)])
         except KeyError as exc:
-            raise ConfigError(f"{where}: images[{k}] lacks key {exc.args[0]!r} (need east_m, "
+            raise ConfigError(f"{at} lacks key {exc.args[0]!r} (need east_m, "
                               f"north_m, up_m or lat_deg, lon_deg, alt_amsl_m; azimuth_deg, "
                               f"elevation_deg)") from None
-        except (TypeError, ValueError):
-            raise ConfigError(f"{where}: images[{k}] has a non-numeric value") from None
     views = np.array(rows)
     if not np.all(np.isfinite(views)):
-        raise ConfigError(f"{where}: non-finite image values")
+        raise ConfigError(f"{where}: image positions outside the site's projection")
     return views
 
 
@@ -73,9 +100,14 @@ def read_plans(path: str | Path, frame: LocalFrame | None = None) -> dict[str, n
         raise InputFileError(f"{path}: plan file not found")
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{path}: not a readable JSON plan file ({exc})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: cannot read the plan file ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, 4300-digit integers
+        raise ConfigError(f"{path}: not a readable JSON plan file "
+                          f"({str(exc)[:80] or 'nested too deeply'})") from None
     if isinstance(doc, dict) and isinstance(doc.get("plans"), dict):
+        if not doc["plans"]:
+            raise ConfigError(f"{path}: plans = {{}}: must name at least one plan")
         return {name: images_from_json(p.get("images") if isinstance(p, dict) else None,
                                        frame, f"{path}: plans.{name}")
                 for name, p in doc["plans"].items()}

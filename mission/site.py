@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -16,6 +17,7 @@ from mission.errors import ConfigError, InputFileError
 from mission.frames import LocalFrame, utm_crs_wkt
 from planner.camera import Camera, preset
 from planner.errors import PlannerError
+from planner.ga import GAParams
 from planner.geometry import polygon_area_m2, polygon_centroid_m
 from planner.site import Site
 
@@ -217,8 +219,8 @@ def check_resources(config: SiteConfig, camera: Camera, roi_local: np.ndarray,
     n = estimate_images(config, camera, roi_local)
     pop = config.optimizer.population
     parts = {"terrain.planning_resolution_m": (cells * BYTES_PER_GRID_CELL, res),
-             "survey.n_images": (pop * n * BYTES_PER_VIEW, n),
-             "optimizer.population": (pop * points * BYTES_PER_POINT_PLAN, pop)}
+             "optimizer.population": (pop * (n * BYTES_PER_VIEW + points * BYTES_PER_POINT_PLAN),
+                                      pop)}
     if t.synthetic is not None:
         s = t.synthetic
         dem_cells = (s.size_m[0] / s.resolution_m + 1) * (s.size_m[1] / s.resolution_m + 1)
@@ -229,6 +231,13 @@ def check_resources(config: SiteConfig, camera: Camera, roi_local: np.ndarray,
     if need <= have / 2:
         return
     key, (_, value) = max(parts.items(), key=lambda kv: kv[1][0])
+    if key == "optimizer.population" and config.survey.n_images is not None:
+        # The optimiser's share grows with both: blame the one further from the usual.
+        usual_n = max(1, estimate_images(dataclasses.replace(
+            config, survey=dataclasses.replace(config.survey, n_images=None)), camera,
+            roi_local))
+        if n / usual_n > pop / GAParams.population:
+            key, value = "survey.n_images", n
     raise ConfigError(
         f"{config.path}: {key} = {value:g}: the plan would need about {need / 2**30:.3g} GiB "
         f"of memory ({points:.3g} terrain points x {n} images x population {pop}, "
