@@ -152,10 +152,12 @@ class _Reader:
                integer: bool = False, value: Any = _REQUIRED, label: str | None = None) -> Any:
         v = self.raw(key, default) if value is _REQUIRED else value
         name = label or self.key(key)
-        if v is None:
-            return None
         kind = "an integer" if integer else "a number"
         allowed = f"must be {kind}{_range_text(lo, hi, lo_open, hi_open)}"
+        if v is None:
+            if value is not _REQUIRED:  # an element of a pair or list: never optional
+                self.fail(name, v, allowed)
+            return None
         ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
         if isinstance(v, bool) or not ok_type:
             self.fail(name, v, allowed)
@@ -330,8 +332,12 @@ def load_yaml(text: str, path: Path) -> Any:
 
 def load_site_config(path: str | Path) -> SiteConfig:
     """Read and check a site file."""
-    path = Path(path).resolve()
-    if not path.is_file():
+    try:
+        path = Path(path).resolve()
+        found = path.is_file()
+    except (ValueError, OSError):  # a NUL in the name, a loop of links
+        found = False
+    if not found:
         raise InputFileError(f"{path}: site file not found")
     try:
         text = path.read_text(encoding="utf-8")

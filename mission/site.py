@@ -106,44 +106,65 @@ def make_camera(config: SiteConfig) -> Camera:
                   c.sensor_height_mm)
 
 
-def build_site(config: SiteConfig) -> SiteBundle:
-    """Load the terrain, place the ROI and home in the local frame, assemble the Site."""
-    from planner.synthetic import synthetic_heights
-    from planner.terrain import dem_from_array, load_dem, make_terrain
+@dataclass(frozen=True, eq=False)
+class Placement:
+    """A site file's geometry, checked, before any terrain is made: the ROI in the local
+    frame, the frame, the camera, the terrain margin and the DEM (None if synthetic)."""
 
-    roi_ll = config.roi.polygon_lonlat_deg or read_roi_file(config.roi.file)
-    roi_ll = np.array(roi_ll, dtype=float)
+    roi_local: np.ndarray
+    frame: LocalFrame
+    camera: Camera
+    margin_m: float
+    dem: object
+
+
+def place_site(config: SiteConfig) -> Placement:
+    """The validation stage of :func:`build_site`: read the ROI and the DEM file, project
+    the ROI, check its area and the memory the plan would need. Nothing big is allocated,
+    so every bad value ends here in one line, fast."""
+    from planner.terrain import load_dem
+
+    roi_ll = np.array(config.roi.polygon_lonlat_deg or read_roi_file(config.roi.file),
+                      dtype=float)
     t = config.terrain
-    camera = make_camera(config)
     try:
-        if t.dem is not None:
-            dem = load_dem(t.dem, t.crs)
-            crs_wkt = dem.crs_wkt
-        else:
-            centre = roi_ll.mean(axis=0)
-            crs_wkt = _synthetic_crs(t.crs, centre)
-        frame0 = LocalFrame(crs_wkt, 0.0, 0.0)
-        e, n = frame0.lonlat2enu(roi_ll[:, 0], roi_ll[:, 1])
+        camera = make_camera(config)
+        dem = load_dem(t.dem, t.crs) if t.dem is not None else None
+        crs_wkt = dem.crs_wkt if dem is not None else _synthetic_crs(t.crs, roi_ll.mean(axis=0))
+        e, n = LocalFrame(crs_wkt, 0.0, 0.0).lonlat2enu(roi_ll[:, 0], roi_ll[:, 1])
         if not (np.all(np.isfinite(e)) and np.all(np.isfinite(n))):
             raise ConfigError(f"{config.path}: the ROI cannot be projected into the site's CRS")
         centroid = polygon_centroid_m(np.stack([e, n], axis=1))
         origin = (round(float(centroid[0]), 2), round(float(centroid[1]), 2))
-        frame = LocalFrame(crs_wkt, *origin)
         roi_local = np.stack([e - origin[0], n - origin[1]], axis=1)
         check_roi_area(config, roi_local)
         grid_agl = camera.distance_for_gsd_m(config.survey.gsd_m)
-        margin = t.margin_m if t.margin_m is not None else \
-            max(10.0, 0.5 * camera.footprint_m(grid_agl)[0])
-        check_resources(config, camera, roi_local, margin)
+    except PlannerError as exc:
+        raise ConfigError(f"{config.path}: {exc}") from None
+    margin = t.margin_m if t.margin_m is not None else \
+        max(10.0, 0.5 * camera.footprint_m(grid_agl)[0])
+    check_resources(config, camera, roi_local, margin)
+    return Placement(roi_local, LocalFrame(crs_wkt, *origin), camera, margin, dem)
+
+
+def build_site(config: SiteConfig) -> SiteBundle:
+    """Load the terrain, place the ROI and home in the local frame, assemble the Site."""
+    from planner.synthetic import synthetic_heights
+    from planner.terrain import dem_from_array, make_terrain
+
+    p = place_site(config)
+    t, frame, roi_local, dem = config.terrain, p.frame, p.roi_local, p.dem
+    try:
         if t.synthetic is not None:
             s = t.synthetic
             heights = synthetic_heights(s.kind, s.size_m, s.resolution_m, s.seed)
             heights = heights + s.base_alt_amsl_m
             ny, nx = heights.shape
-            dem = dem_from_array(heights, origin[0] - nx * s.resolution_m / 2,
-                                 origin[1] - ny * s.resolution_m / 2, s.resolution_m, crs_wkt,
-                                 f"synthetic:{s.kind}(seed={s.seed})")
-        terrain = make_terrain(dem, roi_local, origin, t.planning_resolution_m, margin)
+            dem = dem_from_array(heights, frame.origin_e_m - nx * s.resolution_m / 2,
+                                 frame.origin_n_m - ny * s.resolution_m / 2, s.resolution_m,
+                                 frame.crs_wkt, f"synthetic:{s.kind}(seed={s.seed})")
+        terrain = make_terrain(dem, roi_local, (frame.origin_e_m, frame.origin_n_m),
+                               t.planning_resolution_m, p.margin_m)
     except PlannerError as exc:
         raise ConfigError(f"{config.path}: {exc}") from None
     if config.home is not None:
@@ -156,8 +177,8 @@ def build_site(config: SiteConfig) -> SiteBundle:
         raise ConfigError(f"{config.path}: home ({hxy[0]:.1f} m E, {hxy[1]:.1f} m N of the "
                           f"ROI centroid) lies outside the planning terrain")
     hz = float(terrain.height_at(hxy[0], hxy[1]))
-    site = Site(config.name, terrain, camera, config.survey, np.array([hxy[0], hxy[1], hz]),
-                config.weights, config.scoring.occlusion, info={"margin_m": margin})
+    site = Site(config.name, terrain, p.camera, config.survey, np.array([hxy[0], hxy[1], hz]),
+                config.weights, config.scoring.occlusion, info={"margin_m": p.margin_m})
     if not math.isfinite(site.max_range_m):
         raise ConfigError(f"{config.path}: camera range is not finite")
     return SiteBundle(config, site, frame, hz, dem)

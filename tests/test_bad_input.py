@@ -15,26 +15,9 @@ from mission.errors import ConfigError, InputFileError
 from mission.planfile import read_plans
 from mission.site import load_site
 
-# A small valid site (the demo's spillway, a 40 m x 34 m ROI), as text so that a test can
-# change one line of it, anchors and duplicate keys included.
-SITE = """\
-name: bad-input
-terrain:
-  synthetic: {kind: spillway, size_m: 100, resolution_m: 0.5, seed: 3, base_alt_amsl_m: 1460}
-  planning_resolution_m: 2.0
-roi:
-  polygon_lonlat_deg:
-    - [-111.6298338, 40.2674456]
-    - [-111.6293634, 40.2674481]
-    - [-111.6293662, 40.2677544]
-    - [-111.6298366, 40.2677519]
-camera:
-  preset: canon_a4000
-survey:
-  gsd_m: 0.01
-  agl_m: [15, 80]
-optimizer: {population: 6, max_generations: 2, seed: 1, tsp_time_limit_s: 2}
-"""
+# A small valid site (the demo's spillway, a 40 m x 34 m ROI, 2 m cells), as text so
+# that a test can change one line of it, anchors and duplicate keys included.
+SITE = (Path(__file__).parent / "data" / "small_site.yaml").read_text().split("\n", 1)[1]
 RING = [[-111.6298338, 40.2674456], [-111.6293634, 40.2674481],
         [-111.6293662, 40.2677544], [-111.6298366, 40.2677519]]
 
