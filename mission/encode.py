@@ -6,16 +6,26 @@ Raw items (what MISSION_ITEM_INT carries; lat/lon in degrees here, x 1e7 on the 
   CONDITION_YAW and DO_MOUNT_CONTROL (they run when the previous NAV command completes,
   so yaw and gimbal move on the way), NAV_WAYPOINT with the hold time, then
   DO_DIGICAM_CONTROL (runs once the waypoint and its hold are done); RETURN_TO_LAUNCH.
-  All params numeric (ArduPilot rejects NaN).
-* PX4: the items MAVSDK's mission plugin makes (``mission_impl.cpp``): NAV_TAKEOFF, per
-  photo NAV_WAYPOINT (yaw in param 4), DO_CHANGE_SPEED, DO_GIMBAL_MANAGER_CONFIGURE once,
-  DO_GIMBAL_MANAGER_PITCHYAW (pitch and yaw both set; flags 12 = roll and pitch lock,
-  yaw relative to the vehicle; a 3-axis gimbal adds yaw lock, 16, and yaws absolutely),
-  NAV_DELAY for the hold, IMAGE_START_CAPTURE(0, 0, 1, 0); RETURN_TO_LAUNCH.
+  All params numeric (ArduPilot rejects NaN). The hold is whole seconds, rounded up:
+  AP_Mission stores NAV_WAYPOINT's param1 in the uint16 ``cmd.p1`` ("delay at waypoint
+  in seconds"), so 1.31 s would be read back as 1 s.
+* PX4: NAV_TAKEOFF (yaw NaN: keep the heading); per photo DO_GIMBAL_MANAGER_CONFIGURE
+  once, DO_GIMBAL_MANAGER_PITCHYAW (pitch and yaw set, rates NaN = "not used", as MAVSDK
+  and QGC write them; flags 12 = roll and pitch lock, yaw relative to the vehicle; a
+  3-axis gimbal adds yaw lock, 16, and yaws absolutely) *before* the waypoint, so the
+  gimbal turns on the way; NAV_WAYPOINT with the hold in param1 and the yaw in param4;
+  DO_CHANGE_SPEED; IMAGE_START_CAPTURE(0, 0, 1, 0); RETURN_TO_LAUNCH.
+  The hold is the waypoint's own (PX4 navigator: ``time_inside`` of a multicopter
+  NAV_WAYPOINT, counted once position and yaw are reached, the position setpoint staying
+  at the waypoint), not a NAV_DELAY: a NAV_DELAY is a MAV_FRAME_MISSION item, whose
+  param5..7 PX4 copies into ``mission_item_s.params[4..6]``, the union members that hold
+  ``altitude`` (AMSL, ``altitude_is_relative`` false) - so a NAV_DELAY written with zeros
+  there, as MAVSDK's mission plugin writes it, holds at 0 m AMSL and the drone sinks.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from mission.mission import Mission, Sortie, Waypoint
@@ -39,6 +49,11 @@ DO_GIMBAL_MANAGER_CONFIGURE = 1001
 MOUNT_MODE_MAVLINK_TARGETING = 2
 GIMBAL_FLAGS_ROLL_PITCH_LOCK = 4 | 8
 GIMBAL_FLAG_YAW_LOCK = 16
+NAN = float("nan")  # "not used", where QGC and MAVSDK write NaN
+# Commands of PX4's gimbal-manager protocol: ArduPilot refuses DO_GIMBAL_MANAGER_CONFIGURE
+# in a mission (MAV_MISSION_UNSUPPORTED), so a file holding them is PX4-only.
+PX4_ONLY_COMMANDS = {DO_GIMBAL_MANAGER_PITCHYAW: "DO_GIMBAL_MANAGER_PITCHYAW",
+                     DO_GIMBAL_MANAGER_CONFIGURE: "DO_GIMBAL_MANAGER_CONFIGURE"}
 
 NAV_COMMANDS = {NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, NAV_DELAY}
 # Frames whose x/y are latitude/longitude (sent x 1e7 in MISSION_ITEM_INT); in the others
@@ -105,7 +120,8 @@ def ardupilot_items(m: Mission, s: Sortie) -> list[RawItem]:
                                MOUNT_MODE_MAVLINK_TARGETING))
         seq = len(items)
         items.append(_item(seq, FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT,
-                           (w.loiter_time_s, m.vehicle.acceptance_radius_m, 0.0, w.yaw_deg),
+                           (ardupilot_hold_s(w.loiter_time_s), m.vehicle.acceptance_radius_m,
+                            0.0, w.yaw_deg),
                            w.lat_deg, w.lon_deg, round(w.alt_rel_m, 3), photo=w.photo))
         if w.photo >= 0:
             # DO_DIGICAM_CONTROL: session, zoom pos, zoom step, focus lock, shoot = 1.
@@ -115,36 +131,47 @@ def ardupilot_items(m: Mission, s: Sortie) -> list[RawItem]:
     return items
 
 
+def ardupilot_hold_s(hold_s: float) -> int:
+    """A hold as ArduPilot keeps it: whole seconds (uint16), rounded up so that the
+    vehicle settles at least as long as planned."""
+    return min(65535, max(0, math.ceil(round(hold_s, 6))))
+
+
 def px4_items(m: Mission, s: Sortie) -> list[RawItem]:
-    """PX4 raw items of one sortie (MAVSDK's encoding), numbered from 0."""
+    """PX4 raw items of one sortie, numbered from 0 (see the module docstring)."""
     v = m.vehicle
-    items = [_item(0, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, (0.0, 0.0, 0.0, 0.0),
+    items = [_item(0, FRAME_GLOBAL_RELATIVE_ALT, NAV_TAKEOFF, (0.0, 0.0, 0.0, NAN),
                    m.home_lat_deg, m.home_lon_deg, _takeoff_alt(s))]
     configured = False
     flags = GIMBAL_FLAGS_ROLL_PITCH_LOCK | (GIMBAL_FLAG_YAW_LOCK if v.gimbal == "three_axis"
                                             else 0)
     for w in s.waypoints:
+        if w.photo >= 0:
+            if not configured:
+                # Take gimbal control as the primary controller (sysid/compid -2: "this").
+                items.append(_item(len(items), FRAME_MISSION, DO_GIMBAL_MANAGER_CONFIGURE,
+                                   (-2.0, -2.0, -1.0, -1.0), 0.0, 0.0, 0.0))
+                configured = True
+            items.append(_item(len(items), FRAME_MISSION, DO_GIMBAL_MANAGER_PITCHYAW,
+                               (w.gimbal_pitch_deg, w.gimbal_yaw_deg, NAN, NAN), float(flags),
+                               0.0, 0.0, photo=w.photo))
+        hold_s = w.loiter_time_s if w.photo >= 0 else 0.0
         items.append(_item(len(items), FRAME_GLOBAL_RELATIVE_ALT, NAV_WAYPOINT,
-                           (0.0, v.acceptance_radius_m, 0.0, w.yaw_deg), w.lat_deg, w.lon_deg,
-                           round(w.alt_rel_m, 3), photo=w.photo))
+                           (hold_s, v.acceptance_radius_m, 0.0, w.yaw_deg), w.lat_deg,
+                           w.lon_deg, round(w.alt_rel_m, 3), photo=w.photo))
         items.append(_item(len(items), FRAME_MISSION, DO_CHANGE_SPEED,
                            (1.0, v.cruise_speed_m_s, -1.0, 0.0)))
-        if w.photo < 0:
-            continue
-        if not configured:
-            # Take gimbal control as the primary controller (sysid/compid -2: "this").
-            items.append(_item(len(items), FRAME_MISSION, DO_GIMBAL_MANAGER_CONFIGURE,
-                               (-2.0, -2.0, -1.0, -1.0), 0.0, 0.0, 0.0))
-            configured = True
-        items.append(_item(len(items), FRAME_MISSION, DO_GIMBAL_MANAGER_PITCHYAW,
-                           (w.gimbal_pitch_deg, w.gimbal_yaw_deg, 0.0, 0.0), float(flags),
-                           0.0, 0.0, photo=w.photo))
-        items.append(_item(len(items), FRAME_MISSION, NAV_DELAY,
-                           (w.loiter_time_s, -1.0, -1.0, -1.0), photo=w.photo))
-        items.append(_item(len(items), FRAME_MISSION, IMAGE_START_CAPTURE,
-                           (0.0, 0.0, 1.0, 0.0), photo=w.photo))
+        if w.photo >= 0:
+            items.append(_item(len(items), FRAME_MISSION, IMAGE_START_CAPTURE,
+                               (0.0, 0.0, 1.0, 0.0), photo=w.photo))
     items.append(_item(len(items), FRAME_MISSION, NAV_RETURN_TO_LAUNCH))
     return items
+
+
+def px4_only_commands(items: list[RawItem]) -> list[str]:
+    """Names of the PX4-only commands (gimbal manager) among ``items``."""
+    return sorted({PX4_ONLY_COMMANDS[it.command] for it in items
+                   if it.command in PX4_ONLY_COMMANDS})
 
 
 def raw_items(m: Mission, s: Sortie) -> list[RawItem]:
@@ -155,12 +182,28 @@ def photo_item_count(items: list[RawItem]) -> int:
     return sum(1 for it in items if it.command in (DO_DIGICAM_CONTROL, IMAGE_START_CAPTURE))
 
 
+def mavsdk_raw_items(m: Mission, s: Sortie) -> list:
+    """:func:`px4_items` as ``mavsdk`` MissionRaw items (x/y as int32 x 1e7), for
+    ``MissionRaw.upload_mission``: the PX4 encoding with the hold on the waypoint, which
+    MAVSDK's Mission plugin cannot express (it writes every hold as a NAV_DELAY)."""
+    from mavsdk.plugins.mission_raw import MissionItem
+
+    return [MissionItem(seq=it.seq, frame=it.frame, command=it.command,
+                        current=1 if it.seq == 0 else 0, autocontinue=it.autocontinue,
+                        param1=it.param1, param2=it.param2, param3=it.param3,
+                        param4=it.param4, x=int(round(it.x * xy_scale(it.frame))),
+                        y=int(round(it.y * xy_scale(it.frame))), z=it.z, mission_type=0)
+            for it in px4_items(m, s)]
+
+
 def mavsdk_mission_plan(m: Mission, s: Sortie):
     """A ``mavsdk`` MissionPlan of one sortie (PX4, generic), keyword arguments only.
 
     Item 0 takes off at home to the first waypoint's altitude; then one item per
     waypoint. Both gimbal angles are always set (PX4 mishandles NaN). Return-to-launch
-    after the mission is set on the mission plugin by the flyer.
+    after the mission is set on the mission plugin by the flyer. MAVSDK writes each
+    photo's hold as a NAV_DELAY, during which PX4 holds 0 m AMSL (module docstring):
+    fly PX4 from :func:`mavsdk_raw_items` instead.
     """
     from mavsdk.plugins.mission import MissionItem, MissionPlan
 
@@ -186,4 +229,5 @@ def mavsdk_mission_plan(m: Mission, s: Sortie):
 
 
 __all__ = ["RawItem", "raw_items", "ardupilot_items", "px4_items", "mavsdk_mission_plan",
-           "Waypoint", "NAV_COMMANDS"]
+           "mavsdk_raw_items", "px4_only_commands", "ardupilot_hold_s", "Waypoint",
+           "NAV_COMMANDS"]

@@ -11,3 +11,7 @@ class ConfigError(MissionError, ValueError):
 
 class InputFileError(MissionError, FileNotFoundError):
     """A file named by the user (site file, ROI, plan) that is missing or unreadable."""
+
+
+class ExportError(MissionError, ValueError):
+    """A mission that cannot be written in the asked form (e.g. PX4 items for ArduPilot)."""

@@ -9,22 +9,28 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from xml.sax.saxutils import escape
 
 import numpy as np
 
-from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, RawItem, raw_items
+from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, RawItem, px4_only_commands, raw_items
+from mission.errors import ExportError
 from mission.mission import Mission, Sortie
 from mission.planfile import write_text_atomic
 
 FORMATS = ("plan", "waypoints", "kml", "geojson")
+AUTOPILOTS = ("px4", "ardupilot")
 _FIRMWARE = {"px4": 12, "ardupilot": 3}  # MAV_AUTOPILOT_PX4, MAV_AUTOPILOT_ARDUPILOTMEGA
 _VEHICLE_QUAD = 2
 
 
 def _num(x: float):
-    """JSON-friendly number: integers stay integers, floats rounded to 9 places."""
+    """JSON-friendly number: integers stay integers, floats rounded to 9 places, NaN
+    ("not used") null, as QGroundControl writes it and MAVSDK's importer reads it."""
+    if math.isnan(x):
+        return None
     if float(x).is_integer() and abs(x) < 1e15:
         return int(x)
     return round(float(x), 9)
@@ -69,13 +75,40 @@ def qgc_plan(m: Mission, s: Sortie) -> str:
 
 
 def _wpl_num(x: float) -> str:
+    if math.isnan(x):
+        return "nan"  # "not used": MAVProxy writes and reads it so (float("nan"))
     return f"{x:.8f}" if not float(x).is_integer() else f"{x:.6f}"
 
 
-def waypoints_file(m: Mission, s: Sortie) -> str:
+def waypoints_name(autopilot: str, sortie: int | None = None) -> str:
+    """The file name of a .waypoints export, which says the autopilot it is for (the
+    format has no field for it): ``mission_px4.waypoints``, ``mission_ardupilot_2...``."""
+    return f"mission_{autopilot}{'' if sortie is None else f'_{sortie}'}.waypoints"
+
+
+def named_autopilot(path: Path) -> str | None:
+    """The autopilot a file name says it is for (``px4`` or ``ardupilot``), or None."""
+    words = set(re.split(r"[^a-z0-9]+", path.stem.lower()))
+    named = [a for a in AUTOPILOTS if a in words]
+    return named[0] if len(named) == 1 else None
+
+
+def waypoints_file(m: Mission, s: Sortie, autopilot: str | None = None) -> str:
     """QGC WPL 110 text (tab separated) as Mission Planner and MAVProxy load it; item 0
-    is home (AMSL, frame GLOBAL), the rest numbered from 1."""
+    is home (AMSL, frame GLOBAL), the rest numbered from 1.
+
+    ``autopilot`` is the one the file is for (default: the mission's). A mission encoded
+    for PX4 holds gimbal-manager commands that ArduPilot refuses at upload
+    (DO_GIMBAL_MANAGER_CONFIGURE): it is not written for ArduPilot (ExportError).
+    """
     items = raw_items(m, s)
+    target = autopilot or m.vehicle.autopilot
+    px4_only = px4_only_commands(items)
+    if target == "ardupilot" and px4_only:
+        raise ExportError(
+            f"this mission is encoded for {m.vehicle.autopilot} ({', '.join(px4_only)}), "
+            f"which ArduPilot refuses at upload; set vehicle.autopilot: ardupilot in the "
+            f"site file to export for ArduPilot")
     if m.vehicle.autopilot != "ardupilot":
         from mission.encode import FRAME_GLOBAL, NAV_WAYPOINT
         home = RawItem(0, FRAME_GLOBAL, NAV_WAYPOINT, 1, 1, 0, 0, 0, 0, m.home_lat_deg,
@@ -96,7 +129,9 @@ def _photo_rows(s: Sortie):
 
 def kml_file(m: Mission, s: Sortie, name: str, view_length_m: float = 10.0) -> str:
     """KML: camera positions, their view directions, the tour and the fence
-    (altitudes absolute, AMSL; opens in Google Earth)."""
+    (altitudes absolute, AMSL; opens in Google Earth). Children in the order of the
+    OGC KML 2.2 schema (a Feature's name, description, styleUrl, then its geometry),
+    so strict validators accept it."""
     def coord(lon, lat, alt):
         return f"{lon:.8f},{lat:.8f},{alt:.2f}"
 
@@ -115,9 +150,10 @@ def kml_file(m: Mission, s: Sortie, name: str, view_length_m: float = 10.0) -> s
             w.lat_deg)))
         alt_end = w.alt_amsl_m + view_length_m * math.sin(el)
         marks.append(
-            f"<Placemark><name>photo {w.photo}</name><styleUrl>#camera</styleUrl>"
+            f"<Placemark><name>photo {w.photo}</name>"
             f"<description>yaw {w.yaw_deg:.1f} deg, gimbal pitch {w.gimbal_pitch_deg:.1f} deg, "
-            f"{w.alt_rel_m:.1f} m above home</description><Point><altitudeMode>absolute"
+            f"{w.alt_rel_m:.1f} m above home</description><styleUrl>#camera</styleUrl>"
+            f"<Point><altitudeMode>absolute"
             f"</altitudeMode><coordinates>{coord(w.lon_deg, w.lat_deg, w.alt_amsl_m)}"
             f"</coordinates></Point></Placemark>")
         marks.append(
@@ -181,11 +217,13 @@ def geojson_file(m: Mission, s: Sortie, roi_lonlat_deg: np.ndarray | None = None
     return json.dumps({"type": "FeatureCollection", "features": feats}, indent=1) + "\n"
 
 
-def render(m: Mission, s: Sortie, fmt: str, name: str, roi_lonlat_deg=None) -> str:
+def render(m: Mission, s: Sortie, fmt: str, name: str, roi_lonlat_deg=None,
+           autopilot: str | None = None) -> str:
+    """The text of one export; ``autopilot`` is the one a .waypoints file is for."""
     if fmt == "plan":
         return qgc_plan(m, s)
     if fmt == "waypoints":
-        return waypoints_file(m, s)
+        return waypoints_file(m, s, autopilot)
     if fmt == "kml":
         return kml_file(m, s, name)
     if fmt == "geojson":
@@ -206,6 +244,8 @@ def write_exports(m: Mission, out_dir: Path, name: str, roi_lonlat_deg=None,
         stem, ext = _SUFFIX[fmt].split(".")
         for k, s in enumerate(m.sorties, start=1):
             fname = f"{prefix}{stem}{f'_{k}' if many else ''}.{ext}"
+            if fmt == "waypoints":
+                fname = prefix + waypoints_name(m.vehicle.autopilot, k if many else None)
             path = out_dir / fname
             write_text_atomic(path, render(m, s, fmt, f"{name} sortie {k}", roi_lonlat_deg))
             paths.append(path)
@@ -246,11 +286,18 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     s = bundle.site
     m = build_mission(plans[plan_name], bundle.frame, s.terrain, s.home_enu_m,
                       bundle.home_alt_amsl_m, bundle.config.vehicle, s.bounds()[:2])
+    named = named_autopilot(out_path)
+    if fmt == "waypoints" and named is not None and named != m.vehicle.autopilot:
+        raise ExportError(f"{out_path}: the name says {named}, but the site's vehicle is "
+                          f"{m.vehicle.autopilot}; " + (
+                              "set vehicle.autopilot: ardupilot in the site file"
+                              if named == "ardupilot" else "name the file for ardupilot"))
     roi_ll = np.stack(bundle.frame.enu2lonlat(*s.terrain.roi_enu_m.T), axis=1)
     paths = []
     for k, srt in enumerate(m.sorties, start=1):
         path = out_path if len(m.sorties) == 1 else out_path.with_name(
             f"{out_path.stem}_{k}{out_path.suffix}")
-        write_text_atomic(path, render(m, srt, fmt, f"{s.name} {plan_name} sortie {k}", roi_ll))
+        write_text_atomic(path, render(m, srt, fmt, f"{s.name} {plan_name} sortie {k}", roi_ll,
+                                       named))
         paths.append(path)
     return paths

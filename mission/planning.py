@@ -157,8 +157,9 @@ def report_markdown(bundle: SiteBundle, report: dict) -> str:
                         f"{r['mission']['flight_time_s'] / 60:.1f} | "
                         f"{r['mission']['min_clearance_m']:.1f} |"))
     om = report["plans"]["optimized"]["mission"]
-    lines += ["", "Mission files (mission.plan, mission.waypoints, mission.kml, plan.geojson) "
-                  f"are for the optimised plan, autopilot {report['autopilot']}." if
+    lines += ["", f"Mission files (mission.plan, mission_{report['autopilot']}.waypoints, "
+                  f"mission.kml, plan.geojson) are for the optimised plan, autopilot "
+                  f"{report['autopilot']}." if
               not om["refused"] else
               f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
               "", f"Optimiser: {opt['generations']} generations, "

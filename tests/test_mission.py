@@ -91,7 +91,8 @@ def test_waypoints_load_back_with_pymavlink(flat, frame, tmp_path, autopilot):
         assert wp.command == it.command and wp.frame == it.frame
         assert wp.x == pytest.approx(it.x, abs=1e-8) and wp.y == pytest.approx(it.y, abs=1e-8)
         assert wp.z == pytest.approx(it.z, abs=1e-6)
-        assert [wp.param1, wp.param2, wp.param3, wp.param4] == pytest.approx(it.params[:4])
+        assert [wp.param1, wp.param2, wp.param3, wp.param4] == pytest.approx(it.params[:4],
+                                                                             nan_ok=True)
     home = loader.wp(0)
     assert home.x == pytest.approx(m.home_lat_deg) and home.z == pytest.approx(1400.0)
 
@@ -108,7 +109,9 @@ def test_plan_parses_back_to_the_items(flat, frame):
         for it, si in zip(items, doc["mission"]["items"]):
             assert si["type"] == "SimpleItem" and si["command"] == it.command
             assert si["frame"] == it.frame
-            assert si["params"] == pytest.approx(it.params)
+            # NaN ("not used") is null in a .plan, as QGC writes it.
+            assert [math.nan if p is None else p for p in si["params"]] == \
+                pytest.approx(it.params, nan_ok=True)
         assert len(doc["geoFence"]["polygons"][0]["polygon"]) >= 3
 
 
@@ -127,7 +130,9 @@ def test_waypoint_contents(flat, frame):
     assert w[2].lat_deg == pytest.approx(float(lat)) and w[2].lon_deg == pytest.approx(float(lon))
     px4 = encode.px4_items(m, m.sorties[0])
     assert encode.photo_item_count(px4) == 3
-    assert [it.command for it in px4[:2]] == [encode.NAV_TAKEOFF, encode.NAV_WAYPOINT]
+    assert [it.command for it in px4[:4]] == [
+        encode.NAV_TAKEOFF, encode.DO_GIMBAL_MANAGER_CONFIGURE,
+        encode.DO_GIMBAL_MANAGER_PITCHYAW, encode.NAV_WAYPOINT]
     ap = encode.ardupilot_items(m, m.sorties[0])
     assert ap[0].frame == encode.FRAME_GLOBAL and ap[1].command == encode.NAV_TAKEOFF
     assert not any(math.isnan(p) for it in ap for p in it.params)
@@ -225,7 +230,7 @@ def test_export_cli_and_vehicle_errors(tmp_path):
     r = subprocess.run([sys.executable, "-m", "sitl.cli", "plan", str(site), "--out", str(out)],
                        capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr
-    for f in ("mission.plan", "mission.waypoints", "mission.kml", "plan.geojson"):
+    for f in ("mission.plan", "mission_ardupilot.waypoints", "mission.kml", "plan.geojson"):
         assert (out / f).stat().st_size > 100
     report = json.loads((out / "report.json").read_text())
     m = report["plans"]["optimized"]["mission"]
