@@ -270,6 +270,8 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     plan_path, out_path = Path(plan_path), Path(out_path)
     if not plan_path.is_file():
         raise InputFileError(f"{plan_path}: plan file not found")
+    if out_path.is_dir():
+        raise InputFileError(f"{out_path}: is a folder; give a file name")
     if not out_path.parent.is_dir():
         raise InputFileError(f"{out_path}: folder not found ({out_path.parent}); create it "
                              f"first")
