@@ -15,12 +15,15 @@ Raw items (what MISSION_ITEM_INT carries; lat/lon in degrees here, x 1e7 on the 
   3-axis gimbal adds yaw lock, 16, and yaws absolutely) *before* the waypoint, so the
   gimbal turns on the way; NAV_WAYPOINT with the hold in param1 and the yaw in param4;
   DO_CHANGE_SPEED; IMAGE_START_CAPTURE(0, 0, 1, 0); RETURN_TO_LAUNCH.
-  The hold is the waypoint's own (PX4 navigator: ``time_inside`` of a multicopter
-  NAV_WAYPOINT, counted once position and yaw are reached, the position setpoint staying
-  at the waypoint), not a NAV_DELAY: a NAV_DELAY is a MAV_FRAME_MISSION item, whose
-  param5..7 PX4 copies into ``mission_item_s.params[4..6]``, the union members that hold
-  ``altitude`` (AMSL, ``altitude_is_relative`` false) - so a NAV_DELAY written with zeros
-  there, as MAVSDK's mission plugin writes it, holds at 0 m AMSL and the drone sinks.
+  The hold is the waypoint's own, not a NAV_DELAY after it: PX4's navigator counts a
+  multicopter NAV_WAYPOINT's ``time_inside`` (param1) once position and yaw are reached,
+  the position setpoint staying the waypoint's, altitude included. A NAV_DELAY is a
+  MAV_FRAME_MISSION item whose param5..7 PX4 copies into ``mission_item_s.params[4..6]``,
+  the union members that also hold ``altitude``; with zeros there (as MAVSDK writes it)
+  the item carries 0 m AMSL. Measured on real PX4 SIH (benchmarks/px4_hold.py, master
+  02e73e3) neither encoding sinks in 1-3 s holds (lowest -1.05 m with NAV_DELAY, -1.09 m
+  with the waypoint hold, both from the approach): the waypoint hold is the one whose
+  altitude is the waypoint's by construction, and one item fewer per photo.
 """
 
 from __future__ import annotations
@@ -202,8 +205,9 @@ def mavsdk_mission_plan(m: Mission, s: Sortie):
     Item 0 takes off at home to the first waypoint's altitude; then one item per
     waypoint. Both gimbal angles are always set (PX4 mishandles NaN). Return-to-launch
     after the mission is set on the mission plugin by the flyer. MAVSDK writes each
-    photo's hold as a NAV_DELAY, during which PX4 holds 0 m AMSL (module docstring):
-    fly PX4 from :func:`mavsdk_raw_items` instead.
+    photo's hold as a NAV_DELAY (zeros in param5..7, see the module docstring) and its
+    gimbal commands after the waypoint; :func:`mavsdk_raw_items` uploads fly-plan's own
+    PX4 encoding (hold on the waypoint, gimbal turned on the way) instead.
     """
     from mavsdk.plugins.mission import MissionItem, MissionPlan
 
