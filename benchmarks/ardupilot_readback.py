@@ -23,7 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 
 def mission():
-    from mission.mission import build_mission
+    from mission.build import build_mission
     from mission.site import load_site
     from planner import baselines
 

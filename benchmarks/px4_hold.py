@@ -59,7 +59,7 @@ def old_style(items):
 
 def mission_items():
     from mission import encode
-    from mission.mission import build_mission
+    from mission.build import build_mission
     from mission.site import load_site
     from planner import baselines
 

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mission.mission import Mission, Sortie, Waypoint
+from mission.build import Mission, Sortie, Waypoint
 
 # MAVLink numbers (common.xml), spelled out so that exports need no pymavlink import.
 FRAME_GLOBAL = 0
@@ -58,7 +58,6 @@ NAN = float("nan")  # "not used", where QGC and MAVSDK write NaN
 PX4_ONLY_COMMANDS = {DO_GIMBAL_MANAGER_PITCHYAW: "DO_GIMBAL_MANAGER_PITCHYAW",
                      DO_GIMBAL_MANAGER_CONFIGURE: "DO_GIMBAL_MANAGER_CONFIGURE"}
 
-NAV_COMMANDS = {NAV_WAYPOINT, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF, NAV_DELAY}
 # Frames whose x/y are latitude/longitude (sent x 1e7 in MISSION_ITEM_INT); in the others
 # (MISSION, local) params 5 and 6 travel as they are.
 GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}
@@ -233,5 +232,4 @@ def mavsdk_mission_plan(m: Mission, s: Sortie):
 
 
 __all__ = ["RawItem", "raw_items", "ardupilot_items", "px4_items", "mavsdk_mission_plan",
-           "mavsdk_raw_items", "px4_only_commands", "ardupilot_hold_s", "Waypoint",
-           "NAV_COMMANDS"]
+           "mavsdk_raw_items", "px4_only_commands", "ardupilot_hold_s", "Waypoint"]

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from mission.config import load_site_config
 from mission.errors import ConfigError, InputFileError
-from mission.planfile import read_plans
+from mission.files.planfile import read_plans
 from mission.site import load_site
 
 # A small valid site (the demo's spillway, a 40 m x 34 m ROI, 2 m cells), as text so
@@ -39,7 +39,7 @@ def write_site(tmp_path: Path, text: str) -> Path:
 
 def cli(*args: str):
     """Run ``fly-plan ARGS`` in-process; the result with separate stdout and stderr."""
-    from sitl.cli import main
+    from flyplan.cli import main
     return CliRunner().invoke(main, list(args))
 
 
@@ -224,7 +224,7 @@ def test_plan_file_with_a_5000_digit_number(tmp_path):
 
 def test_export_of_a_missing_plan_file(tmp_path):
     with pytest.raises(InputFileError, match="plan file not found"):
-        from mission.exports import export_plan_file
+        from mission.files.exports import export_plan_file
         export_plan_file(tmp_path / "nope.json", "kml", tmp_path / "x.kml")
     r = cli("export", str(tmp_path / "nope.json"), "--format", "kml", "-o",
             str(tmp_path / "x.kml"))
@@ -237,7 +237,7 @@ def test_export_into_a_missing_folder(tmp_path):
     site = write_site(tmp_path, SITE)
     r = cli("export", str(plan), "--format", "kml", "-o", str(tmp_path / "none" / "x.kml"),
             "--site", str(site), "--plan-name", "mine")
-    assert_one_line(r, "none", "folder not found")
+    assert_one_line(r, str(tmp_path / "none"), "folder")
 
 
 def test_loader_errors_are_the_mission_roots():

@@ -12,11 +12,12 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from mission import encode, exports
+from mission import encode
+from mission.files import exports
 from mission.errors import ExportError
 from mission.frames import LocalFrame, utm_crs_wkt
-from mission.mission import VehicleConfig, build_mission
-from tests.conftest import terrain_from_heights
+from mission.build import VehicleConfig, build_mission
+from tests.helpers import terrain_from_heights
 
 HOME = np.array([-30.0, -30.0, 1400.0])
 VIEWS = np.array([[-20.0, -20.0, 1440.0, 0.0, -90.0],

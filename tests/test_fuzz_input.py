@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from mission.config import load_site_config
 from mission.errors import ConfigError, InputFileError
 from mission.frames import LocalFrame, utm_crs_wkt
-from mission.planfile import read_plans
+from mission.files.planfile import read_plans
 from mission.site import place_site
 
 FUZZ = settings(max_examples=int(os.environ.get("FLYPLAN_FUZZ_EXAMPLES", "500")),
@@ -223,15 +223,12 @@ def cli_args(draw):
 @FUZZ
 @given(cli_args())
 def test_any_cli_arguments_end_in_exit_0_or_2_without_traceback(args):
-    from sitl.cli import main
+    from flyplan.cli import main
     result = CliRunner().invoke(main, args)
     assert result.exception is None or isinstance(result.exception, SystemExit), \
         (args, repr(result.exception))
     assert result.exit_code in (0, 2), (args, result.exit_code, result.output)
     assert "Traceback" not in result.output
-    if result.exit_code == 2:
+    if result.exit_code == 2:  # usage errors included: every error is one line
         lines = result.stderr.strip().splitlines()
-        # click's own usage errors are three lines (Usage, Try, Error) until the CLI
-        # prints them as one (issue 18's CLI rows); every error of ours is one line.
-        if not lines[0].startswith("Usage:"):
-            assert len(lines) == 1 and lines[0].startswith("fly-plan: error: "), (args, lines)
+        assert len(lines) == 1 and lines[0].startswith("fly-plan: error: "), (args, lines)

@@ -14,15 +14,14 @@ import yaml
 
 from mission.logs import (NoPoseError, camera_attitude_deg, gps_to_unix_s, read_log,
                            read_source)
-from tests.conftest import REPO, shared
-from tests.test_flight import small_demo
+from tests.helpers import REPO, shared, small_demo
 
 DJI = ("photos", "tuniu_dji")
 CUAV = ("logs", "cuav_tlog")
 
 
 def cli(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "sitl.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "flyplan", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd)
 
 
@@ -165,7 +164,7 @@ def test_camera_attitude_of_gimbal_and_fixed_camera():
 # --- logs written by the built-in SITL flights ------------------------------------------
 @pytest.fixture(scope="module", params=["px4", "ardupilot"])
 def flown(request, tmp_path_factory):
-    from sitl.runner import run_flight
+    from flyplan.actions.fly import run_flight
     tmp = tmp_path_factory.mktemp(request.param)
     site = small_demo(tmp, vehicle={"autopilot": request.param})
     out = tmp / "out"
@@ -175,6 +174,7 @@ def flown(request, tmp_path_factory):
     return request.param, site, out, result, records
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_sitl_logs_give_back_the_flight_records_captures(flown):
     autopilot, _, out, _, records = flown
     onboard = out / "flight" / ("onboard.ulg" if autopilot == "px4" else "onboard.bin")
@@ -193,6 +193,7 @@ def test_sitl_logs_give_back_the_flight_records_captures(flown):
         assert log.track is not None and len(log.track) > 20
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_rescore_cli_on_each_sitl_source_agrees(flown, tmp_path):
     autopilot, site, out, result, _ = flown
     onboard = out / "flight" / ("onboard.ulg" if autopilot == "px4" else "onboard.bin")
@@ -209,6 +210,7 @@ def test_rescore_cli_on_each_sitl_source_agrees(flown, tmp_path):
         assert (tmp_path / src.stem / "rescore.json").is_file()
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 @pytest.mark.parametrize("flown", ["px4"], indirect=True)
 def test_refly_restores_a_deliberately_incomplete_flight(flown, tmp_path):
     autopilot, site, out, result, records = flown
@@ -230,6 +232,7 @@ def test_no_pose_error_is_a_value_error():
     assert issubclass(NoPoseError, ValueError)
 
 
+@pytest.mark.slow  # flies the built-in SITL (module fixture)
 def test_a_partial_log_yields_what_it_has(flown, tmp_path):
     """A log cut mid-flight (a crash, a full card): the captures before the cut."""
     autopilot, _, out, _, records = flown
@@ -272,7 +275,7 @@ def test_onboard_log_keeps_the_shutters_gimbal_when_telemetry_shares_its_instant
 @pytest.mark.parametrize("yaw", [0.0, 30.0, 123.4, 250.0])
 def test_euler_angles_of_a_nadir_camera_keep_its_yaw(yaw):
     """At exactly -90 deg pitch the quaternion's yaw and roll are one angle: it goes to yaw."""
-    from mission.record import quaternion_to_euler_deg
+    from mission.flight.record import quaternion_to_euler_deg
     from sitl.onboard_log import quaternion_ned
     roll, pitch, got = quaternion_to_euler_deg(np.float32(quaternion_ned(0.0, -90.0, yaw)))
     assert (roll, pitch) == (0.0, -90.0)

@@ -12,15 +12,13 @@ import contextlib
 import io
 import math
 from dataclasses import dataclass, field, replace
-from datetime import datetime, timedelta, timezone
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
 from mission.errors import MissionError
 
-GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
-GPS_UTC_LEAP_S = 18  # GPS time runs ahead of UTC by this since 2017
 SAME_ATTITUDE_DEG = 5.0  # a reported attitude this close to the vehicle's is the vehicle's
 FIXED_CAMERA_NOTE = ("no gimbal attitude logged: a fixed nadir camera is assumed (fixed to the "
                      "body, looking straight down)")
@@ -302,12 +300,6 @@ def fill_altitudes(poses: list[ExecutedPose], home_alt_amsl_m: float) -> list[Ex
 
 
 # --- clocks and the readers underneath ---------------------------------------------------
-def gps_to_unix_s(week: int, ms_of_week: float) -> float:
-    """GPS week + milliseconds of week -> UTC seconds since the epoch."""
-    return (GPS_EPOCH + timedelta(weeks=int(week), milliseconds=float(ms_of_week))
-            ).timestamp() - GPS_UTC_LEAP_S
-
-
 class Captured:
     """What a third-party reader printed (pyulog and DFReader print to stdout and stderr),
     kept off stdout so that ``--json`` stays JSON; :meth:`warnings` gives it back as notes,

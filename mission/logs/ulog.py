@@ -18,7 +18,7 @@ from mission.errors import InputFileError
 from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, ExecutedPose,
                                  PoseLog, Track, ends_early_note, finish, make_track,
                                  reported_camera_attitude, resample)
-from mission.record import quaternion_to_euler_deg
+from mission.flight.record import quaternion_to_euler_deg
 
 GIMBAL_YAW_LOCK = 16  # GimbalDeviceAttitudeStatus.DEVICE_FLAGS_YAW_LOCK
 ULOG_HEADER_BYTES = 16

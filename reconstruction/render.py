@@ -24,61 +24,10 @@ import numba as nb
 import numpy as np
 
 from planner.camera import Camera, camera_axes
-from planner.errors import PlannerError
-from planner.terrain import normals_from_heights
+from reconstruction.errors import RenderError
+from reconstruction.truth import Truth
 
 SKY_DN = 210.0
-
-
-@dataclass(frozen=True, eq=False)
-class Truth:
-    """The true surface: ``height_m`` (ny, nx), cell (j, i) at (x0 + i*res, y0 + j*res).
-
-    ``ortho`` (my, mx) albedo 0-1 on its own grid (``ortho_x0_m``, ``ortho_y0_m``,
-    ``ortho_resolution_m``, rows south to north) or None for procedural albedo.
-    """
-
-    height_m: np.ndarray
-    x0_m: float
-    y0_m: float
-    resolution_m: float
-    roi_enu_m: np.ndarray
-    texture_seed: int = 0
-    ortho: np.ndarray | None = None
-    ortho_x0_m: float = 0.0
-    ortho_y0_m: float = 0.0
-    ortho_resolution_m: float = 1.0
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.height_m.shape
-
-    def normals(self) -> np.ndarray:
-        """Unit normals (ny, nx, 3) by central differences."""
-        return normals_from_heights(self.height_m, self.resolution_m)
-
-    def cell_xy(self) -> tuple[np.ndarray, np.ndarray]:
-        ny, nx = self.height_m.shape
-        return (self.x0_m + self.resolution_m * np.arange(nx),
-                self.y0_m + self.resolution_m * np.arange(ny))
-
-
-def add_detail(height_m: np.ndarray, resolution_m: float, detail_m: float, seed: int,
-               max_wavelength_m: float = 4.0) -> np.ndarray:
-    """Heights with fine fractal relief: std ``detail_m``, wavelengths 2 cells to
-    ``max_wavelength_m`` (the paper's "fine fractal deformation")."""
-    if detail_m <= 0:
-        return height_m.copy()
-    from planner.synthetic import fractal_noise
-    rng = np.random.default_rng(seed)
-    ny, nx = height_m.shape
-    white = fractal_noise((ny, nx), resolution_m, rng, beta=2.0)
-    # keep the short wavelengths only: subtract a smoothed copy (high-pass)
-    from scipy import ndimage
-    sigma = max_wavelength_m / resolution_m / 4.0
-    hp = white - ndimage.gaussian_filter(white, sigma, mode="nearest")
-    std = hp.std()
-    return height_m + (detail_m * hp / std if std > 0 else 0.0)
 
 
 # --- cameras ----------------------------------------------------------------------------
@@ -96,7 +45,7 @@ class Intrinsics:
 def intrinsics_for(camera: Camera, scale: float = 0.25) -> Intrinsics:
     """The site camera at ``scale`` of its pixel count per side, same field of view."""
     if not 0 < scale <= 1:
-        raise PlannerError(f"render scale = {scale!r}: must be in (0, 1]")
+        raise RenderError(f"render scale = {scale!r}: must be in (0, 1]")
     w = max(16, int(round(camera.image_width_px * scale)))
     h = max(16, int(round(camera.image_height_px * scale)))
     f = camera.focal_length_px * w / camera.image_width_px
@@ -167,11 +116,13 @@ def _albedo(x: float, y: float, z: float, footprint_m: float, seed: int,
     return min(1.0, max(0.02, base + 1.1 * total))
 
 
+NEAR_M = 0.5  # vertices closer to the camera than this are not drawn
+
+
 @nb.njit(cache=True)
-def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho, ox0,
-                oy0, ores, out):
+def _project_grid(h, x0, y0, res, C, R, f, cx, cy):
+    """Pixel coordinates (U, V) and depth Z of every grid vertex in one camera."""
     ny, nx = h.shape
-    near = 0.5
     U = np.empty((ny, nx))
     V = np.empty((ny, nx))
     Z = np.empty((ny, nx))
@@ -182,9 +133,45 @@ def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho
             dz = h[j, i] - C[2]
             pz = R[2, 0] * dx + R[2, 1] * dy + R[2, 2] * dz
             Z[j, i] = pz
-            if pz > near:
+            if pz > NEAR_M:
                 U[j, i] = f * (R[0, 0] * dx + R[0, 1] * dy + R[0, 2] * dz) / pz + cx
                 V[j, i] = f * (R[1, 0] * dx + R[1, 1] * dy + R[1, 2] * dz) / pz + cy
+    return U, V, Z
+
+
+@nb.njit(cache=True)
+def _shade_pixels(depth, wx, wy, wz, shade, f, seed, ortho, ox0, oy0, ores, out):
+    """Each pixel's DN: sky, or the albedo at its world point times its triangle's shade."""
+    H, W = depth.shape
+    has_ortho = ortho.shape[0] > 1
+    my, mx = ortho.shape
+    for v in range(H):
+        for u in range(W):
+            if not np.isfinite(depth[v, u]):
+                out[v, u] = SKY_DN
+                continue
+            foot = depth[v, u] / f
+            base = 0.5
+            if has_ortho:
+                fi = (wx[v, u] - ox0) / ores
+                fj = (wy[v, u] - oy0) / ores
+                i0 = min(max(int(math.floor(fi)), 0), mx - 2)
+                j0 = min(max(int(math.floor(fj)), 0), my - 2)
+                ti = min(max(fi - i0, 0.0), 1.0)
+                tj = min(max(fj - j0, 0.0), 1.0)
+                base = ((1 - ti) * (1 - tj) * ortho[j0, i0] + ti * (1 - tj) * ortho[j0, i0 + 1]
+                        + (1 - ti) * tj * ortho[j0 + 1, i0] + ti * tj * ortho[j0 + 1, i0 + 1])
+                foot = max(foot, 0.0)
+            a = _albedo(wx[v, u], wy[v, u], wz[v, u], foot, seed, base)
+            out[v, u] = 255.0 * a * shade[v, u]
+
+
+@nb.njit(cache=True)
+def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho, ox0,
+                oy0, ores, out):
+    ny, nx = h.shape
+    near = NEAR_M
+    U, V, Z = _project_grid(h, x0, y0, res, C, R, f, cx, cy)
     depth = np.full((H, W), np.inf)
     wx = np.zeros((H, W))
     wy = np.zeros((H, W))
@@ -252,27 +239,7 @@ def _render_one(h, x0, y0, res, C, R, f, cx, cy, W, H, sun, ambient, seed, ortho
                         wy[v, u] = z * (w0 * ya / za + w1 * yb / zb + w2 * yc / zc)
                         wz[v, u] = z * (w0 * ha / za + w1 * hb / zb + w2 * hc / zc)
                         shade[v, u] = s
-    has_ortho = ortho.shape[0] > 1
-    my, mx = ortho.shape
-    for v in range(H):
-        for u in range(W):
-            if not np.isfinite(depth[v, u]):
-                out[v, u] = SKY_DN
-                continue
-            foot = depth[v, u] / f
-            base = 0.5
-            if has_ortho:
-                fi = (wx[v, u] - ox0) / ores
-                fj = (wy[v, u] - oy0) / ores
-                i0 = min(max(int(math.floor(fi)), 0), mx - 2)
-                j0 = min(max(int(math.floor(fj)), 0), my - 2)
-                ti = min(max(fi - i0, 0.0), 1.0)
-                tj = min(max(fj - j0, 0.0), 1.0)
-                base = ((1 - ti) * (1 - tj) * ortho[j0, i0] + ti * (1 - tj) * ortho[j0, i0 + 1]
-                        + (1 - ti) * tj * ortho[j0 + 1, i0] + ti * tj * ortho[j0 + 1, i0 + 1])
-                foot = max(foot, 0.0)
-            a = _albedo(wx[v, u], wy[v, u], wz[v, u], foot, seed, base)
-            out[v, u] = 255.0 * a * shade[v, u]
+    _shade_pixels(depth, wx, wy, wz, shade, f, seed, ortho, ox0, oy0, ores, out)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -300,7 +267,7 @@ def render(truth: Truth, intr: Intrinsics, centre_enu_m: np.ndarray,
     C = np.ascontiguousarray(np.atleast_2d(centre_enu_m), dtype=np.float64)
     R = np.ascontiguousarray(R_cam_from_world, dtype=np.float64).reshape(-1, 3, 3)
     if len(C) != len(R):
-        raise PlannerError(f"{len(C)} camera centres but {len(R)} rotations")
+        raise RenderError(f"{len(C)} camera centres but {len(R)} rotations")
     out = np.empty((len(C), intr.height_px, intr.width_px), np.float64)
     sun = sun_vector() if sun_enu is None else np.asarray(sun_enu, float)
     ortho = truth.ortho if truth.ortho is not None else np.zeros((1, 1))

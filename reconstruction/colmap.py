@@ -18,18 +18,15 @@ from typing import Callable
 
 import numpy as np
 
-from mission.errors import MissionError
-from planner.render import Intrinsics, project
-
-
-class ReconstructionError(MissionError, RuntimeError):
-    """COLMAP could not reconstruct the photos."""
+from reconstruction.errors import MappingError
+from reconstruction.render import Intrinsics, project
 
 
 @dataclass(frozen=True, eq=False)
 class SparseModel:
     """The reconstruction: ``points`` (k, 3) in COLMAP's frame, per-point reprojection
-    error (px) and track length; estimated camera centres by image name; timings (s)."""
+    error (px) and track length; estimated camera centres and ``rotations``
+    (R_cam_from_world, (3, 3)) by image name; timings (s)."""
 
     points: np.ndarray
     error_px: np.ndarray
@@ -38,6 +35,7 @@ class SparseModel:
     n_images: int
     timings_s: dict = field(default_factory=dict)
     mode: str = "incremental"
+    rotations: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def footprint_pairs(names: list[str], intr: Intrinsics, centre_enu_m: np.ndarray,
@@ -96,7 +94,7 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     mopt.use_gpu = False
     if pairs is not None:
         if not pairs:
-            raise ReconstructionError("no two photos overlap: nothing to match")
+            raise MappingError("no two photos overlap: nothing to match")
         pair_file = work_dir / "pairs.txt"
         pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs))
         popt = pycolmap.ImportedPairingOptions()
@@ -119,7 +117,7 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     if known_poses is None:
         recs = pycolmap.incremental_mapping(db_path, image_dir, sparse, options=opts)
         if not recs:
-            raise ReconstructionError(f"COLMAP registered no image pair of {len(names)} "
+            raise MappingError(f"COLMAP registered no image pair of {len(names)} "
                                       f"photos (too few matches)")
         rec = max(recs.values(), key=lambda r: r.num_reg_images())
         mode = "incremental"
@@ -134,9 +132,10 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     xyz = np.array([p.xyz for p in pts.values()]).reshape(-1, 3)
     err = np.array([p.error for p in pts.values()])
     tl = np.array([p.track.length() for p in pts.values()])
-    centres = {im.name: np.asarray(im.projection_center()) for im in rec.images.values()
-               if im.has_pose}
-    return SparseModel(xyz, err, tl, centres, len(names), timings, mode)
+    posed = [im for im in rec.images.values() if im.has_pose]
+    centres = {im.name: np.asarray(im.projection_center()) for im in posed}
+    rotations = {im.name: np.asarray(im.cam_from_world().rotation.matrix()) for im in posed}
+    return SparseModel(xyz, err, tl, centres, len(names), timings, mode, rotations)
 
 
 def _known_pose_model(pycolmap, db_path: Path, known_poses: dict):

@@ -15,10 +15,10 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from mission.build import Mission, Sortie
 from mission.encode import FRAME_GLOBAL_RELATIVE_ALT, RawItem, px4_only_commands, raw_items
 from mission.errors import ExportError
-from mission.mission import Mission, Sortie
-from mission.planfile import write_text_atomic
+from mission.files.atomic import write_text_atomic
 
 FORMATS = ("plan", "waypoints", "kml", "geojson")
 AUTOPILOTS = ("px4", "ardupilot")
@@ -260,9 +260,9 @@ def export_plan_file(plan_path: str | Path, fmt: str, out_path: str | Path,
     The site file (for the terrain, the frame, home and vehicle) defaults to the one the
     plan file names. The plan's images are flown in the order they are stored.
     """
+    from mission.build import build_mission
     from mission.errors import ConfigError, InputFileError
-    from mission.mission import build_mission
-    from mission.planfile import read_plans
+    from mission.files.planfile import read_plans
     from mission.site import load_site
 
     if fmt not in FORMATS:
