@@ -127,7 +127,7 @@ def _have(module: str) -> bool:
 
 def exact_instances(quick: bool):
     """(name, matrix, integral, known optimum or None) of part 1."""
-    from mission.tsplib import best_known, read_tsplib
+    from flyplan.actions.tsp import best_known, read_tsplib
     from planner.tsp import euclidean_matrix
 
     out = []

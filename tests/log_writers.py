@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import math
 import struct
-from datetime import datetime, timezone
 from pathlib import Path
 
-GPS_EPOCH_S = datetime(1980, 1, 6, tzinfo=timezone.utc).timestamp()
-GPS_UTC_LEAP_S = 18
+from mission.frames import GPS_EPOCH, GPS_UTC_LEAP_S
+
+GPS_EPOCH_S = GPS_EPOCH.timestamp()
 
 
 def quaternion_ned(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[float]:

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission import encode, exports
+from mission import encode
+from mission.files import exports
 from mission.frames import LocalFrame, utm_crs_wkt
-from mission.mission import (MissionSafetyError, VehicleConfig, build_mission, leg_time_s,
+from mission.build import (MissionSafetyError, VehicleConfig, build_mission, leg_time_s,
                              settle_time_s)
-from tests.conftest import terrain_from_heights
+from tests.helpers import terrain_from_heights
 
 GOLDEN = Path(__file__).parent / "golden"
 UPDATE = os.environ.get("FLYPLAN_UPDATE_GOLDEN") == "1"
@@ -91,7 +92,8 @@ def test_waypoints_load_back_with_pymavlink(flat, frame, tmp_path, autopilot):
         assert wp.command == it.command and wp.frame == it.frame
         assert wp.x == pytest.approx(it.x, abs=1e-8) and wp.y == pytest.approx(it.y, abs=1e-8)
         assert wp.z == pytest.approx(it.z, abs=1e-6)
-        assert [wp.param1, wp.param2, wp.param3, wp.param4] == pytest.approx(it.params[:4])
+        assert [wp.param1, wp.param2, wp.param3, wp.param4] == pytest.approx(it.params[:4],
+                                                                             nan_ok=True)
     home = loader.wp(0)
     assert home.x == pytest.approx(m.home_lat_deg) and home.z == pytest.approx(1400.0)
 
@@ -108,7 +110,9 @@ def test_plan_parses_back_to_the_items(flat, frame):
         for it, si in zip(items, doc["mission"]["items"]):
             assert si["type"] == "SimpleItem" and si["command"] == it.command
             assert si["frame"] == it.frame
-            assert si["params"] == pytest.approx(it.params)
+            # NaN ("not used") is null in a .plan, as QGC writes it.
+            assert [math.nan if p is None else p for p in si["params"]] == \
+                pytest.approx(it.params, nan_ok=True)
         assert len(doc["geoFence"]["polygons"][0]["polygon"]) >= 3
 
 
@@ -127,7 +131,9 @@ def test_waypoint_contents(flat, frame):
     assert w[2].lat_deg == pytest.approx(float(lat)) and w[2].lon_deg == pytest.approx(float(lon))
     px4 = encode.px4_items(m, m.sorties[0])
     assert encode.photo_item_count(px4) == 3
-    assert [it.command for it in px4[:2]] == [encode.NAV_TAKEOFF, encode.NAV_WAYPOINT]
+    assert [it.command for it in px4[:4]] == [
+        encode.NAV_TAKEOFF, encode.DO_GIMBAL_MANAGER_CONFIGURE,
+        encode.DO_GIMBAL_MANAGER_PITCHYAW, encode.NAV_WAYPOINT]
     ap = encode.ardupilot_items(m, m.sorties[0])
     assert ap[0].frame == encode.FRAME_GLOBAL and ap[1].command == encode.NAV_TAKEOFF
     assert not any(math.isnan(p) for it in ap for p in it.params)
@@ -216,27 +222,27 @@ def test_mavsdk_plan_sets_both_gimbal_angles(flat, frame):
 def test_export_cli_and_vehicle_errors(tmp_path):
     import subprocess
     import sys
-    from tests.conftest import REPO
-    from tests.test_cli import small_site
+    from tests.helpers import REPO
+    from tests.helpers import small_site
     site = small_site(tmp_path, **{"optimizer.population": 6, "optimizer.max_generations": 2,
                                    "optimizer.tsp_time_limit_s": 2,
                                    "vehicle.autopilot": "ardupilot"})
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "plan", str(site), "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "flyplan", "plan", str(site), "--out", str(out)],
                        capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr
-    for f in ("mission.plan", "mission.waypoints", "mission.kml", "plan.geojson"):
+    for f in ("mission.plan", "mission_ardupilot.waypoints", "mission.kml", "plan.geojson"):
         assert (out / f).stat().st_size > 100
     report = json.loads((out / "report.json").read_text())
     m = report["plans"]["optimized"]["mission"]
     assert m["refused"] is None and m["sorties"] == 1 and m["min_clearance_m"] >= 5.0
     target = tmp_path / "grid.waypoints"
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "export", str(out / "plan.json"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "export", str(out / "plan.json"),
                         "--format", "waypoints", "-o", str(target), "--plan-name", "grid"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert target.read_text().startswith("QGC WPL 110\n0\t1\t0\t16")
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "export", str(out / "plan.json"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "export", str(out / "plan.json"),
                         "--format", "waypoints", "-o", str(target), "--plan-name", "nope"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "no plan 'nope'" in r.stderr
@@ -245,14 +251,14 @@ def test_export_cli_and_vehicle_errors(tmp_path):
                                ("vehicle.max_agl_m", -1, "vehicle.max_agl_m = -1"),
                                ("vehicle.gimbal", "two_axis", "vehicle.gimbal")]:
         bad = small_site(tmp_path, **{key: value})
-        r = subprocess.run([sys.executable, "-m", "sitl.cli", "score", str(bad)],
+        r = subprocess.run([sys.executable, "-m", "flyplan", "score", str(bad)],
                            capture_output=True, text=True, cwd=REPO)
         assert r.returncode == 2 and needle in r.stderr, r.stderr
 
 
 # --- steep ground: raw-DEM checks, draped transit legs, refusals by severity --------
 
-from mission.mission import refusal_reason  # noqa: E402
+from mission.build import refusal_reason  # noqa: E402
 from planner.terrain import dem_from_array, make_terrain  # noqa: E402
 
 

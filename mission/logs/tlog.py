@@ -20,7 +20,7 @@ import numpy as np
 from mission.errors import InputFileError
 from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, ExecutedPose,
                                  PoseLog, Track, finish, make_track, reported_camera_attitude)
-from mission.record import quaternion_to_euler_deg
+from mission.flight.record import quaternion_to_euler_deg
 
 SAME_SHUTTER_S = 1.0
 GIMBAL_YAW_LOCK = 16          # GIMBAL_DEVICE_FLAGS_YAW_LOCK
