@@ -47,7 +47,7 @@ class DenseOptions:
     max_disparities: int = 512
     depth_tolerance: float = 0.01  # relative depth agreement between pairs
     min_consistent: int = 2        # pairs that must agree (>= 3 photos see the point)
-    stride_px: int = 2
+    stride_px: int = 3             # every 3rd pixel: points 3 GSD apart, within the 5-GSD completeness radius
 
 
 @dataclass(frozen=True, eq=False)
