@@ -39,11 +39,8 @@ class MissionOutcome:
 
 
 def ga_params(bundle: SiteBundle) -> ga.GAParams:
-    """The optimiser's parameters from the site file's ``optimizer`` section."""
-    o = bundle.config.optimizer
-    return ga.GAParams(population=o.population, crossover=o.crossover, mutation=o.mutation,
-                       dynamic_alpha=o.dynamic_alpha, max_generations=o.max_generations,
-                       seed=o.seed)
+    """The optimiser's parameters: the planner's GAParams, as the site file sets them."""
+    return bundle.config.optimizer
 
 
 
@@ -116,7 +113,7 @@ def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
     with timed(timings, "tours"):
         for name in PLAN_ORDER:
             views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
-                                                     opt.tsp_time_limit_s)
+                                                     bundle.config.tsp_time_limit_s)
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     with timed(timings, "robustness"):
