@@ -96,7 +96,9 @@ class MissionRunner:
         if cmd == M.MAV_CMD_NAV_WAYPOINT:
             if self.hold_until_step is None:
                 if self._reached(f.target_enu_m, it["param2"] or 1.0) and self._heading_ok():
-                    hold_s = 0.0 if v.px4 else max(0.0, it["param1"])
+                    # Both hold a multicopter waypoint for param1 s once reached (PX4:
+                    # MissionBlock::get_time_inside, rotary wing; ArduCopter: WP delay).
+                    hold_s = max(0.0, it["param1"])
                     self.hold_until_step = v.step_n + v.steps(hold_s)
                 return False
             return v.step_n >= self.hold_until_step
