@@ -90,6 +90,12 @@ def test_demo_flies_end_to_end(tmp_path, broker):
     assert result["pose_errors"]["azimuth_deg"]["p95"] < 3.0
     doc = json.loads((out / "flight" / "rescore.json").read_text())
     assert set(doc) >= {"planned", "executed", "pose_errors"}
+    # The flight's execution error model: one residual row per photo, labelled PX4.
+    from planner.errormodel import ErrorModel
+    model = ErrorModel.from_dict(json.loads((out / "flight" / "error_model.json").read_text()))
+    assert model.n_samples == len(caps) and model.autopilot == "px4"
+    assert doc["error_model"]["autopilot"] == "px4"
+    assert model.summary()["axes"]["horizontal_m"]["median_abs"] < 3.0
     report = json.loads((out / "report.json").read_text())
     assert set(report["home"]) == {"lat_deg", "lon_deg", "alt_amsl_m"}
     assert "Flight re-score" in (out / "report.md").read_text()

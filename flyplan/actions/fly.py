@@ -237,6 +237,8 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
         _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
+    from flyplan.actions.rescore import write_error_model
+    write_error_model(result, flight_dir, bundle.config.vehicle.autopilot)  # labels it too
     write_json_atomic(flight_dir / "rescore.json", result)
     md = (out / "report.md").read_text() if (out / "report.md").exists() else ""
     write_text_atomic(out / "report.md", md.split(REPORT_MARKER)[0] + rescore_markdown(result))

@@ -98,6 +98,22 @@ def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray,
                            coverage_png(bundle, executed, score, "executed"))
     write_text_atomic(out_dir / "rescore.md", rescore_markdown(result))
     write_json_atomic(out_dir / "rescore.json", result)
+    write_error_model(result, out_dir)
+
+
+# The autopilot a log comes from, for the error model (a tlog or photos could be either).
+AUTOPILOT_OF_KIND = {"ulog": "px4", "dataflash": "ardupilot"}
+
+
+def write_error_model(result: dict, out_dir: Path, autopilot: str | None = None) -> None:
+    """``error_model.json`` beside rescore.json when the re-score fitted one (>= 3 photos
+    matched to the plan); ``autopilot`` labels it."""
+    model = result.get("error_model")
+    if model is None:
+        return
+    if autopilot is not None:
+        model["autopilot"] = autopilot
+    write_json_atomic(Path(out_dir) / "error_model.json", model)
 
 
 def rescore_source(bundle: SiteBundle, log: PoseLog, planned: np.ndarray | None,
@@ -114,6 +130,9 @@ def rescore_source(bundle: SiteBundle, log: PoseLog, planned: np.ndarray | None,
     result = rescore(bundle, planned, recs, match=match)
     result["poses"] = [p.to_json() for p in poses]
     result["source"] = {"path": str(log.path), "kind": log.kind, "notes": list(log.notes)}
+    if "error_model" in result:
+        result["error_model"]["autopilot"] = AUTOPILOT_OF_KIND.get(log.kind, "unknown")
+        result["error_model"]["sources"] = [f"{log.kind} {log.path.name}"]
     if out_dir is not None:
         write_rescore(bundle, result, captures_to_views(recs, bundle), Path(out_dir))
     return result
