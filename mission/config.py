@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -85,6 +85,7 @@ class OptimizerConfig:
     seed: int
     weights: WeightsConfig
     tsp_time_limit_s: float
+    ga: dict = field(default_factory=dict)  # planner.ga.GAParams stop/method fields
 
 
 @dataclass(frozen=True)
@@ -369,8 +370,17 @@ def _survey(top: _Reader) -> SurveyConfig:
 
 
 def _optimizer(top: _Reader) -> OptimizerConfig:
+    from planner.ga import METHODS, STOP_RULES
     o = top.sub("optimizer", ("population", "crossover", "mutation", "dynamic_alpha",
-                              "max_generations", "seed", "weights", "tsp_time_limit_s"), {})
+                              "max_generations", "seed", "weights", "tsp_time_limit_s", "stop",
+                              "method", "stall_generations", "stall_tolerance",
+                              "min_generations", "refine_rounds"), {})
+    ga = {"stop": o.string("stop", "stall", choices=STOP_RULES),
+          "method": o.string("method", "memetic", choices=METHODS),
+          "stall_generations": o.number("stall_generations", 10, integer=True, lo=1),
+          "stall_tolerance": o.number("stall_tolerance", 5e-4, lo=0),
+          "min_generations": o.number("min_generations", 10, integer=True, lo=0),
+          "refine_rounds": o.number("refine_rounds", 10, integer=True, lo=0)}
     w = o.sub("weights", ("coverage", "functional"), {})
     return OptimizerConfig(
         population=o.number("population", 30, integer=True, lo=4),
@@ -380,7 +390,7 @@ def _optimizer(top: _Reader) -> OptimizerConfig:
         max_generations=o.number("max_generations", 200, integer=True, lo=1),
         seed=o.number("seed", 1, integer=True, lo=0),
         weights=WeightsConfig(w.number("coverage", 1.0, lo=0), w.number("functional", 1.0, lo=0)),
-        tsp_time_limit_s=o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True))
+        tsp_time_limit_s=o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True), ga=ga)
 
 
 def _scoring(top: _Reader) -> ScoringConfig:

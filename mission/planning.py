@@ -25,7 +25,7 @@ def ga_params(bundle: SiteBundle) -> ga.GAParams:
     o = bundle.config.optimizer
     return ga.GAParams(population=o.population, crossover=o.crossover, mutation=o.mutation,
                        dynamic_alpha=o.dynamic_alpha, max_generations=o.max_generations,
-                       seed=o.seed)
+                       seed=o.seed, **o.ga)
 
 
 def compute_plans(bundle: SiteBundle, progress: Callable[[int, float, float], None] | None

@@ -11,8 +11,18 @@ site's bounds (:meth:`planner.site.Site.bounds`). One generation:
 3. dynamic non-uniform mutation (Eqs. 6-7): each variable with probability ``mutation``,
    a = (1 - (g-1)/G)^alpha, G = ``max_generations``;
 4. elitism: the worst 25 % of the children are replaced by the best 25 % of the parents;
-5. convergence (Eq. 8): |a_c - m| / a_c < 5e-5, a_c the mean fitness of this generation,
-   m the mean of the last ten generation means, or the generation cap.
+5. stopping: by default (``stop="stall"``) when the *best* fitness has not risen by more
+   than ``stall_tolerance`` over the last ``stall_generations`` generations, after at
+   least ``min_generations``; with ``stop="paper"`` Eq. 8, |a_c - m| / a_c < 5e-5, a_c
+   the mean fitness of this generation, m the mean of the last ten generation means.
+   The generation cap ends either.
+
+Beyond the paper (``method="memetic"``, the default): after each generation the best
+plan is refined by local moves, one image at a time, each kept only when it raises the
+fitness (:func:`refine`). A move costs one image pass and the length of that image's
+point list (:class:`planner.scoring.PlanState`), not a plan pass, so the refinement
+buys many more trials per second than the generations do. ``method="paper"`` is the
+paper's algorithm, step for step and random draw for random draw.
 
 The initial population is half perturbed grids (+-5 m, +-5 deg) and half random plans
 whose every image was re-drawn until it sees at least one ROI point. The best plan is
@@ -21,6 +31,7 @@ cleaned up at the end: images that see nothing or sit under the terrain are drop
 
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -28,13 +39,34 @@ from typing import Callable
 import numpy as np
 
 from planner import baselines
+from planner import visibility as vis
 from planner.errors import PlanError
+from planner.scoring import ImageLists, PlanState, Scorer
 from planner.site import Site
+
+STOP_RULES = ("stall", "paper")
+METHODS = ("memetic", "paper")
 
 
 @dataclass(frozen=True)
 class GAParams:
-    """Table 1 defaults of the paper; ``tolerance`` and ``window`` are Eq. 8's."""
+    """Table 1 defaults of the paper; ``tolerance`` and ``window`` are Eq. 8's.
+
+    ``stop``: "stall" (default) or "paper" (Eq. 8). The stall rule stops at generation
+    g >= ``min_generations`` when best(g) - best(g - ``stall_generations``) <=
+    ``stall_tolerance``. Defaults 5e-4 over 10 generations after 10: fitness is C + Fc,
+    so 5e-4 is 0.05 percentage points, five terrain points in 10 000 (one point is
+    1e-4 on the smaller sites, so the rule is not fooled by single-point noise); at
+    that rate the 190 generations left to a 200 cap would add less than one point.
+    With the memetic method nearly all of the gain comes in the first five
+    generations (benchmarks/ga.py). The paper's method improves in rare jumps (60
+    generations flat on case 1): run it with ``stop="paper"`` or a long
+    ``stall_generations``.
+    ``method``: "memetic" (default) or "paper". ``refine_rounds``: rounds of local moves
+    on the best plan per generation (one candidate move per image a round, so a round
+    costs one plan's worth of image passes); ``refine_step_m`` / ``refine_step_deg``:
+    the moves' initial standard deviations, adapted by the one-fifth success rule.
+    """
 
     population: int = 30
     crossover: float = 0.7
@@ -47,11 +79,53 @@ class GAParams:
     seed_noise_m: float = 5.0
     seed_noise_deg: float = 5.0
     elite_fraction: float = 0.25
+    stop: str = "stall"
+    stall_generations: int = 10
+    stall_tolerance: float = 5e-4
+    min_generations: int = 10
+    method: str = "memetic"
+    refine_rounds: int = 10
+    refine_step_m: float = 2.0
+    refine_step_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        def bad(name: str, allowed: str) -> None:
+            raise PlanError(f"optimizer.{name} = {getattr(self, name)!r}: {allowed}")
+
+        if self.stop not in STOP_RULES:
+            bad("stop", f"must be one of {', '.join(STOP_RULES)}")
+        if self.method not in METHODS:
+            bad("method", f"must be one of {', '.join(METHODS)}")
+        for name in ("population", "max_generations", "window", "stall_generations"):
+            if not isinstance(getattr(self, name), (int, np.integer)) or getattr(self, name) < 1:
+                bad(name, "must be an integer >= 1")
+        if self.population < 2:
+            bad("population", "must be an integer >= 2")
+        for name in ("min_generations", "refine_rounds"):
+            if not isinstance(getattr(self, name), (int, np.integer)) or getattr(self, name) < 0:
+                bad(name, "must be an integer >= 0")
+        for name in ("crossover", "mutation", "elite_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                bad(name, "must be between 0 and 1")
+        for name in ("dynamic_alpha", "tolerance", "stall_tolerance", "seed_noise_m",
+                     "seed_noise_deg"):
+            if not getattr(self, name) >= 0.0:
+                bad(name, "must be a number >= 0")
+        for name in ("refine_step_m", "refine_step_deg"):
+            if not getattr(self, name) > 0.0:
+                bad(name, "must be a number > 0")
 
 
 @dataclass(frozen=True, eq=False)
 class GAResult:
-    """The best plan (cleaned, (k, 5)), its scores, and the history per generation."""
+    """The best plan (cleaned, (k, 5)), its scores, and the history per generation.
+
+    ``stop_reason``: why the run ended ("stall: ...", "paper Eq. 8", "generation cap").
+    ``history_fc``, ``history_seconds``, ``history_passes``: per generation (0 = the
+    initial population) the best plan's functional coverage, the seconds since the start
+    and the image passes spent so far (one image scored once is one pass: the unit of
+    cost that makes the methods comparable at equal evaluations).
+    """
 
     views: np.ndarray
     fitness: float
@@ -63,6 +137,10 @@ class GAResult:
     converged: bool
     seconds: float
     n_dropped: int
+    stop_reason: str = ""
+    history_fc: np.ndarray | None = None
+    history_seconds: np.ndarray | None = None
+    history_passes: np.ndarray | None = None
 
 
 def blend_crossover(mother: np.ndarray, father: np.ndarray, rng: np.random.Generator,
@@ -110,6 +188,27 @@ def converged(means: list[float], tolerance: float, window: int) -> bool:
     return a_c != 0 and abs(a_c - m) / abs(a_c) < tolerance
 
 
+def stalled(best: list[float], params: GAParams) -> bool:
+    """The stall rule over the best fitness per generation so far (index 0 = the
+    initial population): past ``min_generations``, the best has not risen by more than
+    ``stall_tolerance`` in the last ``stall_generations`` generations."""
+    g = len(best) - 1
+    k = params.stall_generations
+    if g < max(params.min_generations, k):
+        return False
+    return best[-1] - best[-1 - k] <= params.stall_tolerance
+
+
+def _clip(site: Site, views: np.ndarray) -> np.ndarray:
+    """``site.clip_views`` with azimuth kept below 360 (the search space is [0, 360))."""
+    out = site.clip_views(views)
+    out[..., 3] = np.minimum(out[..., 3], _AZ_MAX)
+    return out
+
+
+_AZ_MAX = 360.0 - 1e-9
+
+
 def _fit_count(views: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """``views`` trimmed (evenly) or padded (with repeats) to n rows."""
     if len(views) == n:
@@ -124,12 +223,13 @@ def random_plan(site: Site, n: int, rng: np.random.Generator, bounds: np.ndarray
                 max_rounds: int = 200) -> np.ndarray:
     """n random images, each re-drawn until it sees at least one ROI point."""
     sc = site.scorer(occlusion=False)
-    plan = rng.uniform(bounds[:, 0], bounds[:, 1], (n, 5))
+    plan = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (n, 5)))
     for _ in range(max_rounds):
         blind = sc.points_seen_per_image(plan) == 0
         if not blind.any():
             return plan
-        plan[blind] = rng.uniform(bounds[:, 0], bounds[:, 1], (int(blind.sum()), 5))
+        plan[blind] = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1],
+                                              (int(blind.sum()), 5)))
     raise PlanError(f"no random image sees the ROI after {max_rounds} draws: check agl_m, "
                     f"elevation_deg and max_gsd_m")
 
@@ -145,7 +245,7 @@ def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Gene
     for k in range(params.population):
         if k < n_grid:
             p = baselines.perturb(grid, rng, params.seed_noise_m, params.seed_noise_deg)
-            pop[k] = np.clip(p, bounds[:, 0], bounds[:, 1])
+            pop[k] = _clip(site, p)
         else:
             pop[k] = random_plan(site, n, rng, bounds)
     return pop
@@ -178,11 +278,103 @@ def _with_fixed(pop: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
     return np.concatenate([np.broadcast_to(fixed, (len(pop),) + fixed.shape), pop], axis=1)
 
 
+@dataclass(eq=False)
+class Refiner:
+    """Local refinement of one plan (the memetic step), with its per-image point lists
+    and incremental state kept between calls, so that refining the same plan again
+    (the elite usually stays the best) costs no re-scoring.
+
+    Each round draws one candidate move per image (Gaussian steps of ``step_m`` in
+    position, ``step_deg`` in angles; one image in ten is instead re-drawn as a copy of
+    another image of the plan, moved by a full step, which lets a useless image jump to
+    where the plan is thin), scores all candidates in one parallel pass, and then, image
+    by image in random order, keeps a move when it raises the plan's fitness given the
+    moves kept before it. Steps follow the one-fifth success rule.
+    """
+
+    site: Site
+    scorer: Scorer
+    step_m: float
+    step_deg: float
+    fixed_lists: ImageLists | None = None
+    views: np.ndarray | None = None
+    lists: ImageLists | None = None
+    state: PlanState | None = None
+    passes: int = 0
+    scale: np.ndarray | None = None
+
+    def _load(self, views: np.ndarray) -> None:
+        if self.views is not None and np.array_equal(self.views, views):
+            return
+        self.views = views.copy()
+        self.lists = self.scorer.image_lists(views)
+        self.passes += len(views)
+        full = self.lists if self.fixed_lists is None else ImageLists.join(
+            [self.fixed_lists, self.lists])
+        self.state = self.scorer.plan_state(full)
+
+    def refine(self, views: np.ndarray, rounds: int, rng: np.random.Generator) -> np.ndarray:
+        """``views`` (n, 5) after ``rounds`` rounds of moves; the returned plan's fitness
+        is ``self.state.fitness``."""
+        self._load(views)
+        n = len(self.views)
+        step0 = np.array([self.step_m] * 3 + [self.step_deg] * 2)
+        scale = step0.copy() if self.scale is None else self.scale
+        w = self.scorer.weights
+        st = self.state
+        for _ in range(rounds):
+            cand = self.views + rng.normal(0.0, 1.0, (n, 5)) * scale
+            jump = rng.random(n) < 0.1
+            if jump.any():
+                src = self.views[rng.integers(0, n, int(jump.sum()))]
+                cand[jump] = src + rng.normal(0.0, 1.0, src.shape) * scale
+            cand[:, 3] %= 360.0
+            baselines.fold_elevation(cand)
+            cand = _clip(self.site, cand)
+            new = self.scorer.image_lists(cand)
+            self.passes += n
+            old = self.lists
+            kept, d_seen, d_func = vis._accept_moves(
+                rng.permutation(n), old.idx, old.bits, old.offset, old.length, new.idx,
+                new.bits, new.offset, new.length, st.bins, st.seen, float(w.coverage),
+                float(w.functional))
+            st.n_seen += int(d_seen)
+            st.n_functional += int(d_func)
+            self.views[kept] = cand[kept]
+            self.lists = ImageLists(*vis._take_lists(kept, old.idx, old.bits, old.offset,
+                                                     old.length, new.idx, new.bits,
+                                                     new.offset, new.length))
+            # One-fifth rule: widen the steps while moves succeed, narrow them when not.
+            scale = np.clip(scale * (1.25 if kept.sum() > 0.2 * n else 0.85), 0.05 * step0,
+                            4.0 * step0)
+        self.scale = scale
+        return self.views.copy()
+
+
+def _call_progress(progress: Callable | None, g: int, best: float, mean: float,
+                   reason: str) -> None:
+    """``progress(g, best, mean, stop_reason)``; a three-argument callback (the older
+    form) gets the first three. ``stop_reason`` is "" until the last generation."""
+    if progress is None:
+        return
+    try:
+        n_args = len(inspect.signature(progress).parameters)
+    except (TypeError, ValueError):
+        n_args = 4
+    if n_args >= 4 or any(p.kind == p.VAR_POSITIONAL
+                          for p in inspect.signature(progress).parameters.values()):
+        progress(g, best, mean, reason)
+    else:
+        progress(g, best, mean)
+
+
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
-             progress: Callable[[int, float, float], None] | None = None,
+             progress: Callable[..., None] | None = None,
              min_clearance_m: float = 0.0, fixed_views: np.ndarray | None = None,
              seed_views: np.ndarray | None = None) -> GAResult:
-    """Run the genetic algorithm on ``site``; ``progress(g, best, mean)`` per generation.
+    """Run the genetic algorithm on ``site``; ``progress(g, best, mean, stop_reason)`` per
+    generation (``stop_reason`` "" until the last; a three-argument callback gets
+    ``(g, best, mean)``).
 
     ``min_clearance_m``: the clean-up also drops images closer than this to the terrain.
     ``fixed_views`` (m, 5): photos already taken; each plan is scored together with them,
@@ -192,15 +384,27 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
     bounds = site.bounds()
-    bounds[3] = (0.0, 360.0 - 1e-9)
+    bounds[3] = (0.0, _AZ_MAX)
     n = n_images or site.survey.n_images or len(baselines.grid(site))
     scorer = site.scorer()
     fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)
     pop = initial_population(site, n, params, rng, bounds, seed_views)
-    fit = scorer.score_population(_with_fixed(pop, fixed))[2]
+    cov, fcs, fit = scorer.score_population(_with_fixed(pop, fixed))
     P = params.population
+    n_fixed = 0 if fixed is None else len(fixed)
+    per_plan = n + n_fixed
     n_elite = max(1, int(round(params.elite_fraction * P)))
     best_hist, mean_hist = [float(fit.max())], [float(fit.mean())]
+    fc_hist = [float(fcs[int(np.argmax(fit))])]
+    sec_hist, pass_hist = [time.perf_counter() - t0], [P * per_plan]
+    refiner = None
+    if params.method == "memetic":
+        refiner = Refiner(site, scorer, params.refine_step_m, params.refine_step_deg,
+                          scorer.image_lists(fixed) if n_fixed else None)
+        refiner.passes = n_fixed
+        # The refinement's own stream, so that the GA's draws stay the paper's.
+        ref_rng = np.random.default_rng([params.seed, 1])
+    reason = f"generation cap ({params.max_generations})"
     done = False
     g = 0
     for g in range(1, params.max_generations + 1):
@@ -209,26 +413,45 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         for k in range(0, P, 2):
             m, f = rng.choice(P, size=2, replace=False)
             ca, cb = blend_crossover(pop[m], pop[f], rng, params.crossover)
-            children[k] = mutate(ca, bounds, rng, params.mutation, a)
+            children[k] = _clip(site, mutate(ca, bounds, rng, params.mutation, a))
             if k + 1 < P:
-                children[k + 1] = mutate(cb, bounds, rng, params.mutation, a)
-        child_fit = scorer.score_population(_with_fixed(children, fixed))[2]
+                children[k + 1] = _clip(site, mutate(cb, bounds, rng, params.mutation, a))
+        child_cov, child_fc, child_fit = scorer.score_population(_with_fixed(children, fixed))
+        passes = P * per_plan
         # Elitism: the best parents (their fitness is known) replace the worst children.
         worst = np.argsort(child_fit)[:n_elite]
         elite = np.argsort(fit)[::-1][:n_elite]
         children[worst] = pop[elite]
         child_fit[worst] = fit[elite]
-        pop, fit = children, child_fit
-        best_hist.append(float(fit.max()))
+        child_fc[worst] = fcs[elite]
+        pop, fit, fcs = children, child_fit, child_fc
+        if refiner is not None and params.refine_rounds:
+            b = int(np.argmax(fit))
+            before = refiner.passes
+            pop[b] = refiner.refine(pop[b], params.refine_rounds, ref_rng)
+            fit[b] = refiner.state.fitness
+            fcs[b] = refiner.state.functional_coverage
+            passes += refiner.passes - before
+        b = int(np.argmax(fit))
+        best_hist.append(float(fit[b]))
         mean_hist.append(float(fit.mean()))
-        if progress is not None:
-            progress(g, best_hist[-1], mean_hist[-1])
-        if converged(mean_hist[1:], params.tolerance, params.window):
+        fc_hist.append(float(fcs[b]))
+        sec_hist.append(time.perf_counter() - t0)
+        pass_hist.append(pass_hist[-1] + passes)
+        if params.stop == "paper" and converged(mean_hist[1:], params.tolerance, params.window):
+            reason, done = "paper Eq. 8", True
+        elif params.stop == "stall" and stalled(best_hist, params):
+            reason = (f"stall: best rose <= {params.stall_tolerance:g} in "
+                      f"{params.stall_generations} generations")
             done = True
+        last = done or g == params.max_generations
+        _call_progress(progress, g, best_hist[-1], mean_hist[-1], reason if last else "")
+        if done:
             break
     best = pop[int(np.argmax(fit))]
     cleaned = clean_up(site, best, min_clearance_m, fixed)
     s = scorer.score(cleaned if fixed is None else np.concatenate([fixed, cleaned]))
     return GAResult(cleaned, s.fitness, s.coverage, s.functional_coverage,
                     np.array(best_hist), np.array(mean_hist), g, done,
-                    time.perf_counter() - t0, len(best) - len(cleaned))
+                    time.perf_counter() - t0, len(best) - len(cleaned), reason,
+                    np.array(fc_hist), np.array(sec_hist), np.array(pass_hist))

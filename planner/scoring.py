@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from planner import visibility as vis
@@ -134,9 +135,98 @@ class Scorer:
 
     def points_seen_per_image(self, views: np.ndarray) -> np.ndarray:
         """Terrain points each image sees, (n,) int; 0 for absent (NaN) images."""
+        return self.image_lists(views).length.copy()
+
+    def image_lists(self, views: np.ndarray, chunk: int = 64) -> "ImageLists":
+        """Per image of ``views`` (n, 5): the points it sees and their mask bits, the
+        exact kernel's visibility, packed (:class:`ImageLists`); absent (NaN) images have
+        empty lists. Images go in chunks to bound the memory of the list buffers."""
         views = _check_views(views)
-        cams, valid = vis.cameras_from_views(views)
-        return vis._per_image_kernel(cams, valid, *self._args())
+        parts = []
+        for a in range(0, len(views), chunk):
+            cams, valid = vis.cameras_from_views(views[a:a + chunk])
+            bound = vis._list_bounds_kernel(cams, valid, *self._args())
+            offsets = np.zeros(len(cams) + 1, dtype=np.int64)
+            np.cumsum(bound, out=offsets[1:])
+            n_chunks = max(1, min(len(cams), numba.get_num_threads()))
+            idx, bits, length = vis._image_lists_kernel(cams, valid, offsets, n_chunks,
+                                                        *self._args())
+            parts.append(ImageLists(idx, bits, offsets[:-1], length))
+        if not parts:
+            return ImageLists(np.empty(0, np.int32), np.empty(0, np.uint8),
+                              np.empty(0, np.int64), np.empty(0, np.int64))
+        return ImageLists.join(parts)
+
+    def plan_state(self, lists: "ImageLists") -> "PlanState":
+        """The incremental state of a plan from its images' lists (:meth:`image_lists`)."""
+        st = PlanState(self, np.zeros((self.terrain.n_points, 5), np.int32),
+                       np.zeros(self.terrain.n_points, np.int32))
+        for i in range(len(lists)):
+            st.add(*lists.get(i))
+        return st
+
+
+@dataclass(frozen=True, eq=False)
+class ImageLists:
+    """Visible points of m images, packed: image i's point indices are
+    ``idx[offset[i]:offset[i] + length[i]]`` (int32, each point once) and their mask
+    bits (seen bit + one angle-bin bit) the same slice of ``bits`` (uint8)."""
+
+    idx: np.ndarray
+    bits: np.ndarray
+    offset: np.ndarray
+    length: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.offset)
+
+    def get(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        o, k = self.offset[i], self.length[i]
+        return self.idx[o:o + k], self.bits[o:o + k]
+
+    @staticmethod
+    def join(parts: list["ImageLists"]) -> "ImageLists":
+        """One packing of several (chunks, or fixed views then a plan)."""
+        if len(parts) == 1:
+            return parts[0]
+        base = np.cumsum([0] + [len(p.idx) for p in parts[:-1]])
+        return ImageLists(np.concatenate([p.idx for p in parts]),
+                          np.concatenate([p.bits for p in parts]),
+                          np.concatenate([p.offset + b for p, b in zip(parts, base)]),
+                          np.concatenate([p.length for p in parts]))
+
+
+@dataclass(eq=False)
+class PlanState:
+    """Per terrain point, images per angle bin and bins reached (T, 5) and images (T,) of
+    one plan, so that adding, removing or swapping an image costs the length of its
+    list, not a plan pass. ``n_seen`` and ``n_functional`` are the plan's point counts."""
+
+    scorer: Scorer
+    bins: np.ndarray
+    seen: np.ndarray
+    n_seen: int = 0
+    n_functional: int = 0
+
+    def add(self, idx: np.ndarray, bits: np.ndarray, sign: int = 1) -> None:
+        ds, df = vis._state_apply(idx, bits, sign, self.bins, self.seen)
+        self.n_seen += ds
+        self.n_functional += df
+
+    def remove(self, idx: np.ndarray, bits: np.ndarray) -> None:
+        self.add(idx, bits, -1)
+
+    @property
+    def coverage(self) -> float:
+        return self.n_seen / max(self.scorer.terrain.n_points, 1)
+
+    @property
+    def functional_coverage(self) -> float:
+        return self.n_functional / max(self.scorer.terrain.n_points, 1)
+
+    @property
+    def fitness(self) -> float:
+        return float(self.scorer.fitness_of(self.coverage, self.functional_coverage))
 
 
 def _check_views(views: np.ndarray) -> np.ndarray:

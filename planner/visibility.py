@@ -203,14 +203,23 @@ def _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2, c
 
 @nb.njit(cache=True, inline="always")
 def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
-    """OR a row's bits into the per-point mask where the cell is a point (and visible)."""
+    """OR a row's bits into the per-point mask where the cell is a point (and visible).
+
+    ``with_count``: 0 mask only; 1 also ``count[p] += 1``; 2 also append each point seen
+    for the first time to the list ``count[1:]`` (``count[0]`` its length), so that a
+    per-image pass can read and reset only the points it touched.
+    """
     for c in range(n):
         b = bits[c]
         if b and keep[c]:
             p = pidx[gj, ia + c]
             if p >= 0:
+                if with_count == 2 and mask[p] == 0:
+                    k = count[0] + 1
+                    count[k] = p
+                    count[0] = k
                 mask[p] |= np.uint8(b)
-                if with_count:
+                if with_count == 1:
                     count[p] += 1
 
 
@@ -389,28 +398,10 @@ def _population_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan
         count = np.zeros(1, dtype=np.uint16)
         scratch = _scratch(grid, hbuf_size)
         _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
-                   occlusion, tol, scratch, mask, count, False)
+                   occlusion, tol, scratch, mask, count, 0)
         s, f = _summarise(mask)
         out[q, 0] = s
         out[q, 1] = f
-    return out
-
-
-@nb.njit(cache=True, parallel=True)
-def _per_image_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-                      cos2, occlusion, tol, hbuf_size):
-    """Number of terrain points each image (n, 12) sees, (n,)."""
-    n = cams.shape[0]
-    out = np.zeros(n, dtype=np.int64)
-    for c in nb.prange(n):
-        if not valid[c]:
-            continue
-        mask = np.zeros(n_points, dtype=np.uint8)
-        count = np.zeros(1, dtype=np.uint16)
-        scratch = _scratch(grid, hbuf_size)
-        _plan_pass(cams[c:c + 1], valid[c:c + 1], grid, x0, y0, res, zmin, zmax, tan_w, tan_h,
-                   rng, cos2, occlusion, tol, scratch, mask, count, False)
-        out[c] = np.count_nonzero(mask)
     return out
 
 
@@ -422,10 +413,185 @@ def _detail_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, 
     count = np.zeros(n_points, dtype=np.uint16)
     scratch = _scratch(grid, hbuf_size)
     _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
-               tol, scratch, mask, count, True)
+               tol, scratch, mask, count, 1)
     return mask, count
 
 
 def cos2_bin_edges() -> np.ndarray:
     """Squared cosines of the angle-bin upper edges (4,), as the kernels compare them."""
     return np.cos(np.radians(np.array(BIN_EDGES_DEG))) ** 2
+
+
+# --- Per-image visibility lists and incremental plan state -------------------------------
+#
+# A plan's score only depends on, per terrain point, which angle bins its images reach.
+# Keeping per bin the number of images that reach it, (T, 4), lets a plan change one
+# image at the cost of that image's own pass and its list of points, not a whole plan:
+# the local refinement of the optimiser (planner.ga) is built on it.
+
+
+@nb.njit(cache=True)
+def _cell_bound(cam, camt, x0, y0, res, nx, ny, zmin, zmax, tan_w, tan_h, rng, lo, hi, lo_t,
+                hi_t):
+    """An upper bound on the points one camera pass can list: the cells of its row
+    ranges in both sweep halves (each tested cell lies in one of them)."""
+    box = np.empty(4, dtype=np.int64)
+    total = 0
+    if _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
+        for j in range(box[2], box[3] + 1):
+            total += max(hi[j] - lo[j] + 1, 0)
+    if _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t, hi_t, box):
+        for j in range(box[2], box[3] + 1):
+            total += max(hi_t[j] - lo_t[j] + 1, 0)
+    return total
+
+
+@nb.njit(cache=True)
+def _swap_xy(cam, camt):
+    for k in range(4):
+        camt[3 * k] = cam[3 * k + 1]
+        camt[3 * k + 1] = cam[3 * k]
+        camt[3 * k + 2] = cam[3 * k + 2]
+
+
+@nb.njit(cache=True)
+def _list_bounds_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h,
+                        rng, cos2, occlusion, tol, hbuf_size):
+    """Per image (m,), the list-length bound of :func:`_cell_bound` (0 when absent).
+    Serial: it is a few row ranges per image, cheaper than starting the threads."""
+    ny, nx = grid[0].shape
+    m = cams.shape[0]
+    out = np.zeros(m, dtype=np.int64)
+    camt = np.empty(12)
+    lo, hi = np.empty(ny, np.int64), np.empty(ny, np.int64)
+    lo_t, hi_t = np.empty(nx, np.int64), np.empty(nx, np.int64)
+    for c in range(m):
+        if valid[c]:
+            _swap_xy(cams[c], camt)
+            out[c] = min(_cell_bound(cams[c], camt, x0, y0, res, nx, ny, zmin, zmax, tan_w,
+                                     tan_h, rng, lo, hi, lo_t, hi_t), n_points)
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def _image_lists_kernel(cams, valid, offsets, n_chunks, grid, n_points, x0, y0, res, zmin, zmax,
+                        tan_w, tan_h, rng, cos2, occlusion, tol, hbuf_size):
+    """Each image's visible points and their mask bits, image c in ``[offsets[c],
+    offsets[c] + length[c])`` of the returned ``idx`` (int32) and ``bits`` (uint8).
+
+    ``offsets`` (m + 1,) come from the bounds of :func:`_list_bounds_kernel`. Images are
+    split into ``n_chunks`` chunks (one per thread); each chunk keeps one zeroed mask and resets only the
+    points it touched, so no pass pays for the whole terrain.
+    """
+    m = cams.shape[0]
+    idx = np.empty(offsets[m], dtype=np.int32)
+    bits = np.empty(offsets[m], dtype=np.uint8)
+    length = np.zeros(m, dtype=np.int64)
+    for t in nb.prange(n_chunks):
+        mask = np.zeros(n_points, dtype=np.uint8)
+        scratch = _scratch(grid, hbuf_size)
+        camt = np.empty(12)
+        for c in range(t, m, n_chunks):
+            if not valid[c]:
+                continue
+            buf = np.empty(offsets[c + 1] - offsets[c] + 1, dtype=np.int32)
+            buf[0] = 0
+            _swap_xy(cams[c], camt)
+            _camera_pass(cams[c], camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                         cos2, occlusion, tol, scratch, mask, buf, 2)
+            k = buf[0]
+            o = offsets[c]
+            for e in range(k):
+                p = buf[e + 1]
+                idx[o + e] = p
+                bits[o + e] = mask[p]
+                mask[p] = 0
+            length[c] = k
+    return idx, bits, length
+
+
+@nb.njit(cache=True, inline="always")
+def _bin_of(b):
+    """Angle bin 0-3 of a mask byte's single bin bit, -1 when it has none (> 40 deg)."""
+    if b & 1:
+        return 0
+    if b & 2:
+        return 1
+    if b & 4:
+        return 2
+    if b & 8:
+        return 3
+    return -1
+
+
+@nb.njit(cache=True)
+def _state_apply(idx, bits, sign, bins, seen):
+    """Add (``sign`` 1) or remove (-1) one image's list from a plan state: ``bins``
+    (T, 5) int32, images per angle bin in columns 0-3 and the bins reached in column 4,
+    ``seen`` (T,) int32 images per point. Returns the change in (points seen, points
+    functionally covered). Only a bin that becomes empty or non-empty touches the
+    functional count, which most entries of a well-covered plan do not."""
+    d_seen = 0
+    d_func = 0
+    for e in range(idx.size):
+        p = idx[e]
+        s0 = seen[p]
+        seen[p] = s0 + sign
+        d_seen += (s0 + sign > 0) - (s0 > 0)
+        k = _bin_of(bits[e])
+        if k >= 0:
+            c = bins[p, k]
+            bins[p, k] = c + sign
+            if (c == 0) != (c + sign == 0):
+                nb0 = bins[p, 4]
+                nb1 = nb0 + sign
+                bins[p, 4] = nb1
+                d_func += (nb1 >= MIN_BINS_FUNCTIONAL) - (nb0 >= MIN_BINS_FUNCTIONAL)
+    return d_seen, d_func
+
+
+@nb.njit(cache=True)
+def _accept_moves(order, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_len, bins, seen,
+                  w_cov, w_func):
+    """Image by image in ``order``, swap the old list for the new one in the plan state
+    (``bins``, ``seen``) and keep the swap when it raises the fitness (weights per
+    point), else undo it. Returns (accepted (m,) bool, change in points seen, change in
+    points functionally covered)."""
+    accepted = np.zeros(o_off.size, dtype=np.bool_)
+    d_seen = 0
+    d_func = 0
+    for i in order:
+        a0, a1 = o_off[i], o_off[i] + o_len[i]
+        b0, b1 = n_off[i], n_off[i] + n_len[i]
+        s1, f1 = _state_apply(o_idx[a0:a1], o_bits[a0:a1], -1, bins, seen)
+        s2, f2 = _state_apply(n_idx[b0:b1], n_bits[b0:b1], 1, bins, seen)
+        if w_cov * (s1 + s2) + w_func * (f1 + f2) > 0.0:
+            accepted[i] = True
+            d_seen += s1 + s2
+            d_func += f1 + f2
+        else:
+            _state_apply(n_idx[b0:b1], n_bits[b0:b1], -1, bins, seen)
+            _state_apply(o_idx[a0:a1], o_bits[a0:a1], 1, bins, seen)
+    return accepted, d_seen, d_func
+
+
+@nb.njit(cache=True)
+def _take_lists(accepted, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_len):
+    """One packed set of lists: image i's new list where ``accepted[i]``, else its old."""
+    m = accepted.size
+    off = np.zeros(m, dtype=np.int64)
+    length = np.zeros(m, dtype=np.int64)
+    total = 0
+    for i in range(m):
+        length[i] = n_len[i] if accepted[i] else o_len[i]
+        off[i] = total
+        total += length[i]
+    idx = np.empty(total, dtype=np.int32)
+    bits = np.empty(total, dtype=np.uint8)
+    for i in range(m):
+        src_i, src_b = (n_idx, n_bits) if accepted[i] else (o_idx, o_bits)
+        s0 = n_off[i] if accepted[i] else o_off[i]
+        for e in range(length[i]):
+            idx[off[i] + e] = src_i[s0 + e]
+            bits[off[i] + e] = src_b[s0 + e]
+    return idx, bits, off, length

@@ -6,6 +6,7 @@ from hypothesis import given, settings, strategies as st
 
 from planner import ga
 from planner.camera import preset
+from planner.errors import PlanError
 from tests.conftest import make_site, terrain_from_heights
 
 BOUNDS = np.array([[-50, 50], [-40, 40], [10, 60], [0, 360 - 1e-9], [-90, -30]], float)
@@ -107,8 +108,79 @@ def test_ga_is_deterministic_and_keeps_the_best(small_site):
 
 def test_ga_stops_on_a_flat_history(small_site):
     r = ga.optimise(small_site, ga.GAParams(population=6, max_generations=300, seed=1,
-                                            mutation=0.0, crossover=0.0))
+                                            mutation=0.0, crossover=0.0, method="paper",
+                                            stop="paper"))
+    assert r.converged and r.generations < 300 and r.stop_reason == "paper Eq. 8"
+
+
+def test_stall_rule_watches_the_best():
+    p = ga.GAParams(stall_generations=5, stall_tolerance=1e-3, min_generations=8)
+    flat = [1.0] * 8
+    assert not ga.stalled(flat, p)              # 7 generations: before the minimum
+    assert ga.stalled(flat + [1.0], p)          # 8 generations, 5 of them flat
+    rising = list(1.0 + 0.01 * np.arange(20))
+    assert not ga.stalled(rising, p)
+    # A gain of exactly the tolerance over the window is a stall; a bit more is not.
+    assert ga.stalled([1.0] * 10 + [1.001], p)
+    assert not ga.stalled([1.0] * 10 + [1.0011], p)
+    # The mean is not looked at: an old jump inside the window keeps it running.
+    assert not ga.stalled([1.0] * 10 + [1.1] + [1.1] * 3, p)
+
+
+def test_stall_stop_ends_the_run_and_says_why(small_site):
+    calls = []
+    r = ga.optimise(small_site, ga.GAParams(population=6, max_generations=300, seed=1,
+                                            stall_generations=4, min_generations=5),
+                    progress=lambda g, best, mean, reason: calls.append((g, reason)))
     assert r.converged and r.generations < 300
+    assert r.stop_reason.startswith("stall: ")
+    assert calls[-1] == (r.generations, r.stop_reason)
+    assert all(reason == "" for _, reason in calls[:-1])
+    assert len(r.history_fc) == len(r.history_passes) == r.generations + 1
+    assert np.all(np.diff(r.history_passes) > 0) and np.all(np.diff(r.history_seconds) >= 0)
+
+
+def test_generation_cap_is_a_stop_reason_and_old_callbacks_still_work(small_site):
+    seen = []
+    r = ga.optimise(small_site, ga.GAParams(population=6, max_generations=3, seed=1,
+                                            method="paper", stop="paper"),
+                    progress=lambda g, best, mean: seen.append(g))
+    assert seen == [1, 2, 3] and not r.converged
+    assert r.stop_reason == "generation cap (3)"
+
+
+def test_method_paper_reproduces_the_paper_ga(small_site):
+    """Recorded with main at eb1dc4d (before the stall rule and the memetic step): the
+    paper's method must stay draw for draw the same algorithm."""
+    r = ga.optimise(small_site, ga.GAParams(population=10, max_generations=12, seed=4,
+                                            method="paper", stop="paper"))
+    expect = [1.2421392098898145] * 3 + [1.2585326525127654] * 10
+    assert r.history_best.tolist() == pytest.approx(expect, abs=1e-12)
+    assert r.generations == 12 and not r.converged
+    assert r.views.shape == (39, 5) and float(r.views.sum()) == pytest.approx(5051.789035672241,
+                                                                              abs=1e-6)
+
+
+def test_memetic_beats_the_paper_at_equal_image_passes(small_site):
+    paper = ga.optimise(small_site, ga.GAParams(population=10, max_generations=12, seed=4,
+                                                method="paper", stop="paper"))
+    budget = paper.history_passes[-1]
+    mem = ga.optimise(small_site, ga.GAParams(population=10, max_generations=12, seed=4,
+                                              stop="paper", refine_rounds=5))
+    k = int(np.searchsorted(mem.history_passes, budget, side="right")) - 1
+    assert k >= 1
+    best_mem = mem.history_best[k]
+    assert best_mem > paper.history_best[-1]
+
+
+@pytest.mark.parametrize("field, value", [
+    ("stop", "mean"), ("method", "greedy"), ("stall_generations", 0),
+    ("min_generations", -1), ("stall_tolerance", -1e-3), ("refine_rounds", 1.5),
+    ("refine_step_m", 0.0), ("population", 1), ("crossover", 1.5)])
+def test_params_are_checked(field, value):
+    with pytest.raises(PlanError, match=f"optimizer.{field} = ") as err:
+        ga.GAParams(**{field: value})
+    assert isinstance(err.value, ValueError)
 
 
 def test_clean_up_drops_blind_and_buried_images(small_site):
@@ -125,3 +197,45 @@ def test_initial_images_all_see_the_roi(small_site):
                                 small_site.bounds())
     seen = small_site.scorer(occlusion=False).points_seen_per_image(pop[3:].reshape(-1, 5))
     assert np.all(seen > 0)
+
+
+def test_refinement_never_loses_and_its_state_is_the_plans_score(small_site):
+    sc = small_site.scorer()
+    rng = np.random.default_rng(3)
+    start = ga.random_plan(small_site, 8, rng, small_site.bounds())
+    ref = ga.Refiner(small_site, sc, 2.0, 5.0)
+    before = sc.score(start).fitness
+    out = ref.refine(start, 6, np.random.default_rng(1))
+    s = sc.score(out)
+    assert ref.state.fitness == pytest.approx(s.fitness, abs=1e-12)
+    assert s.fitness >= before
+    assert ref.passes == 8 * 7
+    # Refining the same plan again reuses its lists (no new pass for loading).
+    ref.refine(out, 1, np.random.default_rng(2))
+    assert ref.passes == 8 * 8
+    b = small_site.bounds()
+    assert np.all(out >= b[:, 0] - 1e-9) and np.all(out <= b[:, 1] + 1e-9)
+
+
+def test_refinement_with_fixed_views_scores_the_union(small_site):
+    from planner.baselines import grid
+    sc = small_site.scorer()
+    fixed = grid(small_site)[::3]
+    ref = ga.Refiner(small_site, sc, 2.0, 5.0, sc.image_lists(fixed))
+    start = ga.random_plan(small_site, 5, np.random.default_rng(0), small_site.bounds())
+    out = ref.refine(start, 3, np.random.default_rng(0))
+    assert ref.state.fitness == pytest.approx(sc.score(np.concatenate([fixed, out])).fitness,
+                                              abs=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-1e3, 1e3),
+                          st.floats(-720, 720), st.floats(-180, 180)), min_size=1, max_size=20))
+def test_clip_views_lands_inside_the_bounds(small_site, rows):
+    v = np.array(rows, float)
+    out = small_site.clip_views(v)
+    b = small_site.bounds()
+    assert out.shape == v.shape
+    assert np.all(out >= b[:, 0]) and np.all(out <= b[:, 1])
+    inside = np.all((v >= b[:, 0]) & (v <= b[:, 1]), axis=1)
+    assert np.array_equal(out[inside], v[inside])  # what is inside is not moved

@@ -147,3 +147,38 @@ def test_points_seen_per_image(flat_terrain, canon):
     v = np.array([[0, 0, 20.0, 0, -90.0], [0, 0, 20.0, 0, 80.0], [np.nan] * 5])
     n = sc.points_seen_per_image(v)
     assert n[0] > 0 and n[1] == 0 and n[2] == 0
+
+
+@SETTINGS
+@given(PLAN)
+def test_image_lists_are_the_kernels_visibility(rough_terrain, canon, plan):
+    """Per-image lists OR-ed together give the plan's mask; each point once per image."""
+    sc = scorer(rough_terrain, canon)
+    views = np.array(plan)
+    lists = sc.image_lists(views)
+    mask = np.zeros(rough_terrain.n_points, np.uint8)
+    for i in range(len(lists)):
+        idx, bits = lists.get(i)
+        assert len(np.unique(idx)) == len(idx)
+        assert np.all(bits & 16) and np.all(np.isin(bits & 15, [0, 1, 2, 4, 8]))
+        mask[idx] |= bits
+    assert np.array_equal(mask, sc.score(views).mask)
+    assert np.array_equal(lists.length, sc.points_seen_per_image(views))
+
+
+@SETTINGS
+@given(PLAN, st.lists(st.tuples(st.integers(0, 7), VIEW), min_size=1, max_size=6))
+def test_incremental_state_equals_full_scoring(rough_terrain, canon, plan, swaps):
+    """A plan state changed image by image scores as the changed plan scored afresh."""
+    sc = scorer(rough_terrain, canon)
+    views = np.array(plan)
+    st_ = sc.plan_state(sc.image_lists(views))
+    for i, new in swaps:
+        i %= len(views)
+        st_.remove(*sc.image_lists(views[i:i + 1]).get(0))
+        views[i] = new
+        st_.add(*sc.image_lists(views[i:i + 1]).get(0))
+        s = sc.score(views)
+        assert st_.n_seen == int(np.count_nonzero(s.seen))
+        assert st_.n_functional == int(np.count_nonzero(s.functional))
+        assert st_.fitness == pytest.approx(s.fitness, abs=1e-12)
