@@ -1,10 +1,17 @@
 """Scoring-kernel speed on a case-1-size and a case-2-size site.
 
 Prints, per site and with/without occlusion: the median wall time of scoring a whole
-population (30 plans), plans scored per second, and point-camera tests per second
-(terrain points x images of the population over the time: the rate an exhaustive test
-would need to match). The first call in a fresh process is reported separately: with an
-empty numba cache (compilation) and with the cache filled by an earlier process.
+population (30 plans) with the exact reference kernel (XDraw sweep per image, plan by
+plan), plans scored per second, and point-camera tests per second (terrain points x
+images of the population over the time: the rate an exhaustive test would need to
+match). Then, in the same run, the incremental scoring the memetic optimiser uses: the
+population's images as per-image point lists (ratio to the reference), a one-image
+change of a plan scored through its :class:`planner.scoring.PlanState` against the
+reference re-scoring the whole plan (ratio, and disagreement in points: zero, both are
+the same visibility), and the reference's disagreement with the exact line-of-sight test
+on sampled point-camera pairs (the accuracy bound is 3 %). The first call in a fresh
+process is reported separately: with an empty numba cache (compilation) and with the
+cache filled by an earlier process. The load average is printed beside each site.
 
     python benchmarks/score_kernel.py [--repeats 7] [--skip-case2]
 """
@@ -52,7 +59,7 @@ def bench_site(config: str, repeats: int) -> None:
     pop = population(bundle)
     n_pts, n_img = bundle.site.terrain.n_points, pop.shape[1]
     print(f"\n{config}: {n_pts} points, {n_img} images x {pop.shape[0]} plans "
-          f"(site built in {build_s:.1f} s)")
+          f"(site built in {build_s:.1f} s; {load()})")
     for occlusion in (True, False):
         sc = bundle.site.scorer(occlusion=occlusion)
         sc.score_population(pop)  # JIT / cache load outside the timing
@@ -67,6 +74,82 @@ def bench_site(config: str, repeats: int) -> None:
               f"(median of {repeats}, min {min(times) * 1e3:.1f}), "
               f"{pop.shape[0] / med:7.1f} plans/s, {tests / med / 1e9:6.2f} G point-camera "
               f"tests/s equivalent")
+    incremental(bundle, pop, repeats)
+    print(f"  line of sight: {los_disagreement(bundle.site)} ({load()})")
+
+
+def _median_s(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def incremental(bundle, pop: np.ndarray, repeats: int) -> None:
+    """Image lists and one-image changes against the reference kernel, same run."""
+    sc = bundle.site.scorer()
+    flat = pop.reshape(-1, 5)
+    ref = _median_s(lambda: sc.score_population(pop), repeats)
+    lists = _median_s(lambda: sc.image_lists(flat), repeats)
+    print(f"  per-image point lists of the population's {len(flat)} images: "
+          f"{lists * 1e3:8.1f} ms ({lists / ref:.2f} x the reference population score)")
+    plan = pop[0].copy()
+    packed = sc.image_lists(plan)
+    own = [packed.get(i) for i in range(len(plan))]  # each image's list, kept as the GA does
+    st = sc.plan_state(packed)
+    rng = np.random.default_rng(1)
+    moves = plan[rng.integers(0, len(plan), 20)] + rng.normal(0, 1, (20, 5)) * [2, 2, 2, 5, 5]
+    moves[:, 3] %= 360.0
+    moves = bundle.site.clip_views(moves)
+    sc.image_lists(moves[:1])
+    t_inc, t_ref, worst = [], [], 0
+    n = bundle.site.terrain.n_points
+    for k, i in enumerate(rng.integers(0, len(plan), 20)):
+        t = time.perf_counter()
+        one = sc.image_lists(moves[k:k + 1]).get(0)
+        st.remove(*own[i])
+        st.add(*one)
+        t_inc.append(time.perf_counter() - t)
+        own[i] = one
+        plan[i] = moves[k]
+        t = time.perf_counter()
+        cov, fc, _ = sc.score_population(plan[None])
+        t_ref.append(time.perf_counter() - t)
+        worst = max(worst, abs(st.n_functional - round(fc[0] * n)),
+                    abs(st.n_seen - round(cov[0] * n)))
+    inc, full = statistics.median(t_inc), statistics.median(t_ref)
+    print(f"  one-image change: incremental {inc * 1e3:7.2f} ms (the new image's pass + "
+          f"the state update) vs reference whole plan {full * 1e3:7.2f} ms: "
+          f"{full / inc:5.1f} x faster; disagreement {worst} points")
+
+
+def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int = 3) -> str:
+    """The reference kernel's occlusion against the exact line-of-sight test on pairs
+    sampled from what random grid-like cameras see without occlusion."""
+    from planner import baselines
+    rng = np.random.default_rng(seed)
+    grid = baselines.grid(site)
+    occ, free = site.scorer(occlusion=True), site.scorer(occlusion=False)
+    t = site.terrain
+    disagree = total = 0
+    for _ in range(cameras):
+        v = baselines.perturb(grid[rng.integers(0, len(grid))][None], rng, 10.0, 30.0)
+        v = site.clip_views(v)
+        seen_occ, seen_free = occ.score(v).seen, free.score(v).seen
+        idx = np.nonzero(seen_free)[0]
+        for p in rng.choice(idx, size=min(per_camera, len(idx)), replace=False):
+            los = t.line_of_sight(v[0, :3], t.point_enu_m[p], 0.05)
+            disagree += los != seen_occ[p]
+            total += 1
+    return (f"reference occlusion vs exact line of sight: {disagree}/{total} pairs differ "
+            f"({100 * disagree / max(total, 1):.2f} %)")
+
+
+def load() -> str:
+    return "load average %.2f %.2f %.2f" % os.getloadavg()
 
 
 def cold_call() -> None:

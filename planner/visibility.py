@@ -551,11 +551,27 @@ def _state_apply(idx, bits, sign, bins, seen):
 
 
 @nb.njit(cache=True)
+def _state_gain(idx, bits, bins, seen):
+    """What adding one image's list would change, (points seen, points functionally
+    covered), without changing the state (each point is in a list once)."""
+    d_seen = 0
+    d_func = 0
+    for e in range(idx.size):
+        p = idx[e]
+        d_seen += seen[p] == 0
+        k = _bin_of(bits[e])
+        if k >= 0 and bins[p, k] == 0:
+            d_func += bins[p, 4] + 1 == MIN_BINS_FUNCTIONAL
+    return d_seen, d_func
+
+
+@nb.njit(cache=True)
 def _accept_moves(order, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_len, bins, seen,
                   w_cov, w_func):
     """Image by image in ``order``, swap the old list for the new one in the plan state
-    (``bins``, ``seen``) and keep the swap when it raises the fitness (weights per
-    point), else undo it. Returns (accepted (m,) bool, change in points seen, change in
+    (``bins``, ``seen``) when that raises the fitness (weights per point): the old list
+    is taken out, the new one's gain read without writing, then either the new one or
+    the old one goes in (three list passes either way). Returns (accepted (m,) bool, change in points seen, change in
     points functionally covered)."""
     accepted = np.zeros(o_off.size, dtype=np.bool_)
     d_seen = 0
@@ -564,13 +580,13 @@ def _accept_moves(order, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_le
         a0, a1 = o_off[i], o_off[i] + o_len[i]
         b0, b1 = n_off[i], n_off[i] + n_len[i]
         s1, f1 = _state_apply(o_idx[a0:a1], o_bits[a0:a1], -1, bins, seen)
-        s2, f2 = _state_apply(n_idx[b0:b1], n_bits[b0:b1], 1, bins, seen)
+        s2, f2 = _state_gain(n_idx[b0:b1], n_bits[b0:b1], bins, seen)
         if w_cov * (s1 + s2) + w_func * (f1 + f2) > 0.0:
+            _state_apply(n_idx[b0:b1], n_bits[b0:b1], 1, bins, seen)
             accepted[i] = True
             d_seen += s1 + s2
             d_func += f1 + f2
         else:
-            _state_apply(n_idx[b0:b1], n_bits[b0:b1], -1, bins, seen)
             _state_apply(o_idx[a0:a1], o_bits[a0:a1], 1, bins, seen)
     return accepted, d_seen, d_func
 
