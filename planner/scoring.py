@@ -135,7 +135,21 @@ class Scorer:
 
     def points_seen_per_image(self, views: np.ndarray) -> np.ndarray:
         """Terrain points each image sees, (n,) int; 0 for absent (NaN) images."""
-        return self.image_lists(views).length.copy()
+        views = _check_views(views)
+        return np.concatenate([self._lists_chunk(views[a:a + 64])[2]
+                               for a in range(0, len(views), 64)] or [np.zeros(0, np.int64)])
+
+    def _lists_chunk(self, views: np.ndarray):
+        """The list kernel on a few images: (idx, bits, offsets, length), gaps between
+        the images' lists (each has room for its bound)."""
+        cams, valid = vis.cameras_from_views(views)
+        bound = vis._list_bounds_kernel(cams, valid, *self._args())
+        offsets = np.zeros(len(cams) + 1, dtype=np.int64)
+        np.cumsum(bound, out=offsets[1:])
+        n_chunks = max(1, min(len(cams), numba.get_num_threads()))
+        idx, bits, length = vis._image_lists_kernel(cams, valid, offsets, n_chunks,
+                                                    *self._args())
+        return idx, bits, length, offsets[:-1]
 
     def image_lists(self, views: np.ndarray, chunk: int = 64) -> "ImageLists":
         """Per image of ``views`` (n, 5): the points it sees and their mask bits, the
@@ -144,14 +158,8 @@ class Scorer:
         views = _check_views(views)
         parts = []
         for a in range(0, len(views), chunk):
-            cams, valid = vis.cameras_from_views(views[a:a + chunk])
-            bound = vis._list_bounds_kernel(cams, valid, *self._args())
-            offsets = np.zeros(len(cams) + 1, dtype=np.int64)
-            np.cumsum(bound, out=offsets[1:])
-            n_chunks = max(1, min(len(cams), numba.get_num_threads()))
-            idx, bits, length = vis._image_lists_kernel(cams, valid, offsets, n_chunks,
-                                                        *self._args())
-            parts.append(ImageLists(idx, bits, offsets[:-1], length))
+            idx, bits, length, offsets = self._lists_chunk(views[a:a + chunk])
+            parts.append(ImageLists(*vis._pack(idx, bits, offsets, length), length))
         if not parts:
             return ImageLists(np.empty(0, np.int32), np.empty(0, np.uint8),
                               np.empty(0, np.int64), np.empty(0, np.int64))

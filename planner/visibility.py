@@ -611,3 +611,22 @@ def _take_lists(accepted, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_l
             idx[off[i] + e] = src_i[s0 + e]
             bits[off[i] + e] = src_b[s0 + e]
     return idx, bits, off, length
+
+
+@nb.njit(cache=True)
+def _pack(idx, bits, offsets, length):
+    """The lists of :func:`_image_lists_kernel` moved together (no gaps), with their new
+    offsets: what is kept between calls is then only what the images see."""
+    m = length.size
+    off = np.zeros(m, dtype=np.int64)
+    total = 0
+    for i in range(m):
+        off[i] = total
+        total += length[i]
+    out_i = np.empty(total, dtype=np.int32)
+    out_b = np.empty(total, dtype=np.uint8)
+    for i in range(m):
+        for e in range(length[i]):
+            out_i[off[i] + e] = idx[offsets[i] + e]
+            out_b[off[i] + e] = bits[offsets[i] + e]
+    return out_i, out_b, off
