@@ -374,7 +374,7 @@ def _call_progress(progress: Callable | None, g: int, best: float, mean: float,
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
              progress: Callable[..., None] | None = None,
              min_clearance_m: float = 0.0, fixed_views: np.ndarray | None = None,
-             seed_views: np.ndarray | None = None) -> GAResult:
+             seed_views: np.ndarray | None = None, scorer=None) -> GAResult:
     """Run the genetic algorithm on ``site``; ``progress(g, best, mean, stop_reason)`` per
     generation (``stop_reason`` "" until the last; a three-argument callback gets
     ``(g, best, mean)``).
@@ -383,13 +383,19 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     ``fixed_views`` (m, 5): photos already taken; each plan is scored together with them,
     so only what they leave uncovered earns fitness (a re-fly of the gaps). The result's
     scores are then the combined ones. ``seed_views``: replaces the grid in the seeding.
+    ``scorer``: the population fitness (default ``site.scorer()``; a
+    :class:`planner.errormodel.RobustScorer` optimises under an execution error model).
+    With another scorer than the site's own, the memetic moves are judged on the nominal
+    score and the refined plan is kept only when ``scorer`` rates it at least as well.
     """
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
     bounds = site.bounds()
     bounds[3] = (0.0, _AZ_MAX)
     n = n_images or site.survey.n_images or len(baselines.grid(site))
-    scorer = site.scorer()
+    scorer = site.scorer() if scorer is None else scorer
+    plain = type(scorer) is Scorer
+    copies = int(getattr(scorer, "copies", 1))  # a robust scorer scores copies of a plan
     fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)
     pop = initial_population(site, n, params, rng, bounds, seed_views)
     cov, fcs, fit = scorer.score_population(_with_fixed(pop, fixed))
@@ -399,11 +405,12 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     n_elite = max(1, int(round(params.elite_fraction * P)))
     best_hist, mean_hist = [float(fit.max())], [float(fit.mean())]
     fc_hist = [float(fcs[int(np.argmax(fit))])]
-    sec_hist, pass_hist = [time.perf_counter() - t0], [P * per_plan]
+    sec_hist, pass_hist = [time.perf_counter() - t0], [P * per_plan * copies]
     refiner = None
     if params.method == "memetic":
-        refiner = Refiner(site, scorer, params.refine_step_m, params.refine_step_deg,
-                          scorer.image_lists(fixed) if n_fixed else None)
+        nominal = scorer if plain else getattr(scorer, "nominal", site.scorer())
+        refiner = Refiner(site, nominal, params.refine_step_m, params.refine_step_deg,
+                          nominal.image_lists(fixed) if n_fixed else None)
         refiner.passes = n_fixed
         # The refinement's own stream, so that the GA's draws stay the paper's.
         ref_rng = np.random.default_rng([params.seed, 1])
@@ -420,7 +427,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
             if k + 1 < P:
                 children[k + 1] = _clip(site, mutate(cb, bounds, rng, params.mutation, a))
         child_cov, child_fc, child_fit = scorer.score_population(_with_fixed(children, fixed))
-        passes = P * per_plan
+        passes = P * per_plan * copies
         # Elitism: the best parents (their fitness is known) replace the worst children.
         worst = np.argsort(child_fit)[:n_elite]
         elite = np.argsort(fit)[::-1][:n_elite]
@@ -431,9 +438,16 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         if refiner is not None and params.refine_rounds:
             b = int(np.argmax(fit))
             before = refiner.passes
-            pop[b] = refiner.refine(pop[b], params.refine_rounds, ref_rng)
-            fit[b] = refiner.state.fitness
-            fcs[b] = refiner.state.functional_coverage
+            refined = refiner.refine(pop[b], params.refine_rounds, ref_rng)
+            if plain:
+                pop[b] = refined
+                fit[b] = refiner.state.fitness
+                fcs[b] = refiner.state.functional_coverage
+            else:
+                _, r_fc, r_fit = scorer.score_population(_with_fixed(refined[None], fixed))
+                passes += per_plan * copies
+                if r_fit[0] >= fit[b]:
+                    pop[b], fit[b], fcs[b] = refined, r_fit[0], r_fc[0]
             passes += refiner.passes - before
         b = int(np.argmax(fit))
         best_hist.append(float(fit[b]))
