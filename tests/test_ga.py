@@ -239,3 +239,16 @@ def test_clip_views_lands_inside_the_bounds(small_site, rows):
     assert np.all(out >= b[:, 0]) and np.all(out <= b[:, 1])
     inside = np.all((v >= b[:, 0]) & (v <= b[:, 1]), axis=1)
     assert np.array_equal(out[inside], v[inside])  # what is inside is not moved
+
+
+def test_memetic_under_a_robust_scorer_reports_robust_fitness(small_site):
+    from planner.errormodel import ErrorModel, RobustScorer
+    rng = np.random.default_rng(0)
+    model = ErrorModel(rng.normal(0, [0.5, 0.5, 0.3, 2.0, 1.0], (20, 5)))
+    rs = RobustScorer(small_site.scorer(), model, n_images=40, copies=3)
+    r = ga.optimise(small_site, ga.GAParams(population=6, max_generations=4, seed=2),
+                    scorer=rs)
+    assert np.all(np.diff(r.history_best) >= -1e-12)
+    # Every plan of the population costs one pass per image and robust copy.
+    from planner.baselines import grid
+    assert r.history_passes[0] == 6 * 3 * len(grid(small_site))
