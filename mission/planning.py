@@ -110,6 +110,7 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path) -> dict:
                          "mission": mission_summary(computed["missions"][name])}
                   for name in PLAN_ORDER},
         "optimizer": {"generations": res.generations, "converged": res.converged,
+                      "stop_reason": res.stop_reason,
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
                       "history_best": [round(x, 6) for x in res.history_best],
                       "history_mean": [round(x, 6) for x in res.history_mean]},
@@ -164,8 +165,8 @@ def report_markdown(bundle: SiteBundle, report: dict) -> str:
                   f"are for the optimised plan, autopilot {report['autopilot']}." if
               not om["refused"] else
               f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
-              "", f"Optimiser: {opt['generations']} generations, "
-                  f"{'converged (Eq. 8)' if opt['converged'] else 'stopped at the cap'}, "
+              "", f"Optimiser: {opt['generations']} generations, stopped by "
+                  f"{opt['stop_reason']}, "
                   f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",
               "", "Robustness of the optimised plan (uniform +-k m and +-k deg):", "",
               "| k | mean reconstructable % | 5 % | 95 % |", "| ---: | ---: | ---: | ---: |"]
