@@ -96,34 +96,25 @@ def incremental(bundle, pop: np.ndarray, repeats: int) -> None:
     lists = _median_s(lambda: sc.image_lists(flat), repeats)
     print(f"  per-image point lists of the population's {len(flat)} images: "
           f"{lists * 1e3:8.1f} ms ({lists / ref:.2f} x the reference population score)")
+    from planner import ga
+    site = bundle.site
     plan = pop[0].copy()
-    packed = sc.image_lists(plan)
-    own = [packed.get(i) for i in range(len(plan))]  # each image's list, kept as the GA does
-    st = sc.plan_state(packed)
+    n = len(plan)
+    refiner = ga.Refiner(site, sc, 2.0, 5.0)
     rng = np.random.default_rng(1)
-    moves = plan[rng.integers(0, len(plan), 20)] + rng.normal(0, 1, (20, 5)) * [2, 2, 2, 5, 5]
-    moves[:, 3] %= 360.0
-    moves = bundle.site.clip_views(moves)
-    sc.image_lists(moves[:1])
-    t_inc, t_ref, worst = [], [], 0
-    n = bundle.site.terrain.n_points
-    for k, i in enumerate(rng.integers(0, len(plan), 20)):
-        t = time.perf_counter()
-        one = sc.image_lists(moves[k:k + 1]).get(0)
-        st.remove(*own[i])
-        st.add(*one)
-        t_inc.append(time.perf_counter() - t)
-        own[i] = one
-        plan[i] = moves[k]
-        t = time.perf_counter()
-        cov, fc, _ = sc.score_population(plan[None])
-        t_ref.append(time.perf_counter() - t)
-        worst = max(worst, abs(st.n_functional - round(fc[0] * n)),
-                    abs(st.n_seen - round(cov[0] * n)))
-    inc, full = statistics.median(t_inc), statistics.median(t_ref)
-    print(f"  one-image change: incremental {inc * 1e3:7.2f} ms (the new image's pass + "
-          f"the state update) vs reference whole plan {full * 1e3:7.2f} ms: "
-          f"{full / inc:5.1f} x faster; disagreement {worst} points")
+    refiner.refine(plan, 1, rng)  # loads the plan's lists, compiles
+    t_round = _median_s(lambda: refiner.refine(refiner.views, 1, rng), repeats)
+    s = sc.score(refiner.views)
+    disagree = (abs(refiner.state.n_seen - int(np.count_nonzero(s.seen)))
+                + abs(refiner.state.n_functional - int(np.count_nonzero(s.functional))))
+    # The reference judges the same n one-image moves by scoring n whole plans.
+    cand = site.clip_views(plan + rng.normal(0, 1, plan.shape) * [2, 2, 2, 5, 5])
+    pops = np.repeat(plan[None], n, axis=0)
+    pops[np.arange(n), np.arange(n)] = cand
+    t_ref = _median_s(lambda: sc.score_population(pops), repeats)
+    print(f"  {n} one-image moves (a refinement round): incremental {t_round * 1e3:8.1f} ms "
+          f"(n image passes + list updates) vs reference {t_ref * 1e3:8.1f} ms ({n} whole "
+          f"plans): {t_ref / t_round:5.1f} x faster; disagreement {disagree} points")
 
 
 def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int = 3) -> str:
