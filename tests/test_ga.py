@@ -252,3 +252,27 @@ def test_memetic_under_a_robust_scorer_reports_robust_fitness(small_site):
     # Every plan of the population costs one pass per image and robust copy.
     from planner.baselines import grid
     assert r.history_passes[0] == 6 * 3 * len(grid(small_site))
+
+
+def test_site_file_optimizer_keys_reach_the_ga():
+    import yaml
+
+    from mission.config import parse_site_config
+    from mission.errors import ConfigError
+    from tests.conftest import REPO
+    path = REPO / "configs" / "demo.yaml"
+    data = yaml.safe_load(path.read_text())
+    data["optimizer"].update(stop="paper", method="paper", stall_generations=7,
+                             min_generations=3, stall_tolerance=1e-3, refine_rounds=4)
+    ga_keys = parse_site_config(data, path).optimizer.ga
+    p = ga.GAParams(**ga_keys)
+    assert (p.stop, p.method, p.stall_generations, p.min_generations, p.stall_tolerance,
+            p.refine_rounds) == ("paper", "paper", 7, 3, 1e-3, 4)
+    default = ga.GAParams(**parse_site_config(yaml.safe_load(path.read_text()), path)
+                          .optimizer.ga)
+    assert (default.stop, default.method) == ("stall", "memetic")
+    assert default == ga.GAParams()  # the site file's defaults are the planner's
+    data["optimizer"]["stop"] = "mean"
+    with pytest.raises(ConfigError, match=r"optimizer\.stop = 'mean': must be one of stall, "
+                                          r"paper"):
+        parse_site_config(data, path)
