@@ -1,7 +1,10 @@
 """The genetic view-plan optimiser of Martin et al. (2016), §2.1.4.
 
 A plan is n images x (east_m, north_m, up_m, azimuth_deg, elevation_deg), inside the
-site's bounds (:meth:`planner.site.Site.bounds`). One generation:
+site's search space: every plan the optimiser makes (random plans, mutation, crossover
+results, refinement moves) goes through :meth:`planner.site.Site.clip_views`, the one
+place that knows its shape; Eq. 7 draws inside :meth:`planner.site.Site.bounds`.
+One generation:
 
 1. random parent selection (mother and father drawn uniformly, not a tournament);
 2. blend crossover (Eqs. 4-5): per image pair with probability ``crossover``, each of the
@@ -19,7 +22,7 @@ site's bounds (:meth:`planner.site.Site.bounds`). One generation:
 
 Beyond the paper (``method="memetic"``, the default): after each generation the best
 plan is refined by local moves, one image at a time, each kept only when it raises the
-fitness (:func:`refine`). A move costs one image pass and the length of that image's
+fitness (:class:`Refiner`). A move costs one image pass and the length of that image's
 point list (:class:`planner.scoring.PlanState`), not a plan pass, so the refinement
 buys many more trials per second than the generations do. ``method="paper"`` is the
 paper's algorithm, step for step and random draw for random draw.
