@@ -75,6 +75,7 @@ def bench_site(config: str, repeats: int) -> None:
               f"{pop.shape[0] / med:7.1f} plans/s, {tests / med / 1e9:6.2f} G point-camera "
               f"tests/s equivalent")
     incremental(bundle, pop, repeats)
+    horizon(bundle, pop, repeats)
     print(f"  line of sight: {los_disagreement(bundle.site)} ({load()})")
 
 
@@ -115,6 +116,45 @@ def incremental(bundle, pop: np.ndarray, repeats: int) -> None:
     print(f"  {n} one-image moves (a refinement round): incremental {t_round * 1e3:8.1f} ms "
           f"(n image passes + list updates) vs reference {t_ref * 1e3:8.1f} ms ({n} whole "
           f"plans): {t_ref / t_round:5.1f} x faster; disagreement {disagree} points")
+
+
+def horizon(bundle, pop: np.ndarray, repeats: int) -> None:
+    """The horizon-map kernel against the reference: speed, score and pair agreement."""
+    site = bundle.site
+    site.scorer().horizon()  # compiles
+    sc = site.scorer()
+    t = time.perf_counter()
+    hmap = sc.horizon()[0]
+    build = time.perf_counter() - t
+    ref = _median_s(lambda: sc.score_population(pop), repeats)
+    hz = _median_s(lambda: sc.score_population_horizon(pop), repeats)
+    a, h = sc.score_population(pop), sc.score_population_horizon(pop)
+    print(f"  horizon map ({hmap.shape[1]} sectors x {hmap.shape[2]} bands, "
+          f"{hmap.nbytes / 2**20:.1f} MiB, built in {build:.2f} s): population {hz * 1e3:8.1f} "
+          f"ms vs reference {ref * 1e3:8.1f} ms: {ref / hz:4.2f} x faster; Fc differs by at most "
+          f"{100 * np.abs(a[1] - h[1]).max():.2f} points, C by {100 * np.abs(a[0] - h[0]).max():.2f}")
+    views = np.concatenate([pop[0][:12], pop[-1][:12]])  # perturbed grid and random images
+    free = site.scorer(occlusion=False)
+    masks = sc.horizon_masks(views)
+    t_ = site.terrain
+    rng = np.random.default_rng(5)
+    pairs = differ = los_n = los_hz = los_ref = 0
+    for k, v in enumerate(views):
+        cand = free.score(v[None]).seen
+        seen_ref = sc.score(v[None]).seen
+        seen_hz = (masks[k] & 16) != 0
+        pairs += int(cand.sum())
+        differ += int((cand & (seen_ref != seen_hz)).sum())
+        idx = np.nonzero(cand)[0]
+        for p in rng.choice(idx, size=min(60, len(idx)), replace=False):
+            los = t_.line_of_sight(v[:3], t_.point_enu_m[p], 0.05)
+            los_n += 1
+            los_hz += los != seen_hz[p]
+            los_ref += los != seen_ref[p]
+    print(f"  horizon vs reference: {differ}/{pairs} point-camera pairs differ "
+          f"({100 * differ / max(pairs, 1):.2f} %); vs exact line of sight on {los_n} sampled "
+          f"pairs: horizon {100 * los_hz / max(los_n, 1):.2f} %, reference "
+          f"{100 * los_ref / max(los_n, 1):.2f} % differ")
 
 
 def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int = 3) -> str:

@@ -120,6 +120,53 @@ class Scorer:
         fc = counts[:, 1] / total
         return cov, fc, self.fitness_of(cov, fc)
 
+    def horizon(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The horizon map of the terrain points (T, sectors, bands) uint8, its tan
+        table and band edges (m), built on first use (see :func:`score_population_horizon`)."""
+        cached = getattr(self, "_horizon", None)
+        if cached is None:
+            t = self.terrain
+            r = float(self.max_range_m)
+            edges = np.array([0.0, r / 8.0, r / 2.0, r + t.resolution_m])
+            hmap = vis._horizon_map(t.height_m, t.point_cell, t.resolution_m, r, float(self._tol),
+                                    edges, vis.HORIZON_SECTORS)
+            cached = (hmap, vis.horizon_tan_table(), edges)
+            object.__setattr__(self, "_horizon", cached)
+        return cached
+
+    def score_population_horizon(self, population: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`score_population`, with occlusion looked up in a horizon map (per
+        point, sector and distance band) instead of swept per camera: an approximation
+        of the reference kernel, for measuring (benchmarks/score_kernel.py)."""
+        population = np.asarray(population, dtype=np.float64)
+        if population.ndim != 3 or population.shape[-1] != 5:
+            raise PlanError(f"population shape {population.shape}: expected (P, n, 5)")
+        hmap, tan_tab, edges = self.horizon()
+        cams, valid = vis.cameras_from_views(population)
+        t, c = self.terrain, self.camera
+        zmin, zmax = t.z_range_m
+        counts = vis._population_kernel_horizon(
+            cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
+            t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
+            math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
+        total = max(t.n_points, 1)
+        cov, fc = counts[:, 0] / total, counts[:, 1] / total
+        return cov, fc, self.fitness_of(cov, fc)
+
+    def horizon_masks(self, views: np.ndarray) -> np.ndarray:
+        """Per image of ``views`` (n, 5) its own per-point mask (n, T) uint8, occlusion
+        from the horizon map (for comparing pairs with the reference kernel)."""
+        views = _check_views(views)
+        hmap, tan_tab, edges = self.horizon()
+        cams, valid = vis.cameras_from_views(views)
+        t, c = self.terrain, self.camera
+        zmin, zmax = t.z_range_m
+        return vis._image_masks_horizon(
+            cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
+            t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
+            math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
+
     def score(self, views: np.ndarray) -> PlanScore:
         """Score one plan ``views`` (n, 5) with per-point detail."""
         views = _check_views(views)

@@ -182,3 +182,40 @@ def test_incremental_state_equals_full_scoring(rough_terrain, canon, plan, swaps
         assert st_.n_seen == int(np.count_nonzero(s.seen))
         assert st_.n_functional == int(np.count_nonzero(s.functional))
         assert st_.fitness == pytest.approx(s.fitness, abs=1e-12)
+
+
+def test_horizon_kernel_agrees_with_the_sweep_and_line_of_sight(rough_terrain, canon):
+    """The horizon-map occlusion (a lookup) against the exact sweep, pair by pair, and
+    against the line of sight: within the 3 % bound; population scores close."""
+    rng = np.random.default_rng(4)
+    sc = scorer(rough_terrain, canon, rng=80.0)
+    free = scorer(rough_terrain, canon, rng=80.0, occlusion=False)
+    views = np.column_stack([rng.uniform(-25, 25, (10, 2)), rng.uniform(8, 30, 10),
+                             rng.uniform(0, 360, 10), rng.uniform(-75, -25, 10)])
+    masks = sc.horizon_masks(views)
+    pairs = differ = los_n = los_bad = 0
+    for k, v in enumerate(views):
+        cand = free.score(v[None]).seen
+        ref = sc.score(v[None]).seen
+        hz = (masks[k] & 16) != 0
+        assert not (hz & ~cand).any()  # occlusion only ever hides
+        assert np.array_equal(masks[k][hz] & 15, free.score(v[None]).mask[hz] & 15)
+        pairs += cand.sum()
+        differ += (cand & (ref != hz)).sum()
+        for p in rng.choice(np.nonzero(cand)[0], size=min(60, int(cand.sum())), replace=False):
+            los_bad += rough_terrain.line_of_sight(v[:3], rough_terrain.point_enu_m[p], 0.05) != hz[p]
+            los_n += 1
+    assert pairs > 5000 and los_n > 300
+    assert differ / pairs < 0.03, f"{differ}/{pairs} pairs differ from the sweep"
+    assert los_bad / los_n < 0.03, f"{los_bad}/{los_n} pairs differ from the line of sight"
+    pop = views.reshape(2, 5, 5)
+    a, h = sc.score_population(pop), sc.score_population_horizon(pop)
+    assert np.abs(a[0] - h[0]).max() < 0.03 and np.abs(a[1] - h[1]).max() < 0.03
+
+
+def test_horizon_kernel_sees_no_wall_through(wall_terrain, canon):
+    views = np.array([[-20.0, 0.0, 12.0, 90.0, -20.0]])
+    sc = scorer(wall_terrain, canon, rng=200.0)
+    hz = (sc.horizon_masks(views)[0] & 16) != 0
+    behind = wall_terrain.point_enu_m[:, 0] > 2.0
+    assert hz[~behind].sum() > 500 and hz[behind].sum() == 0
