@@ -57,7 +57,7 @@ def fc_at_passes(res, budget: float) -> float:
 
 
 def run_site(config: str, seeds: list[int], variants: list[str]) -> None:
-    from mission.planning import ga_params
+    from flyplan.actions.plan import ga_params
     from mission.site import load_site
     from planner import baselines, ga
 

@@ -11,9 +11,13 @@ meridian convergence (a fraction of a degree inside a UTM zone);
 from __future__ import annotations
 
 from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
 from functools import cached_property
 
 import numpy as np
+
+GPS_EPOCH = datetime(1980, 1, 6, tzinfo=timezone.utc)
+GPS_UTC_LEAP_S = 18  # GPS time runs ahead of UTC by this since 2017
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,13 @@ def alt_amsl_m(alt_rel_m_, home_alt_amsl_m: float):
     return np.asarray(alt_rel_m_, float) + home_alt_amsl_m
 
 
+def _aeqd(ref_lon_deg: float, ref_lat_deg: float):
+    """The azimuthal equidistant CRS centred on a reference point."""
+    from pyproj import CRS
+    return CRS.from_proj4(f"+proj=aeqd +lat_0={ref_lat_deg} +lon_0={ref_lon_deg} "
+                          f"+datum=WGS84 +units=m")
+
+
 def local_offset_to_lonlat_deg(ref_lon_deg: float, ref_lat_deg: float, east_m, north_m
                                ) -> tuple[np.ndarray, np.ndarray]:
     """WGS84 lon/lat of east/north offsets (metres) from a reference point.
@@ -95,8 +106,24 @@ def local_offset_to_lonlat_deg(ref_lon_deg: float, ref_lat_deg: float, east_m, n
     in distance and bearing from the reference, unlike a flat earth of radius 6378137.
     """
     from pyproj import CRS, Transformer
-    aeqd = CRS.from_proj4(f"+proj=aeqd +lat_0={ref_lat_deg} +lon_0={ref_lon_deg} "
-                          f"+datum=WGS84 +units=m")
-    to_geo = Transformer.from_crs(aeqd, CRS.from_epsg(4326), always_xy=True)
+    to_geo = Transformer.from_crs(_aeqd(ref_lon_deg, ref_lat_deg), CRS.from_epsg(4326),
+                                  always_xy=True)
     lon, lat = to_geo.transform(np.asarray(east_m, float), np.asarray(north_m, float))
     return np.asarray(lon), np.asarray(lat)
+
+
+def lonlat_to_local_offset_m(ref_lon_deg: float, ref_lat_deg: float, lon_deg, lat_deg
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """East, north offsets (metres) of WGS84 lon/lat from a reference point: the inverse of
+    :func:`local_offset_to_lonlat_deg` (the same azimuthal equidistant projection)."""
+    from pyproj import CRS, Transformer
+    to_local = Transformer.from_crs(CRS.from_epsg(4326), _aeqd(ref_lon_deg, ref_lat_deg),
+                                    always_xy=True)
+    east, north = to_local.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+    return np.asarray(east), np.asarray(north)
+
+
+def gps_to_unix_s(week: int, ms_of_week: float) -> float:
+    """GPS week + milliseconds of week -> UTC seconds since the Unix epoch."""
+    return (GPS_EPOCH + timedelta(weeks=int(week), milliseconds=float(ms_of_week))
+            ).timestamp() - GPS_UTC_LEAP_S

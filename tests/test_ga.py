@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from planner import ga
 from planner.camera import preset
 from planner.errors import PlanError
-from tests.conftest import make_site, terrain_from_heights
+from tests.helpers import make_site, terrain_from_heights
 
 BOUNDS = np.array([[-50, 50], [-40, 40], [10, 60], [0, 360 - 1e-9], [-90, -30]], float)
 
@@ -259,7 +259,7 @@ def test_site_file_optimizer_keys_reach_the_ga():
 
     from mission.config import parse_site_config
     from mission.errors import ConfigError
-    from tests.conftest import REPO
+    from tests.helpers import REPO
     path = REPO / "configs" / "demo.yaml"
     data = yaml.safe_load(path.read_text())
     data["optimizer"].update(stop="paper", method="paper", stall_generations=7,

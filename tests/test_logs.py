@@ -15,15 +15,14 @@ import pytest
 
 from mission.logs import read_log, read_source
 from tests import log_writers as lw
-from tests.conftest import REPO
-from tests.test_flight import small_demo
+from tests.helpers import REPO, small_demo
 
 LAT0, LON0, GROUND_M = 40.2676, -111.6296, 1460.0
 T0 = 1.7e9  # UTC seconds of boot in the written logs
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-m", "sitl.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "flyplan", *map(str, args)],
                           capture_output=True, text=True, cwd=REPO)
 
 

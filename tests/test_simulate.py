@@ -11,38 +11,11 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from planner import evaluate as ev
-from planner.camera import Camera
-from planner.render import (Truth, add_detail, intrinsics_for, render,
-                            rotation_cam_from_world)
-from planner.synthetic import fractal_noise
-from tests.conftest import REPO
+from reconstruction import evaluate as ev
+from reconstruction.render import intrinsics_for, render, rotation_cam_from_world
+from tests.helpers import CAM, REPO, ring_views, small_demo, tiny_truth
 
 pytest.importorskip("pycolmap")
-
-CAM = Camera(6.17, 5.0, 4608, 3456, name="test camera")
-
-
-def tiny_truth(seed: int = 2) -> Truth:
-    """A 40 m x 40 m rough mound at 0.2 m with a 12 m square ROI in the middle."""
-    res = 0.2
-    n = 201
-    x = (np.arange(n) - n // 2) * res
-    gx, gy = np.meshgrid(x, x)
-    h = 100.0 + 3.0 * np.exp(-(gx ** 2 + gy ** 2) / 150.0) + \
-        0.4 * fractal_noise((n, n), res, np.random.default_rng(seed), beta=3.0)
-    h = add_detail(h, res, 0.02, seed)
-    roi = np.array([[-6.0, -6.0], [6.0, -6.0], [6.0, 6.0], [-6.0, 6.0]])
-    return Truth(h, float(x[0]), float(x[0]), res, roi, texture_seed=seed)
-
-
-def ring_views(n: int = 8, radius_m: float = 9.0, height_m: float = 118.0,
-               elevation_deg: float = -62.0) -> np.ndarray:
-    """Cameras on a circle looking at the centre (convergent, good geometry)."""
-    a = np.radians(np.arange(n) * 360.0 / n)
-    x, y = radius_m * np.sin(a), radius_m * np.cos(a)
-    az = (np.degrees(a) + 180.0) % 360.0
-    return np.column_stack([x, y, np.full(n, height_m), az, np.full(n, elevation_deg)])
 
 
 def test_render_is_deterministic_and_sees_the_terrain():
@@ -120,7 +93,7 @@ def test_tiny_scene_registers_with_error_a_fraction_of_the_gsd(tmp_path):
     """Eight convergent photos rendered, matched and mapped by COLMAP (incremental)."""
     from PIL import Image
 
-    from mission.reconstruct import footprint_pairs, reconstruct
+    from reconstruction.colmap import footprint_pairs, reconstruct
     truth = tiny_truth()
     ref = ev.reference_surface(truth)
     intr = intrinsics_for(CAM, 0.12)
@@ -157,7 +130,7 @@ def tiny_site(tmp_path):
 
 
 def test_simulate_cli_writes_metrics_and_table(tmp_path):
-    from mission.planfile import images_to_json
+    from mission.files.planfile import images_to_json
     from mission.site import load_site
     site = tiny_site(tmp_path)
     bundle = load_site(site)
@@ -167,7 +140,7 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     out.mkdir()
     (out / "plan.json").write_text(json.dumps(
         {"plans": {"grid": {"images": images_to_json(v, bundle.frame)}}}))
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(site), "--out",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(site), "--out",
                         str(out), "--plans", "grid", "--fast", "--scale", "0.1", "--json"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -178,10 +151,18 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     assert m["registered_images"] == 6 and m["n_points"] > 100
     assert m["mean_error_m"] < 2 * m["rendered_gsd_m"]
     assert 0 < m["completeness"] <= 1
+    # The dense step (on by default): many more points, as accurate, more complete.
+    for key in ("dense_points", "dense_mean_error_m", "dense_p95_error_m",
+                "dense_completeness", "dense_completeness_steep"):
+        assert key in m, key
+    assert m["dense_points"] > 10 * m["n_points"]
+    assert m["dense_mean_error_m"] < 2 * m["rendered_gsd_m"]
+    assert m["dense_completeness"] > m["completeness"], m
+    assert (out / "sim" / "grid" / "cloud_dense_aligned.npy").is_file()
     for f in ("error.png", "completeness.png", "sim.rrd", "work/sparse.ply"):
         assert (out / "sim" / "grid" / f).is_file(), f
     md = (out / "sim" / "report.md").read_text()
-    assert "| grid | 6 (6) |" in md
+    assert "| grid | 6 (6) |" in md and "| grid (dense) | 6 (6) |" in md
     # the photos carry their pose as a drone's do: the post-flight reader reads them back
     from mission.logs import read_source
     log = read_source(out / "sim" / "grid" / "photos")
@@ -190,31 +171,31 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
 
 
 def test_bad_plan_name_is_one_line(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(tiny_site(tmp_path)),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(tiny_site(tmp_path)),
                         "--out", str(tmp_path / "o"), "--plans", "grid,spiral"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 2 and "spiral" in r.stderr and r.stderr.count("\n") == 1
 
 
+@pytest.mark.slow  # flies the demo in the built-in SITL first
 def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     """The loop closed: the built-in SITL's camera makes the photos; rescore reads them
     like a drone's and simulate --flight rebuilds the site from them."""
-    from sitl.runner import run_flight
-    from tests.test_flight import small_demo
+    from flyplan.actions.fly import run_flight
     site = small_demo(tmp_path)
     out = tmp_path / "out"
     result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off",
                         render_photos=True)
     photos = sorted((out / "flight" / "photos").glob("*.jpg"))
     assert len(photos) == result["photos_taken"] > 0
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "rescore", str(out / "flight" / "photos"),
+    r = subprocess.run([sys.executable, "-m", "flyplan", "rescore", str(out / "flight" / "photos"),
                         "--site", str(site), "--plan", str(out / "plan.json"), "--json",
                         "--out", str(tmp_path / "rs")], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["executed"]["functional_coverage"] == pytest.approx(
         result["executed"]["functional_coverage"], abs=0.005)
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "simulate", str(site), "--out",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(site), "--out",
                         str(out), "--flight", str(out / "flight"), "--fast"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -241,7 +222,8 @@ def test_an_orthophoto_gives_the_albedo(tmp_path):
     import rasterio
     from rasterio.transform import from_origin
 
-    from mission.simulate import SimOptions, make_truth
+    from reconstruction.options import SimOptions
+    from reconstruction.truth import make_truth
     from mission.site import load_site
     site = tiny_site(tmp_path)
     bundle = load_site(site)

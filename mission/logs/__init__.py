@@ -22,8 +22,9 @@ import sys
 from pathlib import Path
 
 from mission.errors import InputFileError
+from mission.frames import gps_to_unix_s
 from mission.logs.common import (ExecutedPose, NoPoseError, PoseLog, Track,
-                                 camera_attitude_deg, fill_altitudes, gps_to_unix_s)
+                                 camera_attitude_deg, fill_altitudes)
 from mission.logs.dataflash import read_dataflash
 from mission.logs.photos import (PHOTO_SUFFIXES, read_one_photo, read_photo_tags,
                                  read_photos)

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from mission.errors import InputFileError
+from mission.frames import gps_to_unix_s
 from mission.logs.common import (FIXED_CAMERA_NOTE, Captured, ExecutedPose, PoseLog,
-                                 camera_attitude_deg, ends_early_note, finish, gps_to_unix_s,
-                                 make_track)
+                                 camera_attitude_deg, ends_early_note, finish, make_track)
 
 FMT_HEAD = b"\xa3\x95\x80"
 SAME_INSTANT_S = 1e-6

@@ -3,7 +3,7 @@
 :func:`fly_mission` drives one vehicle through every sortie of a :class:`Mission`:
 PX4 (and generic autopilots) through MAVSDK's mission plugin; ArduPilot through its own
 raw mission items over pymavlink (MAVSDK's gimbal items are refused by ArduPilot).
-The flight record comes from a :class:`mission.record.LinkRecorder` on the
+The flight record comes from a :class:`mission.flight.record.LinkRecorder` on the
 ground-station link. A vehicle that falls silent for ``link_timeout_s`` ends the flight
 with :class:`FlightError` (the record so far stays on disk).
 """
@@ -19,8 +19,9 @@ from typing import Callable
 
 from mission import encode
 from mission.errors import MissionError
-from mission.mission import Mission
-from mission.record import LinkRecorder
+from mission.frames import lonlat_to_local_offset_m
+from mission.build import Mission
+from mission.flight.record import LinkRecorder
 
 HOME_TOLERANCE_M = 50.0
 
@@ -44,10 +45,8 @@ class FlightStatus:
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
-    k = 6378137.0 * math.pi / 180.0
-    dy = (lat2 - lat1) * k
-    dx = (lon2 - lon1) * k * math.cos(math.radians(lat1))
-    return math.hypot(dx, dy)
+    east, north = lonlat_to_local_offset_m(lon1, lat1, lon2, lat2)
+    return math.hypot(float(east), float(north))
 
 
 def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
