@@ -42,7 +42,7 @@ from typing import Callable
 import numpy as np
 
 from planner import baselines
-from planner import visibility as vis
+from planner import vislists as vl
 from planner.errors import PlanError
 from planner.scoring import ImageLists, PlanState, Scorer
 from planner.site import Site
@@ -340,14 +340,14 @@ class Refiner:
             new = self.scorer.image_lists(cand)
             self.passes += n
             old = self.lists
-            kept, d_seen, d_func = vis._accept_moves(
+            kept, d_seen, d_func = vl._accept_moves(
                 rng.permutation(n), old.idx, old.bits, old.offset, old.length, new.idx,
                 new.bits, new.offset, new.length, st.bins, st.seen, float(w.coverage),
                 float(w.functional))
             st.n_seen += int(d_seen)
             st.n_functional += int(d_func)
             self.views[kept] = cand[kept]
-            self.lists = ImageLists(*vis._take_lists(kept, old.idx, old.bits, old.offset,
+            self.lists = ImageLists(*vl._take_lists(kept, old.idx, old.bits, old.offset,
                                                      old.length, new.idx, new.bits,
                                                      new.offset, new.length))
             # One-fifth rule: widen the steps while moves succeed, narrow them when not.

@@ -13,7 +13,9 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from planner import horizon as hz
 from planner import visibility as vis
+from planner import vislists as vl
 from planner.camera import Camera
 from planner.errors import PlanError
 from planner.terrain import Terrain
@@ -128,9 +130,9 @@ class Scorer:
             t = self.terrain
             r = float(self.max_range_m)
             edges = np.array([0.0, r / 8.0, r / 2.0, r + t.resolution_m])
-            hmap = vis._horizon_map(t.height_m, t.point_cell, t.resolution_m, r, float(self._tol),
-                                    edges, vis.HORIZON_SECTORS)
-            cached = (hmap, vis.horizon_tan_table(), edges)
+            hmap = hz._horizon_map(t.height_m, t.point_cell, t.resolution_m, r, float(self._tol),
+                                   edges, hz.HORIZON_SECTORS)
+            cached = (hmap, hz.horizon_tan_table(), edges)
             object.__setattr__(self, "_horizon", cached)
         return cached
 
@@ -146,7 +148,7 @@ class Scorer:
         cams, valid = vis.cameras_from_views(population)
         t, c = self.terrain, self.camera
         zmin, zmax = t.z_range_m
-        counts = vis._population_kernel_horizon(
+        counts = hz._population_kernel_horizon(
             cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
             t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
             math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
@@ -162,7 +164,7 @@ class Scorer:
         cams, valid = vis.cameras_from_views(views)
         t, c = self.terrain, self.camera
         zmin, zmax = t.z_range_m
-        return vis._image_masks_horizon(
+        return hz._image_masks_horizon(
             cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
             t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
             math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
@@ -190,11 +192,11 @@ class Scorer:
         """The list kernel on a few images: (idx, bits, offsets, length), gaps between
         the images' lists (each has room for its bound)."""
         cams, valid = vis.cameras_from_views(views)
-        bound = vis._list_bounds_kernel(cams, valid, *self._args())
+        bound = vl._list_bounds_kernel(cams, valid, *self._args())
         offsets = np.zeros(len(cams) + 1, dtype=np.int64)
         np.cumsum(bound, out=offsets[1:])
         n_chunks = max(1, min(len(cams), numba.get_num_threads()))
-        idx, bits, length = vis._image_lists_kernel(cams, valid, offsets, n_chunks,
+        idx, bits, length = vl._image_lists_kernel(cams, valid, offsets, n_chunks,
                                                     *self._args())
         return idx, bits, length, offsets[:-1]
 
@@ -206,7 +208,7 @@ class Scorer:
         parts = []
         for a in range(0, len(views), chunk):
             idx, bits, length, offsets = self._lists_chunk(views[a:a + chunk])
-            parts.append(ImageLists(*vis._pack(idx, bits, offsets, length), length))
+            parts.append(ImageLists(*vl._pack(idx, bits, offsets, length), length))
         if not parts:
             return ImageLists(np.empty(0, np.int32), np.empty(0, np.uint8),
                               np.empty(0, np.int64), np.empty(0, np.int64))
@@ -264,7 +266,7 @@ class PlanState:
     n_functional: int = 0
 
     def add(self, idx: np.ndarray, bits: np.ndarray, sign: int = 1) -> None:
-        ds, df = vis._state_apply(idx, bits, sign, self.bins, self.seen)
+        ds, df = vl._state_apply(idx, bits, sign, self.bins, self.seen)
         self.n_seen += ds
         self.n_functional += df
 
