@@ -374,6 +374,26 @@ def _call_progress(progress: Callable | None, g: int, best: float, mean: float,
         progress(g, best, mean)
 
 
+def _refine_best(refiner: Refiner, rounds: int, rng: np.random.Generator, pop: np.ndarray,
+                 fit: np.ndarray, fcs: np.ndarray, other_scorer, fixed: np.ndarray | None) -> int:
+    """Refine the population's best plan in place (plans, fitness and Fc arrays); returns
+    the image passes spent. With ``other_scorer`` (a scorer that is not the refiner's,
+    e.g. a robust one) the refined plan replaces the best only when that scorer rates it
+    at least as well, and its rating is what the population keeps."""
+    b = int(np.argmax(fit))
+    before = refiner.passes
+    refined = refiner.refine(pop[b], rounds, rng)
+    if other_scorer is None:
+        pop[b], fit[b] = refined, refiner.state.fitness
+        fcs[b] = refiner.state.functional_coverage
+        return refiner.passes - before
+    _, r_fc, r_fit = other_scorer.score_population(_with_fixed(refined[None], fixed))
+    if r_fit[0] >= fit[b]:
+        pop[b], fit[b], fcs[b] = refined, r_fit[0], r_fc[0]
+    return refiner.passes - before + len(_with_fixed(refined[None], fixed)[0]) * int(
+        getattr(other_scorer, "copies", 1))
+
+
 def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = None,
              progress: Callable[..., None] | None = None,
              min_clearance_m: float = 0.0, fixed_views: np.ndarray | None = None,
@@ -439,19 +459,8 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         child_fc[worst] = fcs[elite]
         pop, fit, fcs = children, child_fit, child_fc
         if refiner is not None and params.refine_rounds:
-            b = int(np.argmax(fit))
-            before = refiner.passes
-            refined = refiner.refine(pop[b], params.refine_rounds, ref_rng)
-            if plain:
-                pop[b] = refined
-                fit[b] = refiner.state.fitness
-                fcs[b] = refiner.state.functional_coverage
-            else:
-                _, r_fc, r_fit = scorer.score_population(_with_fixed(refined[None], fixed))
-                passes += per_plan * copies
-                if r_fit[0] >= fit[b]:
-                    pop[b], fit[b], fcs[b] = refined, r_fit[0], r_fc[0]
-            passes += refiner.passes - before
+            passes += _refine_best(refiner, params.refine_rounds, ref_rng, pop, fit, fcs,
+                                   None if plain else scorer, fixed)
         b = int(np.argmax(fit))
         best_hist.append(float(fit[b]))
         mean_hist.append(float(fit.mean()))
