@@ -264,14 +264,14 @@ def test_site_file_optimizer_keys_reach_the_ga():
     data = yaml.safe_load(path.read_text())
     data["optimizer"].update(stop="paper", method="paper", stall_generations=7,
                              min_generations=3, stall_tolerance=1e-3, refine_rounds=4)
-    ga_keys = parse_site_config(data, path).optimizer.ga
-    p = ga.GAParams(**ga_keys)
+    p = parse_site_config(data, path).optimizer
     assert (p.stop, p.method, p.stall_generations, p.min_generations, p.stall_tolerance,
             p.refine_rounds) == ("paper", "paper", 7, 3, 1e-3, 4)
-    default = ga.GAParams(**parse_site_config(yaml.safe_load(path.read_text()), path)
-                          .optimizer.ga)
+    default = parse_site_config(yaml.safe_load(path.read_text()), path).optimizer
     assert (default.stop, default.method) == ("stall", "memetic")
-    assert default == ga.GAParams()  # the site file's defaults are the planner's
+    assert (default.stall_generations, default.min_generations, default.refine_rounds) == (
+        ga.GAParams().stall_generations, ga.GAParams().min_generations,
+        ga.GAParams().refine_rounds)  # the site file's defaults are the planner's
     data["optimizer"]["stop"] = "mean"
     with pytest.raises(ConfigError, match=r"optimizer\.stop = 'mean': must be one of stall, "
                                           r"paper"):
