@@ -131,8 +131,9 @@ def horizon(bundle, pop: np.ndarray, repeats: int) -> None:
     a, h = sc.score_population(pop), sc.score_population_horizon(pop)
     print(f"  horizon map ({hmap.shape[1]} sectors x {hmap.shape[2]} bands, "
           f"{hmap.nbytes / 2**20:.1f} MiB, built in {build:.2f} s): population {hz * 1e3:8.1f} "
-          f"ms vs reference {ref * 1e3:8.1f} ms: {ref / hz:4.2f} x faster; Fc differs by at most "
-          f"{100 * np.abs(a[1] - h[1]).max():.2f} points, C by {100 * np.abs(a[0] - h[0]).max():.2f}")
+          f"ms vs reference {ref * 1e3:8.1f} ms: {ref / hz:4.2f} x faster; Fc differs by at "
+          f"most {100 * np.abs(a[1] - h[1]).max():.2f} points, C by "
+          f"{100 * np.abs(a[0] - h[0]).max():.2f}")
     views = np.concatenate([pop[0][:12], pop[-1][:12]])  # perturbed grid and random images
     free = site.scorer(occlusion=False)
     masks = sc.horizon_masks(views)

@@ -65,8 +65,8 @@ def _image_lists_kernel(cams, valid, offsets, n_chunks, grid, n_points, x0, y0, 
     offsets[c] + length[c])`` of the returned ``idx`` (int32) and ``bits`` (uint8).
 
     ``offsets`` (m + 1,) come from the bounds of :func:`_list_bounds_kernel`. Images are
-    split into ``n_chunks`` chunks (one per thread); each chunk keeps one zeroed mask and resets only the
-    points it touched, so no pass pays for the whole terrain.
+    split into ``n_chunks`` chunks (one per thread); each chunk keeps one zeroed mask and
+    resets only the points it touched, so no pass pays for the whole terrain.
     """
     m = cams.shape[0]
     idx = np.empty(offsets[m], dtype=np.int32)
@@ -156,8 +156,8 @@ def _accept_moves(order, o_idx, o_bits, o_off, o_len, n_idx, n_bits, n_off, n_le
     """Image by image in ``order``, swap the old list for the new one in the plan state
     (``bins``, ``seen``) when that raises the fitness (weights per point): the old list
     is taken out, the new one's gain read without writing, then either the new one or
-    the old one goes in (three list passes either way). Returns (accepted (m,) bool, change in points seen, change in
-    points functionally covered)."""
+    the old one goes in (three list passes either way). Returns (accepted (m,) bool,
+    change in points seen, change in points functionally covered)."""
     accepted = np.zeros(o_off.size, dtype=np.bool_)
     d_seen = 0
     d_func = 0

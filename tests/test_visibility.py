@@ -203,7 +203,8 @@ def test_horizon_kernel_agrees_with_the_sweep_and_line_of_sight(rough_terrain, c
         pairs += cand.sum()
         differ += (cand & (ref != hz)).sum()
         for p in rng.choice(np.nonzero(cand)[0], size=min(60, int(cand.sum())), replace=False):
-            los_bad += rough_terrain.line_of_sight(v[:3], rough_terrain.point_enu_m[p], 0.05) != hz[p]
+            los = rough_terrain.line_of_sight(v[:3], rough_terrain.point_enu_m[p], 0.05)
+            los_bad += los != hz[p]
             los_n += 1
     assert pairs > 5000 and los_n > 300
     assert differ / pairs < 0.03, f"{differ}/{pairs} pairs differ from the sweep"
