@@ -14,7 +14,8 @@ last table compares the variants at equal evaluations: each variant's best Fc on
 has spent as many image passes as the default variant's median run (one image scored
 once is one pass; a plan of n images scored is n passes). The machine's load average is
 printed beside every site, as timings on a shared machine are only comparable within a
-run.
+run; each run's CPU seconds (both threads) are printed too, which a busy machine
+inflates far less than the wall time.
 """
 
 from __future__ import annotations
@@ -73,12 +74,13 @@ def run_site(config: str, seeds: list[int], variants: list[str]) -> None:
         params = variant_params(base, v)
         runs[v] = []
         for seed in seeds:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = ga.optimise(site, replace(params, seed=seed), n_images=grid.n_images)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             runs[v].append((res, wall))
             print(f"  {v:<14} seed {seed}: {res.generations:3d} generations ({res.stop_reason}), "
-                  f"{wall:6.1f} s, {int(res.history_passes[-1]):8d} passes, Fc "
+                  f"{wall:6.1f} s wall, {cpu:6.1f} s CPU, {int(res.history_passes[-1]):8d} "
+                  f"passes, Fc "
                   f"{100 * res.functional_coverage:6.2f} %  C {100 * res.coverage:6.2f} %",
                   flush=True)
     print(f"  summary over seeds {seeds} ({load()}):")
