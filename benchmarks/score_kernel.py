@@ -108,14 +108,17 @@ def incremental(bundle, pop: np.ndarray, repeats: int) -> None:
     s = sc.score(refiner.views)
     disagree = (abs(refiner.state.n_seen - int(np.count_nonzero(s.seen)))
                 + abs(refiner.state.n_functional - int(np.count_nonzero(s.functional))))
-    # The reference judges the same n one-image moves by scoring n whole plans.
+    # The reference judges one-image moves by scoring whole plans (16 of them suffice
+    # for its time per move: it is the same plan pass each time).
+    k = min(n, 16)
     cand = site.clip_views(plan + rng.normal(0, 1, plan.shape) * [2, 2, 2, 5, 5])
-    pops = np.repeat(plan[None], n, axis=0)
-    pops[np.arange(n), np.arange(n)] = cand
-    t_ref = _median_s(lambda: sc.score_population(pops), repeats)
-    print(f"  {n} one-image moves (a refinement round): incremental {t_round * 1e3:8.1f} ms "
-          f"(n image passes + list updates) vs reference {t_ref * 1e3:8.1f} ms ({n} whole "
-          f"plans): {t_ref / t_round:5.1f} x faster; disagreement {disagree} points")
+    pops = np.repeat(plan[None], k, axis=0)
+    pops[np.arange(k), np.arange(k)] = cand[:k]
+    t_ref = _median_s(lambda: sc.score_population(pops), repeats) / k
+    t_move = t_round / n
+    print(f"  one-image moves (a refinement round of {n}): incremental {t_move * 1e3:8.3f} ms a "
+          f"move (its image pass + list updates) vs reference {t_ref * 1e3:8.3f} ms (a whole "
+          f"plan): {t_ref / t_move:5.1f} x faster; disagreement {disagree} points")
 
 
 def horizon(bundle, pop: np.ndarray, repeats: int) -> None:
