@@ -57,13 +57,13 @@ class GAParams:
 
     ``stop``: "stall" (default) or "paper" (Eq. 8). The stall rule stops at generation
     g >= ``min_generations`` when best(g) - best(g - ``stall_generations``) <=
-    ``stall_tolerance``. Defaults 5e-4 over 10 generations after 10: fitness is C + Fc,
-    so 5e-4 is 0.05 percentage points, five terrain points in 10 000 (one point is
-    1e-4 on the smaller sites, so the rule is not fooled by single-point noise); at
-    that rate the 190 generations left to a 200 cap would add less than one point.
-    With the memetic method nearly all of the gain comes in the first five
-    generations (benchmarks/ga.py). The paper's method improves in rare jumps (60
-    generations flat on case 1): run it with ``stop="paper"`` or a long
+    ``stall_tolerance``. Defaults 5e-4 over 5 generations after 5: fitness is C + Fc, so
+    5e-4 is 0.05 percentage points, five terrain points in 10 000 (one point is 1e-4 on
+    the smaller sites, so single-point noise does not keep a run going). With the
+    memetic method nearly all of the gain comes in the first five generations; on the
+    shipped sites a 10-generation window ran 5-7 generations longer for at most 0.05
+    points more Fc (benchmarks/ga.py, seeds 1-5). The paper's method improves in rare
+    jumps (60 generations flat on case 1): run it with ``stop="paper"`` or a long
     ``stall_generations``.
     ``method``: "memetic" (default) or "paper". ``refine_rounds``: rounds of local moves
     on the best plan per generation (one candidate move per image a round, so a round
@@ -83,9 +83,9 @@ class GAParams:
     seed_noise_deg: float = 5.0
     elite_fraction: float = 0.25
     stop: str = "stall"
-    stall_generations: int = 10
+    stall_generations: int = 5
     stall_tolerance: float = 5e-4
-    min_generations: int = 10
+    min_generations: int = 5
     method: str = "memetic"
     refine_rounds: int = 10
     refine_step_m: float = 2.0
