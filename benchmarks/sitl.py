@@ -76,7 +76,8 @@ def fly_once(speedup: float) -> tuple[float, float, int]:
     v = SimVehicle(SimConfig(autopilot="ardupilot", home_lat_deg=HOME_LAT,
                              home_lon_deg=HOME_LON, home_alt_amsl_m=HOME_ALT,
                              api_port=free_udp_port(), gcs_port=free_udp_port(),
-                             speedup=speedup, seed=3)).start()
+                             speedup=speedup, seed=3,
+                             auto_options=1)).start()  # a copter set up to arm in AUTO
     try:
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{v.cfg.gcs_port}", source_system=255,
                                           source_component=190, dialect="ardupilotmega")

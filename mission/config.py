@@ -417,6 +417,8 @@ _SURVEY_RULES: dict[str, Rule] = {
     "elevation_deg": lambda r, d, got: r.pair("elevation_deg", list(d), lo=-90, hi=0),
     "grid_azimuth_deg": lambda r, d, got: r.number("grid_azimuth_deg", d, lo=0, hi=360,
                                                    hi_open=True),
+    "altitude_mode": lambda r, d, got: r.string("altitude_mode", d,
+                                                choices=("terrain", "constant")),
 }
 
 _WEIGHT_RULES: dict[str, Rule] = {

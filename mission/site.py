@@ -176,8 +176,11 @@ def build_site(config: SiteConfig) -> SiteBundle:
     if not (xmin <= hxy[0] <= xmax and ymin <= hxy[1] <= ymax):
         raise ConfigError(f"{config.path}: home ({hxy[0]:.1f} m E, {hxy[1]:.1f} m N of the "
                           f"ROI centroid) lies outside the planning terrain")
-    hz = float(terrain.height_at(hxy[0], hxy[1]))
-    site = Site(config.name, terrain, p.camera, config.survey, np.array([hxy[0], hxy[1], hz]),
+    hz = float(terrain.raw_height_at(hxy[0], hxy[1]))  # the real ground, not the smoothed
+    # No photo may break the vehicle's limits over the raw DEM (Site.clip_views).
+    survey = dataclasses.replace(config.survey, min_clearance_m=config.vehicle.min_clearance_m,
+                                 max_agl_m=config.vehicle.max_agl_m)
+    site = Site(config.name, terrain, p.camera, survey, np.array([hxy[0], hxy[1], hz]),
                 config.weights, config.scoring.occlusion, info={"margin_m": p.margin_m})
     if not math.isfinite(site.max_range_m):
         raise ConfigError(f"{config.path}: camera range is not finite")

@@ -11,8 +11,7 @@ import pytest
 
 from mission import encode
 from sitl import Faults
-from tests.helpers import (HOME_ALT, pymavlink_gcs, small_mission, start_vehicle, upload_raw,
-                           wait_for)
+from tests.helpers import HOME_ALT, pymavlink_gcs, small_mission, start_vehicle, wait_for
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -94,6 +93,36 @@ def test_mavsdk_flies_a_mission_like_px4():
     assert not v.errors
 
 
+def _autopilot_heartbeat(conn, timeout_s: float = 5.0):
+    """The next HEARTBEAT of the autopilot itself (the camera and gimbal send theirs)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        if hb is not None and hb.get_srcComponent() == 1:
+            return hb
+    return None
+
+
+def _upload_raw(conn, items):
+    """Upload as QGC does: a NACK of a duplicate (INVALID_SEQUENCE) is not the end."""
+    from pymavlink import mavutil
+    conn.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                              blocking=True, timeout=10)
+        assert msg is not None, "no mission request"
+        if msg.get_type() == "MISSION_ACK":
+            if msg.type == mavutil.mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                continue  # a NACK of a duplicate (ArduPilot): the final ACK decides
+            return msg.type
+        it = items[msg.seq]
+        k = encode.xy_scale(it.frame)
+        conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
+                                       it.autocontinue, it.param1, it.param2, it.param3,
+                                       it.param4, int(round(it.x * k)), int(round(it.y * k)),
+                                       it.z, 0)
+
+
 def _download_raw(conn):
     conn.mav.mission_request_list_send(1, 1, 0)
     count = conn.recv_match(type="MISSION_COUNT", blocking=True, timeout=10).count
@@ -114,47 +143,106 @@ def test_pymavlink_flies_a_mission_like_arducopter():
     v = start_vehicle(autopilot="ardupilot", speedup=10.0)
     try:
         conn = pymavlink_gcs(v.cfg.gcs_port)
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        hb = _autopilot_heartbeat(conn)
         assert hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA and hb.custom_mode == 0
-        assert upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
+        assert _upload_raw(conn, items) == M.MAV_MISSION_ACCEPTED
         down = _download_raw(conn)
         assert len(down) == len(items)
         assert down[0].frame == 0 and down[0].z == pytest.approx(HOME_ALT)  # home is item 0
         for a, b in zip(items[1:], down[1:]):
-            assert (a.command, a.frame) == (b.command, b.frame)
+            # ArduPilot gives DO items back in the GLOBAL frame (as the real one did)
+            stored = M.MAV_FRAME_GLOBAL if a.frame == M.MAV_FRAME_MISSION else a.frame
+            assert (a.command, stored) == (b.command, b.frame)
             assert b.x == int(round(a.x * encode.xy_scale(a.frame)))
             assert b.z == pytest.approx(a.z, abs=1e-3)
             assert [b.param1, b.param2, b.param3, b.param4] == pytest.approx(a.params[:4])
+        # ArduCopter's default flow: arm in GUIDED, take off, then AUTO (it refuses to arm
+        # in AUTO unless AUTO_OPTIONS bit 0 is set).
         conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
-        assert ack.result == M.MAV_RESULT_ACCEPTED
+        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
-        assert conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5).result == 0
-        feedback, reached = [], set()
+        texts = []
+        while True:  # ArduPilot says why before it answers
+            msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=5)
+            if msg.get_type() == "COMMAND_ACK":
+                break
+            texts.append(msg.text)
+        assert msg.result == M.MAV_RESULT_FAILED
+        assert "Arm: AUTO mode not armable" in texts
+        for cmd, params in ((M.MAV_CMD_DO_SET_MODE, (1, 4)),
+                            (M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
+                            (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10))):
+            p = list(params) + [0] * (7 - len(params))
+            conn.mav.command_long_send(1, 1, cmd, 0, *p)
+            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=5,
+                                  condition=f"COMMAND_ACK.command=={cmd}")
+            assert ack.result == M.MAV_RESULT_ACCEPTED, (cmd, ack)
+        wait_for(lambda: v.pos_enu_m[2] > 9.0, 20, "take-off")
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)
+        feedback, reached, mounts, last_mount = [], set(), [], None
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60 and len(feedback) < 3:
-            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED"],
-                                  blocking=True, timeout=5)
+            msg = conn.recv_match(type=["CAMERA_FEEDBACK", "MISSION_ITEM_REACHED",
+                                        "GIMBAL_DEVICE_ATTITUDE_STATUS"], blocking=True,
+                                  timeout=5)
             if msg is None:
                 continue
             if msg.get_type() == "CAMERA_FEEDBACK":
                 feedback.append(msg)
+                mounts.append(last_mount)
+            elif msg.get_type() == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+                last_mount = msg
             else:
                 reached.add(msg.seq)
     finally:
         v.stop()
     assert [f.img_idx for f in feedback] == [1, 2, 3]
     photo_wps = [w for w in sortie.waypoints if w.photo >= 0]
-    for f, w in zip(feedback, photo_wps):
+    for f, mount, w in zip(feedback, mounts, photo_wps):
         e, n = frame.lonlat2enu(f.lng / 1e7, f.lat / 1e7)
         assert math.hypot(float(e) - w.east_m, float(n) - w.north_m) < 3.0
         assert f.alt_msl == pytest.approx(w.alt_amsl_m, abs=1.5)
-        assert f.pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        # CAMERA_FEEDBACK carries the vehicle's attitude (AP_Camera_Backend), the gimbal's
+        # comes with GIMBAL_DEVICE_ATTITUDE_STATUS; the servo gimbal does not yaw.
+        assert abs(f.pitch) < 10.0 and abs(f.roll) < 10.0  # a hovering copter's tilt
+        qw, qx, qy, qz = mount.q
+        pitch = math.degrees(math.asin(2 * (qw * qy - qz * qx)))
+        assert pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
         assert angle_err(f.yaw, w.yaw_deg) < 2.0
     nav_seqs = [it.seq for it in items if it.command == encode.NAV_WAYPOINT and it.seq > 0]
     assert set(nav_seqs[:2]) <= reached
+
+
+def test_mavsdk_finds_the_camera_and_the_gimbal():
+    """The camera and gimbal are MAVLink components MAVSDK discovers (has_camera and
+    has_gimbal true), whatever the autopilot."""
+    from mavsdk.asyncio.plugins.camera import CameraAsync
+    from mavsdk.asyncio.plugins.gimbal import GimbalAsync
+    v = start_vehicle(autopilot="ardupilot")
+
+    async def lists():
+        m, system = await _mavsdk_connect(v.cfg.api_port)
+        cam, gim = CameraAsync(system), GimbalAsync(system)
+        try:
+            async def first(gen, pred):
+                async for x in gen:
+                    if pred(x):
+                        return x
+            cams = await asyncio.wait_for(first(cam.subscribe_camera_list(),
+                                                lambda c: len(c.cameras) > 0), 20)
+            gims = await asyncio.wait_for(first(gim.subscribe_gimbal_list(),
+                                                lambda g: len(g.gimbals) > 0), 20)
+            return cams, gims
+        finally:
+            del cam, gim, system
+            gc.collect()
+            del m
+    try:
+        cams, gims = asyncio.run(asyncio.wait_for(lists(), 50))
+    finally:
+        v.stop()
+    assert [c.component_id for c in cams.cameras] == [100]
+    assert gims.gimbals and gims.gimbals[0].gimbal_id >= 0
 
 
 def test_rejected_upload_is_reported_to_mavsdk():
@@ -190,7 +278,7 @@ def test_upload_survives_packet_loss_and_latency():
         result = None
         for _ in range(5):  # a lost MISSION_COUNT or ACK: the ground station tries again
             try:
-                result = upload_raw(conn, items)
+                result = _upload_raw(conn, items)
                 break
             except (AssertionError, AttributeError):
                 continue
@@ -208,12 +296,14 @@ def test_low_battery_returns_to_launch():
     try:
         conn = pymavlink_gcs(v.cfg.gcs_port)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10)
+        # PX4's NAV_TAKEOFF altitude is AMSL
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0,
+                                   HOME_ALT + 10)
         text = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=20,
                                condition="'battery' in STATUSTEXT.text.lower()")
         assert text is not None and "returning" in text.text.lower()
         wait_for(lambda: v.mode == "AUTO.RTL" or v.landed, 10, "RTL")
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+        hb = _autopilot_heartbeat(conn)
         assert (hb.custom_mode >> 24) & 0xFF in (5, 3)  # AUTO.RTL (or loiter after landing)
     finally:
         v.stop()
@@ -259,7 +349,7 @@ def test_mavproxy_lists_the_uploaded_mission(tmp_path):
     saved = tmp_path / "saved.waypoints"
     try:
         conn = pymavlink_gcs(v.cfg.api_port)
-        assert upload_raw(conn, items) == 0
+        assert _upload_raw(conn, items) == 0
         conn.close()
         master, slave = pty.openpty()  # MAVProxy reads commands from a terminal
         proc = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{v.cfg.gcs_port}",
