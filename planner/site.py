@@ -210,13 +210,3 @@ class Site:
             up = (float(ground.min()) + a_lo, float(ground.max()) + a_hi)
         return np.array([[lo_xy[0], hi_xy[0]], [lo_xy[1], hi_xy[1]], list(up),
                          [0.0, 360.0], [e_lo, e_hi]])
-
-    def clip_views(self, views: np.ndarray) -> np.ndarray:
-        """``views`` (n, 5) moved into the optimiser's search space, (n, 5).
-
-        The one place where the optimiser clips a plan (random plans, mutation,
-        crossover, refinement moves): every column to :meth:`bounds`. A terrain-relative
-        altitude band replaces the ``up_m`` rule here and nowhere else.
-        """
-        b = self.bounds()
-        return np.clip(np.asarray(views, dtype=np.float64), b[:, 0], b[:, 1])

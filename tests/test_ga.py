@@ -150,9 +150,12 @@ def test_generation_cap_is_a_stop_reason_and_old_callbacks_still_work(small_site
 
 
 def test_method_paper_reproduces_the_paper_ga(small_site):
-    """Recorded with main at eb1dc4d (before the stall rule and the memetic step): the
-    paper's method must stay draw for draw the same algorithm."""
-    r = ga.optimise(small_site, ga.GAParams(population=10, max_generations=12, seed=4,
+    """Recorded with main at eb1dc4d (before the stall rule and the memetic step; the
+    same at eeb3cc9): the paper's method must stay draw for draw the same algorithm. At
+    constant altitude, where clipping a plan is what it was then."""
+    from dataclasses import replace
+    site = replace(small_site, survey=replace(small_site.survey, altitude_mode="constant"))
+    r = ga.optimise(site, ga.GAParams(population=10, max_generations=12, seed=4,
                                             method="paper", stop="paper"))
     expect = [1.2421392098898145] * 3 + [1.2585326525127654] * 10
     assert r.history_best.tolist() == pytest.approx(expect, abs=1e-12)
@@ -237,7 +240,8 @@ def test_clip_views_lands_inside_the_bounds(small_site, rows):
     b = small_site.bounds()
     assert out.shape == v.shape
     assert np.all(out >= b[:, 0]) and np.all(out <= b[:, 1])
-    inside = np.all((v >= b[:, 0]) & (v <= b[:, 1]), axis=1)
+    assert np.allclose(small_site.clip_views(out), out)  # clipping twice changes nothing
+    inside = np.all((v >= b[:, 0]) & (v <= b[:, 1]), axis=1) & (v[:, 3] < 360.0)
     assert np.array_equal(out[inside], v[inside])  # what is inside is not moved
 
 
