@@ -23,7 +23,7 @@ from typing import Any, Callable
 
 from mission.errors import ConfigError, InputFileError
 from mission.safe_yaml import MAX_INT, load_yaml, show
-from planner.ga import GAParams
+from planner.ga import METHODS, STOP_RULES, GAParams
 from planner.scoring import Weights
 from planner.site import Survey
 
@@ -433,6 +433,12 @@ _GA_RULES: dict[str, Rule] = {
     "dynamic_alpha": lambda r, d, got: r.number("dynamic_alpha", d, lo=0, hi=1e6),
     "max_generations": lambda r, d, got: r.number("max_generations", d, integer=True, lo=1),
     "seed": lambda r, d, got: r.number("seed", d, integer=True, lo=0),
+    "stop": lambda r, d, got: r.string("stop", d, choices=STOP_RULES),
+    "method": lambda r, d, got: r.string("method", d, choices=METHODS),
+    "stall_generations": lambda r, d, got: r.number("stall_generations", d, integer=True, lo=1),
+    "stall_tolerance": lambda r, d, got: r.number("stall_tolerance", d, lo=0, hi=2),
+    "min_generations": lambda r, d, got: r.number("min_generations", d, integer=True, lo=0),
+    "refine_rounds": lambda r, d, got: r.number("refine_rounds", d, integer=True, lo=0),
 }
 
 

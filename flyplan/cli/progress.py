@@ -37,8 +37,11 @@ class ConsoleProgress:
         total = self.bar.tasks[task].total or 1
         self.bar.update(task, completed=total, total=total)
 
-    def generations(self, task: int) -> Callable[[int, float, float], None]:
-        """The optimiser's ``progress(generation, best, mean)`` callback for ``task``."""
-        def progress(g: int, best: float, mean: float) -> None:
-            self.bar.update(task, completed=g, info=f"gen {g} best {best:.4f} mean {mean:.4f}")
+    def generations(self, task: int) -> Callable[[int, float, float, str], None]:
+        """The optimiser's ``progress(generation, best, mean, stop_reason)`` callback for
+        ``task``; the last generation's carries why the run stopped."""
+        def progress(g: int, best: float, mean: float, stop_reason: str = "") -> None:
+            why = f", {stop_reason}" if stop_reason else ""
+            self.bar.update(task, completed=g,
+                            info=f"gen {g} best {best:.4f} mean {mean:.4f}{why}")
         return progress
