@@ -500,7 +500,7 @@ def _vehicle(top: _Reader):
     poly = g.raw("polygon_lonlat_deg", None)
     if poly is not None:
         poly = check_lonlat_polygon(poly, f"{g.file}: vehicle.geofence.polygon_lonlat_deg")
-    return VehicleConfig(
+    cfg = VehicleConfig(
         autopilot=v.string("autopilot", d.autopilot, choices=("px4", "ardupilot")),
         cruise_speed_m_s=v.number("cruise_speed_m_s", d.cruise_speed_m_s, hi=30, **pos),
         climb_rate_m_s=v.number("climb_rate_m_s", d.climb_rate_m_s, hi=15, **pos),
@@ -521,6 +521,10 @@ def _vehicle(top: _Reader):
         geofence_buffer_m=g.number("buffer_m", None, lo=0, hi=10000),
         geofence_polygon_lonlat_deg=poly,
         lift_legs=v.boolean("lift_legs", d.lift_legs))
+    if not cfg.max_agl_m > cfg.min_clearance_m:  # no height would be both safe and allowed
+        raise ConfigError(f"{v.file}: vehicle.max_agl_m = {cfg.max_agl_m:g}: must be above "
+                          f"vehicle.min_clearance_m = {cfg.min_clearance_m:g}")
+    return cfg
 
 
 def _mqtt(top: _Reader):

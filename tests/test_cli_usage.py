@@ -110,7 +110,8 @@ def test_plan_out_defaults_to_out_site_name(tmp_path):
 
 def test_an_unsafe_mission_exits_3_in_plan_and_in_the_main_job(tmp_path):
     site = small_site(tmp_path, **{"optimizer.population": 8, "optimizer.max_generations": 2,
-                                   "optimizer.tsp_time_limit_s": 2, "vehicle.max_agl_m": 3.0})
+                                   "optimizer.tsp_time_limit_s": 2,
+                                   "vehicle.battery_minutes": 0.05})  # no photo fits
     r = run("plan", site, "--out", tmp_path / "p")
     assert r.returncode == EXIT_UNSAFE, r.stderr
     assert (tmp_path / "p" / "plan.json").is_file() and "refused" in r.stderr
@@ -119,6 +120,14 @@ def test_an_unsafe_mission_exits_3_in_plan_and_in_the_main_job(tmp_path):
     assert r.returncode == EXIT_UNSAFE, r.stderr
     assert (tmp_path / "f" / "plan.json").is_file() and not (tmp_path / "f" / "flight").exists()
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_max_agl_below_the_clearance_is_one_line_naming_the_keys(tmp_path):
+    site = small_site(tmp_path, **{"vehicle.max_agl_m": 3.0})
+    r = run("plan", site, "--out", tmp_path / "p")
+    assert r.returncode == 2 and not (tmp_path / "p").exists()
+    assert "vehicle.max_agl_m = 3" in r.stderr and "vehicle.min_clearance_m = 5" in r.stderr
+    assert str(site) in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_readme_lists_every_option_of_every_command():
