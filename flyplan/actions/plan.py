@@ -15,8 +15,9 @@ from typing import Callable
 import numpy as np
 
 from flyplan.actions.score import site_summary
-from flyplan.reports.figures import coverage_png, robustness_png
+from flyplan.reports.figures import coverage_png, measured_robustness_png, robustness_png
 from flyplan.reports.markdown import plan_markdown
+from mission.errors import ConfigError, InputFileError
 from mission.build import Mission, MissionSafetyError, build_mission
 from mission.encode import raw_items
 from mission.files.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
@@ -24,6 +25,8 @@ from mission.files.exports import write_exports
 from mission.files.planfile import images_to_json
 from mission.site import SiteBundle, load_site
 from planner import baselines, ga
+from planner.errormodel import ErrorModel, RobustScorer, robustness_measured
+from planner.errors import PlanError
 from planner.robustness import robustness
 
 PLAN_ORDER = ("grid", "noisy_grid", "arc", "optimized")
@@ -96,10 +99,53 @@ def timed(timings: dict[str, float], name: str):
         timings[name] = round(timings.get(name, 0.0) + time.perf_counter() - t0, 3)
 
 
+ROBUST_COPIES = 8  # perturbed copies of each plan in the robust objective
+UNDER_MODEL_DRAWS = 200  # fresh draws that score a finished plan under the error model
+
+
+def load_error_model(path: str | Path) -> ErrorModel:
+    """An ``error_model.json`` (or a ``rescore.json`` holding one); one line when not."""
+    import json
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"--error-model {path}: no such file") from None
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"--error-model {path}: not JSON ({exc.__class__.__name__})"
+                             ) from None
+    try:
+        return ErrorModel.from_dict(doc.get("error_model", doc) if isinstance(doc, dict)
+                                    else doc)
+    except PlanError as exc:
+        raise ConfigError(f"--error-model {path}: {exc}") from None
+
+
+def robust_optimum(bundle: SiteBundle, model: ErrorModel, n: int,
+                   progress: Progress | None = None) -> ga.GAResult:
+    """The optimiser on the expected fitness over :data:`ROBUST_COPIES` perturbed copies
+    of each plan (common random numbers: every plan is judged on the same draws)."""
+    rs = RobustScorer(bundle.site.scorer(), model, n_images=n, copies=ROBUST_COPIES,
+                      seed=bundle.config.optimizer.seed)
+    return ga.optimise(bundle.site, ga_params(bundle), n_images=n, progress=progress,
+                       min_clearance_m=bundle.config.vehicle.min_clearance_m, scorer=rs)
+
+
+def under_model(scorer, views: np.ndarray, model: ErrorModel, seed: int) -> dict:
+    """Functional coverage of ``views`` over fresh draws of the model (not the optimiser's)."""
+    d = model.draws(len(views), UNDER_MODEL_DRAWS, seed + 7919)
+    fc = scorer.score_population(d.apply(views))[1]
+    return {"functional_coverage_mean": round(float(fc.mean()), 6),
+            "p10": round(float(np.percentile(fc, 10)), 6), "draws": UNDER_MODEL_DRAWS}
+
+
 def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
-                  timings: dict[str, float] | None = None) -> dict:
+                  timings: dict[str, float] | None = None,
+                  error_model: ErrorModel | None = None) -> dict:
     """All four plans, their scores, tours and missions, the optimiser's record and the
-    robustness curve; ``timings`` (when given) gets the seconds of each stage."""
+    robustness curve; ``timings`` (when given) gets the seconds of each stage. With an
+    ``error_model``, also the robust optimum, every plan scored under the model and the
+    robustness curve under the measured error."""
     site, opt = bundle.site, bundle.config.optimizer
     timings = timings if timings is not None else {}
     with timed(timings, "ga"):
@@ -109,19 +155,32 @@ def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
                              min_clearance_m=bundle.config.vehicle.min_clearance_m)
     views = {"grid": grid, "noisy_grid": baselines.noisy_grid(site, opt.seed),
              "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
+    computed: dict = {"ga": result}
+    if error_model is not None:
+        with timed(timings, "robust_ga"):
+            computed["robust_ga"] = robust_optimum(bundle, error_model, n, progress)
+        views["robust"] = computed["robust_ga"].views
+    names = list(views)
     tours = {}
     with timed(timings, "tours"):
-        for name in PLAN_ORDER:
+        for name in names:
             views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
                                                      bundle.config.tsp_time_limit_s)
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     with timed(timings, "robustness"):
-        rob = robustness(scorer, result.views, seed=opt.seed)
+        computed["robustness"] = robustness(scorer, result.views, seed=opt.seed)
+        if error_model is not None:
+            computed["error_model"] = error_model
+            computed["under_model"] = {name: under_model(scorer, v, error_model, opt.seed)
+                                       for name, v in views.items()}
+            computed["robustness_measured"] = {
+                name: robustness_measured(scorer, views[name], error_model, seed=opt.seed)
+                for name in ("optimized", "robust")}
     with timed(timings, "missions"):
-        missions = {name: try_mission(bundle, views[name]) for name in PLAN_ORDER}
-    return {"views": views, "scores": scores, "ga": result, "robustness": rob, "tours": tours,
-            "missions": missions}
+        missions = {name: try_mission(bundle, views[name]) for name in names}
+    computed.update({"views": views, "scores": scores, "tours": tours, "missions": missions})
+    return computed
 
 
 def home_lla(bundle: SiteBundle) -> dict:
@@ -156,14 +215,36 @@ def plan_report(bundle: SiteBundle, computed: dict, timings: dict[str, float]) -
     return {
         "site": site_summary(bundle), "home": home_lla(bundle),
         "autopilot": bundle.config.vehicle.autopilot,
-        "plans": {name: _plan_entry(computed, name) for name in PLAN_ORDER},
+        "plans": {name: _plan_entry(computed, name) for name in computed["views"]},
         "optimizer": {"generations": res.generations, "converged": res.converged,
                       "stop_reason": res.stop_reason,
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
                       "history_best": [round(x, 6) for x in res.history_best],
                       "history_mean": [round(x, 6) for x in res.history_mean]},
         "robustness": [r.as_dict() for r in computed["robustness"]],
+        **_robust_report(computed),
         "timings_s": timings,
+    }
+
+
+def _robust_report(computed: dict) -> dict:
+    """report.json's error-model part: the model, the robust optimiser's record, every plan
+    under the model, the measured robustness curves and what the robust plan gives up."""
+    if "error_model" not in computed:
+        return {}
+    res, under = computed["robust_ga"], computed["under_model"]
+    nominal = {k: computed["scores"][k].functional_coverage for k in ("optimized", "robust")}
+    return {
+        "error_model": computed["error_model"].summary(),
+        "robust_optimizer": {"generations": res.generations, "stop_reason": res.stop_reason,
+                             "seconds": round(res.seconds, 3), "copies": ROBUST_COPIES},
+        "under_error_model": under,
+        "robust_vs_nominal": {
+            "gain_under_model": round(under["robust"]["functional_coverage_mean"]
+                                      - under["optimized"]["functional_coverage_mean"], 6),
+            "loss_nominal": round(nominal["optimized"] - nominal["robust"], 6)},
+        "robustness_measured": {name: [lv.as_dict() for lv in levels]
+                                for name, levels in computed["robustness_measured"].items()},
     }
 
 
@@ -185,6 +266,9 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path,
     report = plan_report(bundle, computed, timings)
     write_bytes_atomic(out_dir / "coverage.png", png_cov)
     write_bytes_atomic(out_dir / "robustness.png", png_rob)
+    if "robustness_measured" in computed:
+        write_bytes_atomic(out_dir / "robustness_measured.png", measured_robustness_png(
+            computed["robustness_measured"], bundle.site.name))
     write_terrain_tif(bundle, out_dir / "terrain.tif")
     optimised = computed["missions"]["optimized"].mission
     if optimised is not None:
@@ -196,11 +280,13 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path,
 
 
 def plan_site(bundle: SiteBundle, out_dir: str | Path, progress: Progress | None = None,
-              timings: dict[str, float] | None = None) -> dict:
-    """Compute the four plans and write every output into ``out_dir``; returns the report
-    (``timings_s``: the seconds of each stage, those already in ``timings`` included)."""
+              timings: dict[str, float] | None = None,
+              error_model: ErrorModel | None = None) -> dict:
+    """Compute the four plans (five with an ``error_model``: the robust optimum too) and
+    write every output into ``out_dir``; returns the report (``timings_s``: the seconds of
+    each stage, those already in ``timings`` included)."""
     timings = dict(timings or {})
-    computed = compute_plans(bundle, progress, timings)
+    computed = compute_plans(bundle, progress, timings, error_model)
     return write_outputs(bundle, computed, Path(out_dir), timings)
 
 
@@ -210,13 +296,16 @@ def default_out_dir(bundle: SiteBundle) -> Path:
 
 
 def plan(site_file: str | Path, out_dir: str | Path | None = None,
-         progress: Progress | None = None) -> tuple[dict, Path]:
-    """``fly-plan plan``: load the site, plan, write; returns the report and the folder."""
+         progress: Progress | None = None,
+         error_model_file: str | Path | None = None) -> tuple[dict, Path]:
+    """``fly-plan plan``: load the site (and the error model), plan, write; returns the
+    report and the folder."""
     t0 = time.perf_counter()
+    model = load_error_model(error_model_file) if error_model_file is not None else None
     bundle = load_site(site_file)
     timings = {"load": round(time.perf_counter() - t0, 3)}
     out = Path(out_dir) if out_dir is not None else default_out_dir(bundle)
-    return plan_site(bundle, out, progress, timings), out
+    return plan_site(bundle, out, progress, timings, model), out
 
 
 def write_terrain_tif(bundle: SiteBundle, path: Path) -> None:

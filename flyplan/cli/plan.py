@@ -16,14 +16,21 @@ from flyplan.cli.progress import ConsoleProgress
 @click.option("--out", "out_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Folder for plan.json, report.json, report.md, maps, terrain.tif and the "
                    "mission files (default: out/<site name>).")
+@click.option("--error-model", "error_model_file", metavar="FILE",
+              help="An error_model.json (written by every flight and re-score) or a "
+                   "rescore.json: adds the robust optimum (expected reconstructable share "
+                   "over perturbed copies), every plan scored under the model and "
+                   "robustness_measured.png.")
 @json_option("report.json")
-def plan(site_file: str, out_dir: str | None, as_json: bool) -> None:
+def plan(site_file: str, out_dir: str | None, error_model_file: str | None,
+         as_json: bool) -> None:
     """Grid, noisy-grid, arc and optimised plans with the same image count."""
     from flyplan.actions.plan import plan as plan_action
     from flyplan.reports.markdown import plan_markdown
 
     with ConsoleProgress(as_json) as bar:
-        report, out = plan_action(site_file, out_dir, bar.generations(bar.task("optimising")))
+        report, out = plan_action(site_file, out_dir, bar.generations(bar.task("optimising")),
+                                  error_model_file)
     if as_json:
         click.echo(json.dumps(report, indent=2))
     else:

@@ -128,3 +128,28 @@ def robustness_figure(levels, site_name: str, plan_name: str):
     ax.legend()
     ax.grid(alpha=0.3)
     return fig
+
+
+def measured_robustness_png(levels_by_plan: dict, site_name: str) -> bytes:
+    """Fig. 10 under the measured execution error: percent reconstructable of each plan
+    against the scale of the measured error (1 = as flown), mean and 10th percentile."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, levels in levels_by_plan.items():
+        k = np.array([lv.scale for lv in levels])
+        mean = np.array([lv.functional_coverage_mean for lv in levels]) * 100
+        p10 = np.array([lv.p10 for lv in levels]) * 100
+        line, = ax.plot(k, mean, "o-", label=f"{name}: mean")
+        ax.plot(k, p10, "--", color=line.get_color(), label=f"{name}: 10th percentile")
+    ax.axvline(1.0, color="grey", lw=0.8)
+    ax.set_xlabel("execution error, multiple of the measured (1 = as flown)")
+    ax.set_ylabel("percent reconstructable")
+    ax.set_title(f"{site_name}: robustness to the measured pose error", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    data = figure_png(fig)
+    plt.close(fig)
+    return data

@@ -17,7 +17,7 @@ def plan_markdown(report: dict) -> str:
              "| Tour (m) | Items | Sorties | Flight (min) | Min clearance (m) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     names = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
-             "optimized": "Optimized"}
+             "optimized": "Optimized", "robust": "Robust optimum"}
     for key, r in report["plans"].items():
         lines.append(f"| {names[key]} | {r['n_images']} | {r['fitness']:.4f} | "
                      f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
@@ -41,11 +41,35 @@ def plan_markdown(report: dict) -> str:
     for r in report["robustness"]:
         lines.append(f"| {r['noise_m']:g} | {100 * r['functional_coverage_mean']:.2f} | "
                      f"{100 * r['p5']:.2f} | {100 * r['p95']:.2f} |")
+    lines += _error_model_lines(report)
     if report.get("timings_s"):
         lines += ["", "Timings (s): " + ", ".join(f"{k} {v:.1f}"
                                                   for k, v in report["timings_s"].items()) + "."]
     return "\n".join(lines) + "\n"
 
+
+
+def _error_model_lines(report: dict) -> list[str]:
+    """The error-model section of report.md: nominal vs robust, each plan under the model."""
+    if "error_model" not in report:
+        return []
+    em, ax = report["error_model"], report["error_model"]["axes"]
+    rv = report["robust_vs_nominal"]
+    lines = ["", f"Execution error model ({em['n_samples']} photos, {em['autopilot']}): "
+             f"horizontal median {ax['horizontal_m']['median_abs']:.2f} m (p95 "
+             f"{ax['horizontal_m']['p95_abs']:.2f}), vertical mean {ax['up_m']['mean']:+.2f} m "
+             f"(sd {ax['up_m']['sd']:.2f}), azimuth sd {ax['azimuth_deg']['sd']:.2f} deg, "
+             f"elevation sd {ax['elevation_deg']['sd']:.2f} deg.", "",
+             "| Image set | reconstructable % nominal | under the error model: mean | 10th pct |",
+             "| --- | ---: | ---: | ---: |"]
+    for name, u in report["under_error_model"].items():
+        lines.append(f"| {name} | {100 * report['plans'][name]['functional_coverage']:.2f} | "
+                     f"{100 * u['functional_coverage_mean']:.2f} | {100 * u['p10']:.2f} |")
+    lines += ["", f"The robust optimum ({report['robust_optimizer']['copies']} perturbed copies "
+              f"a plan, {report['robust_optimizer']['stop_reason']}) gains "
+              f"{100 * rv['gain_under_model']:+.2f} points under the model and gives up "
+              f"{100 * rv['loss_nominal']:.2f} points nominally."]
+    return lines
 
 
 def rescore_markdown(result: dict) -> str:
