@@ -43,11 +43,6 @@ class Tour:
     method: str
 
     @property
-    def length(self) -> float:
-        """``length_m`` under its old name, until callers move."""
-        return self.length_m
-
-    @property
     def gap(self) -> float:
         return 0.0 if self.length_m <= 0 else max(0.0, (self.length_m - self.lower_bound) /
                                                    self.length_m)

@@ -171,6 +171,6 @@ def solve_instance(inst: TsplibInstance, time_limit_s: float = 300.0) -> dict:
 
     d = inst.distance_matrix()
     t = solve_tsp(d, time_limit_s=time_limit_s, integral=is_integral(d))
-    return {"name": inst.name, "n": inst.n, "length": t.length, "optimal": t.optimal,
+    return {"name": inst.name, "n": inst.n, "length": t.length_m, "optimal": t.optimal,
             "lower_bound": t.lower_bound, "gap": t.gap, "seconds": round(t.seconds, 3),
             "method": t.method, "tour": (t.order + 1).tolist()}

@@ -47,8 +47,8 @@ def test_heuristic_within_5_percent_of_optimum(seed):
     assert exact.optimal
     h = heuristic_tour(d, seed=seed)
     assert sorted(h) == list(range(60)) and h[0] == 0
-    assert tour_length(d, h) <= 1.05 * exact.length
-    assert tour_length(d, exact.order) == pytest.approx(exact.length)
+    assert tour_length(d, h) <= 1.05 * exact.length_m
+    assert tour_length(d, exact.order) == pytest.approx(exact.length_m)
 
 
 def test_tour_visits_every_node_once_from_start():
@@ -64,12 +64,12 @@ def test_fallback_above_size_limit_reports_gap():
     d = euclidean_matrix(rng.uniform(0, 100, (40, 2)))
     t = solve_tsp(d, exact_max_nodes=20)
     assert not t.optimal and t.method == "heuristic"
-    assert 0 < t.lower_bound <= t.length and 0 <= t.gap < 0.2
+    assert 0 < t.lower_bound <= t.length_m and 0 <= t.gap < 0.2
 
 
 def test_tiny_and_bad_matrices():
-    assert solve_tsp(np.zeros((1, 1))).length == 0.0
-    assert solve_tsp(euclidean_matrix(np.array([[0, 0], [3, 4]]))).length == 10.0
+    assert solve_tsp(np.zeros((1, 1))).length_m == 0.0
+    assert solve_tsp(euclidean_matrix(np.array([[0, 0], [3, 4]]))).length_m == 10.0
     from planner.errors import PlanError
     with pytest.raises(PlanError):
         solve_tsp(np.array([[0, 1], [2, 0]]))
@@ -147,7 +147,7 @@ def test_large_plan_gets_the_heuristic_with_a_valid_bound():
     d = euclidean_matrix(rng.uniform(0, 1000, (600, 2)))
     t = solve_tsp(d, time_limit_s=3.0)
     assert t.method == "heuristic" and sorted(t.order) == list(range(600))
-    assert t.length == t.length_m and 0 < t.lower_bound <= t.length_m
+    assert 0 < t.lower_bound <= t.length_m
     # Random uniform points: the tour is within a few percent of the optimum, so a bound
     # within 10 % of it means both are good.
     assert t.gap < 0.10
