@@ -204,7 +204,7 @@ def plan_document(bundle: SiteBundle, plans: dict[str, np.ndarray]) -> dict:
 
 def _plan_entry(computed: dict, name: str) -> dict:
     tour = computed["tours"][name]
-    return {**computed["scores"][name].summary(), "tour_length_m": round(tour.length, 3),
+    return {**computed["scores"][name].summary(), "tour_length_m": round(tour.length_m, 3),
             "tour_optimal": tour.optimal, "tour_gap": round(tour.gap, 6),
             "mission": mission_summary(computed["missions"][name])}
 
