@@ -1,11 +1,20 @@
-"""Fly a mission: upload with MAVSDK, arm, start, follow, return, record, re-score.
+"""Fly a mission: pre-flight checks, upload, arm, start, follow, land, fetch the vehicle's log.
 
-:func:`fly_mission` drives one vehicle through every sortie of a :class:`Mission`:
-PX4 (and generic autopilots) through MAVSDK's mission plugin; ArduPilot through its own
-raw mission items over pymavlink (MAVSDK's gimbal items are refused by ArduPilot).
-The flight record comes from a :class:`mission.record.LinkRecorder` on the
-ground-station link. A vehicle that falls silent for ``link_timeout_s`` ends the flight
-with :class:`FlightError` (the record so far stays on disk).
+:func:`fly_mission` drives one vehicle through every sortie of a :class:`Mission` as a
+state machine that only moves on when the vehicle has confirmed the last step (mission
+accepted and current, mode reported, armed, in the air, items reached, photos, landed,
+disarmed). Every wait has a timeout and ends, when it fails, in a one-line
+:class:`FlightError`; the record so far stays on disk.
+
+* PX4 (and generic autopilots): MAVSDK (raw mission items, the same ones the .plan
+  export holds), with the confirmations read from the vehicle's own stream, which MAVSDK
+  forwards to the :class:`~mission.record.LinkRecorder`.
+* ArduPilot: pymavlink on one link that the recorder reads; the mission protocol as QGC
+  and MAVSDK implement it; arm in GUIDED, take off, then AUTO (a default ArduCopter
+  refuses to arm in AUTO: ``AUTO_OPTIONS`` bit 0).
+
+A Ctrl-C / SIGTERM sets ``recorder.abort``: the current wait stops, the vehicle is told to
+return (``on_interrupt``) and :class:`FlightAborted` is raised once it has acknowledged.
 """
 
 from __future__ import annotations
@@ -14,19 +23,52 @@ import asyncio
 import gc
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 from mission import encode
 from mission.errors import MissionError
-from mission.mission import Mission
-from mission.record import LinkRecorder
+from mission.mission import Mission, Sortie
+from mission.record import Interrupted, LinkRecorder
 
 HOME_TOLERANCE_M = 50.0
+ON_INTERRUPT = ("rtl", "hold", "land", "none")
+
+# PX4 custom modes (px4_custom_mode.h): main mode in bits 16-23, AUTO sub mode in 24-31.
+PX4_AUTO_MISSION = (4 << 16) | (4 << 24)
+PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+PX4_AUTO_RTL = (4 << 16) | (5 << 24)
+PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+# ArduCopter modes (Copter/mode.h).
+AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 3, 4, 5, 6, 9
+MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1, 2, 5
+LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
+MISSION_RESULTS = {1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE",
+                   5: "INVALID", 6: "INVALID_PARAM1", 7: "INVALID_PARAM2",
+                   8: "INVALID_PARAM3", 9: "INVALID_PARAM4", 10: "INVALID_PARAM5_X",
+                   11: "INVALID_PARAM6_Y", 12: "INVALID_PARAM7", 13: "INVALID_SEQUENCE",
+                   14: "DENIED", 15: "OPERATION_CANCELLED"}
+MAV_RESULTS = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+               5: "IN_PROGRESS", 6: "CANCELLED"}
 
 
 class FlightError(MissionError, RuntimeError):
     """The flight could not go on (vehicle lost, refused command, wrong home)."""
+
+
+class PreflightError(FlightError):
+    """A vehicle parameter means the plan's photos would not happen; nothing was uploaded."""
+
+
+class FlightAborted(MissionError, RuntimeError):
+    """The user interrupted the flight; the vehicle was told ``action`` and acknowledged."""
+
+    exit_code = 130  # 128 + SIGINT, as a shell expects
+
+    def __init__(self, text: str, action: str):
+        super().__init__(text)
+        self.action = action
 
 
 @dataclass
@@ -41,6 +83,18 @@ class FlightStatus:
     battery_percent: float | None = None
     distance_m: float = 0.0
     phase: str = "connecting"
+    logs: list = field(default_factory=list)  # the autopilot's own logs, downloaded
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """How to fly: link timeout, what an interrupt commands, parameters, log download."""
+
+    link_timeout_s: float = 3.0
+    on_interrupt: str = "rtl"
+    set_params: bool = False
+    download_log: bool = True
+    log_dir: Path | None = None
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
@@ -50,44 +104,263 @@ def _distance_m(lat1, lon1, lat2, lon2) -> float:
     return math.hypot(dx, dy)
 
 
-def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
-    """Announce sortie k; before every sortie but the first, the battery is changed."""
-    status.sortie, status.phase = k, "upload"
-    on_status(status)
-    if k > 1 and battery_change is not None:
-        battery_change(k)
+# --- connection URLs ------------------------------------------------------------------
+def parse_connect_url(url: str) -> tuple[str, str, int]:
+    """(scheme, host or device, port or baud) of a MAVSDK URL; one-line error otherwise.
+
+    ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcpout://HOST:PORT``,
+    ``tcpin://HOST:PORT`` and ``serial://DEV:BAUD`` (MAVSDK's syntax).
+    """
+    scheme, sep, rest = url.partition("://")
+    allowed = "udpin://HOST:PORT, udpout://HOST:PORT, tcpout://HOST:PORT or serial://DEV:BAUD"
+    if not sep or scheme not in ("udpin", "udpout", "tcpout", "tcpin", "serial"):
+        raise FlightError(f"--connect {url!r}: use {allowed}")
+    where, _, num = rest.rpartition(":")
+    if not where or not num.isdigit():
+        what = "DEV:BAUD" if scheme == "serial" else "HOST:PORT"
+        raise FlightError(f"--connect {url!r}: {scheme}:// needs {what} (e.g. "
+                          f"{'serial:///dev/ttyACM0:57600' if scheme == 'serial' else scheme + '://127.0.0.1:14540'})")
+    n = int(num)
+    if scheme != "serial" and not 0 < n < 65536:
+        raise FlightError(f"--connect {url!r}: port {n} is not in 1..65535")
+    return scheme, where, n
 
 
-async def _watch(recorder: LinkRecorder, timeout_s: float, status: FlightStatus):
+def pymavlink_url(url: str) -> tuple[str, int]:
+    """(pymavlink device string, baud) for a MAVSDK URL."""
+    scheme, where, n = parse_connect_url(url)
+    if scheme == "serial":
+        return where, n
+    return {"udpin": "udpin", "udpout": "udpout", "tcpout": "tcp",
+            "tcpin": "tcpin"}[scheme] + f":{where}:{n}", 57600
+
+
+# --- shared steps -----------------------------------------------------------------------
+def _flight_timeout_s(s: Sortie) -> float:
+    """Generous wall-clock limit for one sortie: a vehicle at real time, then some."""
+    return 2.0 * s.flight_time_s + 120.0
+
+
+def _check_home_distance(m: Mission, lat: float, lon: float) -> None:
+    d = _distance_m(m.home_lat_deg, m.home_lon_deg, lat, lon)
+    if d > HOME_TOLERANCE_M:
+        raise FlightError(
+            f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d:.0f} m from the site's home "
+            f"({m.home_lat_deg:.6f}, {m.home_lon_deg:.6f}); the limit is "
+            f"{HOME_TOLERANCE_M:g} m: nothing was uploaded")
+
+
+def _pitch_range(m: Mission) -> tuple[float, float]:
+    p = [w.gimbal_pitch_deg for s in m.sorties for w in s.waypoints if w.photo >= 0]
+    return (min(p), max(p)) if p else (0.0, 0.0)
+
+
+def _need(problems: list[tuple[str, object, object]], set_params: bool) -> None:
+    """Refuse (or, with --set-params, say what was set) in one line."""
+    if not problems:
+        return
+    parts = "; ".join(f"{name} is {have}, needs {want}" for name, have, want in problems)
+    if set_params:
+        raise PreflightError(f"parameters set ({parts}): restart the vehicle so that "
+                             f"they take effect and fly again; nothing was uploaded")
+    raise PreflightError(f"the vehicle would take no usable photo: {parts} (set it, or "
+                         f"pass --set-params); nothing was uploaded")
+
+
+def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: int,
+                 n_photos: int, start_photos: int, timeout_s: float, lt: float) -> None:
+    """Follow the mission until the vehicle has landed and disarmed after its last item."""
     t0 = time.monotonic()
+    flew = False
     while True:
-        await asyncio.sleep(0.2)
-        if not recorder.heard.is_set():
-            if time.monotonic() - t0 > 20.0:
-                raise FlightError("the flight record hears no MAVLink from the vehicle "
-                                  "after 20 s")
+        st = rec.state
+        rec.check(lt, "the mission to complete")
+        status.current = st.mission_seq or 0
+        status.photos = rec.photos
+        status.battery_percent = rec.battery_percent
+        on_status(status)
+        flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
+                                      (st.relative_alt_m or 0.0) > 1.0))
+        if flew and not st.armed:
+            at_end = (st.mission_state == MISSION_STATE_COMPLETE
+                      or (st.mission_seq or 0) >= n_items - 1)
+            if not at_end:
+                raise FlightError(f"the vehicle landed and disarmed at mission item "
+                                  f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
+                                  f" of {n_photos} photos)")
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise FlightError(f"timed out after {timeout_s:.0f} s waiting for the mission to "
+                              f"complete (item {st.mission_seq} of {n_items}, "
+                              f"{rec.photos - start_photos} of {n_photos} photos)")
+        time.sleep(0.1)
+
+
+def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) -> None:
+    """The last photo events can trail the disarm; then 0 of N photos is a failure."""
+    t0 = time.monotonic()
+    while rec.photos - start_photos < n_photos and time.monotonic() - t0 < 2.0:
+        time.sleep(0.1)
+    got = rec.photos - start_photos
+    rec.record.event("sortie", f"sortie {k} landed: {got} of {n_photos} photos")
+    if got == 0 and n_photos:
+        raise FlightError(f"sortie {k} was flown but the vehicle reported no photo (0 of "
+                          f"{n_photos}): is its camera configured and connected?")
+
+
+# --- PX4 (MAVSDK) -----------------------------------------------------------------------
+async def _await(coro, timeout_s: float, what: str):
+    try:
+        return await asyncio.wait_for(coro, timeout_s)
+    except asyncio.TimeoutError:
+        raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}") from None
+    except Exception as e:  # MAVSDK's errors carry the vehicle's answer
+        if isinstance(e, (FlightError, Interrupted)):
+            raise
+        raise FlightError(f"{what}: {type(e).__name__}: {e}".replace("\n", " ")) from None
+
+
+async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float, fail=None):
+    return await asyncio.to_thread(rec.wait, pred, timeout_s, what, lt, fail)
+
+
+def _not_used(it) -> tuple[float, float, float, float]:
+    """Params 1-4 with NaN ("not used") where QGC and MAVSDK put it: PX4 reads a 0 pitch
+    or yaw rate of DO_GIMBAL_MANAGER_PITCHYAW as a rate command (the gimbal stays at 0),
+    and a 0 TAKEOFF yaw as "face north". (Belongs in mission.encode; see issue 14 item 4.)"""
+    p = [it.param1, it.param2, it.param3, it.param4]
+    if it.command == encode.DO_GIMBAL_MANAGER_PITCHYAW:
+        p[2] = p[3] = math.nan
+    elif it.command == encode.NAV_TAKEOFF:
+        p[3] = math.nan
+    return tuple(p)
+
+
+def _px4_items(m: Mission, s: Sortie):
+    from mavsdk.plugins.mission_raw import MissionItem
+    out = []
+    for it in encode.px4_items(m, s):
+        k = encode.xy_scale(it.frame)
+        p1, p2, p3, p4 = _not_used(it)
+        out.append(MissionItem(seq=it.seq, frame=it.frame, command=it.command,
+                               current=1 if it.seq == 0 else 0,
+                               autocontinue=it.autocontinue, param1=p1,
+                               param2=p2, param3=p3, param4=p4,
+                               x=int(round(it.x * k)), y=int(round(it.y * k)), z=it.z,
+                               mission_type=0))
+    return out
+
+
+async def _px4_preflight(m: Mission, par, set_params: bool, rec: LinkRecorder) -> None:
+    """TRIG_MODE / TRIG_INTERFACE / MNT_MODE_IN / MNT_MIN_PITCH decide whether photos happen."""
+    if m.n_photos == 0:
+        return
+    want = {"TRIG_MODE": (lambda v: v in (1, 2, 3, 4), 1, "1 (trigger on command)"),
+            "TRIG_INTERFACE": (lambda v: v == 3, 3, "3 (MAVLink camera)"),
+            "MNT_MODE_IN": (lambda v: v in (3, 4), 4, "4 (MAVLink gimbal v2)")}
+    problems = []
+    for name, (ok, value, text) in want.items():
+        try:
+            have = await asyncio.wait_for(par.get_param_int(name), 10)
+        except asyncio.TimeoutError:
+            raise PreflightError(f"the vehicle did not answer the parameter {name} within "
+                                 f"10 s: nothing was uploaded") from None
+        except Exception:  # not present on this build: nothing to check
             continue
-        if recorder.silence_s > timeout_s:
-            raise FlightError(
-                f"lost the vehicle: no MAVLink for {recorder.silence_s:.1f} s during "
-                f"{status.phase} (sortie {status.sortie}/{status.sorties}, "
-                f"{status.photos} photos recorded)")
+        if not ok(have):
+            problems.append((name, have, text))
+            if set_params:
+                await par.set_param_int(name, value)
+    lo, _ = _pitch_range(m)
+    try:
+        min_pitch = await asyncio.wait_for(par.get_param_float("MNT_MIN_PITCH"), 10)
+    except Exception:
+        min_pitch = None
+    if min_pitch is not None and min_pitch > lo + 0.5:
+        if set_params:
+            await par.set_param_float("MNT_MIN_PITCH", float(math.floor(lo)))
+            rec.record.event("params", f"MNT_MIN_PITCH set to {math.floor(lo)}")
+        else:
+            problems.append(("MNT_MIN_PITCH", min_pitch, f"<= {lo:.1f} (the plan's "
+                                                         "steepest photo)"))
+    _need(problems, set_params)
 
 
-async def _fly_px4(m: Mission, url: str, recorder: LinkRecorder, status: FlightStatus,
-                   on_status: Callable[[FlightStatus], None], timeout_s: float,
+async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRecorder,
+                      status: FlightStatus, on_status, lt: float) -> None:
+    items = _px4_items(m, sortie)
+    n = len(items)
+    await _await(raw.upload_mission(items), 60, f"the upload of sortie {k}")
+    rec.record.event("upload", f"sortie {k}: {n} items")
+    # PX4 takes a new mission asynchronously (dataman, then the navigator's feasibility
+    # check): a start before that is refused ("Switching to Mission is currently not
+    # available"). A mission PX4 has already flown stays "finished" until its current
+    # item is reset (MissionBase::set_mission_result on a changed current_seq).
+    await _await(raw.set_current_mission_item(0), 15, "the mission's current item reset")
+    t_set = rec.state.mission_currents
+
+    def ready(st):
+        return (st.mission_currents > t_set and st.mission_total == n and st.mission_seq == 0
+                and st.mission_state not in (MISSION_STATE_NO_MISSION,
+                                             MISSION_STATE_COMPLETE))
+    await _wait(rec, ready, 15, "PX4 to take the new mission (MISSION_CURRENT total "
+                f"{n}, item 0, not finished)", lt)
+    status.phase, status.total = "arming", n
+    on_status(status)
+    await _await(act.arm(), 20, "arming")
+    await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
+    for attempt in range(3):
+        try:
+            await _await(raw.start_mission(), 10, "the mission start")
+            break
+        except FlightError:
+            if attempt == 2:
+                raise
+            await asyncio.sleep(1.0)
+
+    def refused(st):
+        return "the vehicle disarmed before the mission started" if not st.armed else None
+    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
+                (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
+                refused)
+    status.phase = "mission"
+    n_photos, start = sortie.n_photos, rec.photos
+    await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
+                            _flight_timeout_s(sortie), lt)
+    status.phase = "landed"
+    on_status(status)
+    await asyncio.to_thread(_settle_photos, rec, start, n_photos, k)
+
+
+async def _px4_interrupt(action: str, act, rec: LinkRecorder, lt: float) -> None:
+    """Command the interrupt action and wait until the vehicle reports it."""
+    if action == "none" or not rec.state.armed:
+        return
+    call, mode = {"rtl": (act.return_to_launch, PX4_AUTO_RTL),
+                  "hold": (act.hold, PX4_AUTO_LOITER),
+                  "land": (act.land, PX4_AUTO_LAND)}[action]
+    await _await(call(), 10, f"the vehicle's acknowledgement of {action.upper()}")
+    await _wait(rec, lambda st: st.custom_mode == mode or not st.armed, 10,
+                f"the vehicle to report {action.upper()}", lt)
+
+
+async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus,
+                   on_status: Callable[[FlightStatus], None], opts: FlyOptions,
                    battery_change: Callable[[int], None] | None,
                    forward_to: str | None = None) -> None:
     from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
-    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    _quiet_mavsdk(recorder)
+    _quiet_mavsdk(rec)
+    lt = opts.link_timeout_s
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     if forward_to:
-        # The vehicle's whole stream is forwarded to the recorder (serial links have no
-        # second ground-station port to listen to).
+        # The vehicle's whole stream is forwarded to the recorder (a serial or TCP link
+        # has no second ground-station port to listen to).
         await mav.add_any_connection(url, ForwardingOption.ON)
         await mav.add_any_connection(forward_to, ForwardingOption.ON)
     else:
@@ -95,36 +368,54 @@ async def _fly_px4(m: Mission, url: str, recorder: LinkRecorder, status: FlightS
     system = await mav.first_autopilot(timeout_s=15)
     if system is None:
         raise FlightError(f"no autopilot answered on {url} within 15 s")
-    mis, act, tel = MissionAsync(system), ActionAsync(system), TelemetryAsync(system)
+    raw, act, tel = MissionRawAsync(system), ActionAsync(system), TelemetryAsync(system)
+    par, logs = ParamAsync(system), LogFilesAsync(system)
     try:
         await _check_home(m, tel)
-        for k, sortie in enumerate(m.sorties, start=1):
-            _begin_sortie(k, status, on_status, battery_change)
-            plan = encode.mavsdk_mission_plan(m, sortie)
-            await mis.set_return_to_launch_after_mission(True)
-            await asyncio.wait_for(mis.upload_mission(plan), 60)
-            recorder.record.event("upload", f"sortie {k}: {len(plan.mission_items)} items")
-            status.phase = "arming"
-            await asyncio.wait_for(act.arm(), 15)
-            await asyncio.wait_for(mis.start_mission(), 15)
-            status.phase = "mission"
-            async for p in mis.subscribe_mission_progress():
-                status.current, status.total = p.current, p.total
-                status.photos = recorder.photos
-                status.battery_percent = recorder.battery_percent
-                on_status(status)
-                if p.total and p.current >= p.total:
-                    break
-            status.phase = "landing"
+        await _px4_preflight(m, par, opts.set_params, rec)
+        try:
+            for k, sortie in enumerate(m.sorties, start=1):
+                _begin_sortie(k, status, on_status, battery_change)
+                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt)
+        except Interrupted:
+            rec.abort.clear()
+            await _px4_interrupt(opts.on_interrupt, act, rec, lt)
+            raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+        if opts.download_log and opts.log_dir is not None:
+            status.phase = "log download"
             on_status(status)
-            async for in_air in tel.subscribe_in_air():
-                if not in_air:
-                    break
-            recorder.record.event("sortie", f"sortie {k} landed")
+            path = await _px4_download_log(logs, opts.log_dir, rec)
+            if path is not None:
+                status.logs.append(path)
     finally:
-        del mis, act, tel, system  # MAVSDK aborts if Mavsdk dies before these
+        del raw, act, tel, par, logs, system  # MAVSDK aborts if Mavsdk dies before these
         gc.collect()
         del mav
+
+
+async def _px4_download_log(logs, folder: Path, rec: LinkRecorder) -> Path | None:
+    """The newest ULog over MAVLink (MAVSDK LogFiles) into ``folder``; None if none."""
+    try:
+        entries = await asyncio.wait_for(logs.get_entries(), 20)
+    except Exception as e:
+        rec.record.event("log", f"no log list from the vehicle: {e}")
+        return None
+    if not entries:
+        rec.record.event("log", "the vehicle lists no log")
+        return None
+    entry = max(entries, key=lambda e: e.id)
+    path = Path(folder) / f"autopilot_{entry.id}.ulg"
+    try:
+        async def go():
+            async for _ in logs.download_log_file(entry, str(path)):
+                pass
+        await asyncio.wait_for(go(), 300)
+    except Exception as e:
+        rec.record.event("log", f"log {entry.id} download failed: {e}")
+        return None
+    rec.record.event("log", f"downloaded log {entry.id} ({entry.size_bytes} bytes) to "
+                     f"{path.name}")
+    return path
 
 
 def _quiet_mavsdk(recorder: LinkRecorder) -> None:
@@ -147,137 +438,350 @@ async def _first_valid_home(tel):
 
 async def _check_home(m: Mission, tel) -> None:
     try:
-        home = await asyncio.wait_for(_first_valid_home(tel), 15)
+        home = await asyncio.wait_for(_first_valid_home(tel), 30)
     except asyncio.TimeoutError:
-        raise FlightError("the vehicle reported no home position within 15 s: nothing was "
+        raise FlightError("the vehicle reported no home position within 30 s: nothing was "
                           "uploaded") from None
-    d = _distance_m(m.home_lat_deg, m.home_lon_deg, home.latitude_deg, home.longitude_deg)
-    if d > HOME_TOLERANCE_M:
-        raise FlightError(
-            f"the vehicle's home ({home.latitude_deg:.6f}, {home.longitude_deg:.6f}) is "
-            f"{d:.0f} m from the site's home ({m.home_lat_deg:.6f}, {m.home_lon_deg:.6f}); "
-            f"the limit is {HOME_TOLERANCE_M:g} m: nothing was uploaded")
+    _check_home_distance(m, home.latitude_deg, home.longitude_deg)
 
 
-def _fly_ardupilot(m: Mission, url: str, recorder: LinkRecorder, status: FlightStatus,
-                   on_status: Callable[[FlightStatus], None], timeout_s: float,
-                   battery_change: Callable[[int], None] | None) -> None:
-    from pymavlink import mavutil
-    M = mavutil.mavlink
-    conn = mavutil.mavlink_connection(url.replace("udpin://0.0.0.0:", "udpin:127.0.0.1:"),
-                                      source_system=255, source_component=190,
-                                      dialect="ardupilotmega")
-    try:
-        if conn.wait_heartbeat(timeout=15) is None:
-            raise FlightError(f"no autopilot answered on {url} within 15 s")
-        conn.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 242, 0, 0, 0, 0, 0, 0)
-        hp = conn.recv_match(type="HOME_POSITION", blocking=True, timeout=10)
-        if hp is not None:
-            d = _distance_m(m.home_lat_deg, m.home_lon_deg, hp.latitude / 1e7,
-                            hp.longitude / 1e7)
-            if d > HOME_TOLERANCE_M:
-                raise FlightError(f"the vehicle's home is {d:.0f} m from the site's home; "
-                                  f"the limit is {HOME_TOLERANCE_M:g} m: nothing was uploaded")
-        for k, sortie in enumerate(m.sorties, start=1):
-            _begin_sortie(k, status, on_status, battery_change)
-            items = encode.ardupilot_items(m, sortie)
-            _upload(conn, items)
-            recorder.record.event("upload", f"sortie {k}: {len(items)} items")
-            status.phase = "arming"
-            for cmd, params in ((M.MAV_CMD_DO_SET_MODE, (1, 3)),
-                                (M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
-                                (M.MAV_CMD_MISSION_START, (0, 0))):
-                _command(conn, cmd, params)
-            status.phase, status.total = "mission", len(items)
-            n_photos = sum(1 for w in sortie.waypoints if w.photo >= 0)
-            start_photos = recorder.photos
-            t0 = time.monotonic()
-            while True:
-                msg = conn.recv_match(type=["MISSION_CURRENT", "HEARTBEAT"], blocking=True,
-                                      timeout=0.5)
-                if recorder.silence_s > timeout_s:
-                    raise FlightError(f"lost the vehicle: no MAVLink for "
-                                      f"{recorder.silence_s:.1f} s during the mission")
-                if msg is not None and msg.get_type() == "MISSION_CURRENT":
-                    status.current = msg.seq
-                status.photos = recorder.photos
-                status.battery_percent = recorder.battery_percent
-                on_status(status)
-                if (msg is not None and msg.get_type() == "HEARTBEAT"
-                        and not msg.base_mode & 128 and recorder.photos - start_photos >= 1
-                        and time.monotonic() - t0 > 1.0):
-                    break  # landed and disarmed after the mission
-                if recorder.photos - start_photos >= n_photos and msg is not None and \
-                        msg.get_type() == "HEARTBEAT" and not msg.base_mode & 128:
-                    break
-            recorder.record.event("sortie", f"sortie {k} landed")
-    finally:
-        conn.close()
+def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
+    """Announce sortie k; before every sortie but the first, the battery is changed."""
+    status.sortie, status.phase = k, "upload"
+    on_status(status)
+    if k > 1 and battery_change is not None:
+        battery_change(k)
 
 
-def _command(conn, cmd: int, params: tuple) -> None:
-    p = list(params) + [0.0] * (7 - len(params))
-    for _ in range(3):
-        conn.mav.command_long_send(1, 1, cmd, 0, *p)
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3,
-                              condition=f"COMMAND_ACK.command=={cmd}")
-        if ack is not None:
+def _aborted_text(action: str, status: FlightStatus) -> str:
+    told = {"rtl": "returning to launch", "hold": "holding", "land": "landing",
+            "none": "left as it was"}[action]
+    return (f"interrupted during {status.phase} (sortie {status.sortie}/{status.sorties}, "
+            f"{status.photos} photos): the vehicle is {told}")
+
+
+# --- ArduPilot (pymavlink) ----------------------------------------------------------------
+class _Ap:
+    """Commands, parameters, mission upload and log download over one pymavlink link."""
+
+    def __init__(self, rec: LinkRecorder, lt: float):
+        from pymavlink import mavutil
+        self.M = mavutil.mavlink
+        self.rec, self.lt = rec, lt
+        self.mav = rec.conn.mav
+
+    @property
+    def target(self) -> tuple[int, int]:
+        return self.rec.state.sysid or 1, 1
+
+    def command(self, cmd: int, params, what: str, timeout_s: float = 5.0,
+                tries: int = 3) -> None:
+        """COMMAND_LONG until its COMMAND_ACK; a refusal is one line with the vehicle's words."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for _ in range(tries):
+            self.rec.flush("COMMAND_ACK")
+            self.mav.command_long_send(*self.target, cmd, 0, *p)
+            ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
+            while ack is not None and ack.result == 5:  # IN_PROGRESS: the final one follows
+                ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
+            self.rec.check(self.lt, what)
+            if ack is None:
+                continue
             if ack.result != 0:
-                raise FlightError(f"the vehicle refused command {cmd} (result {ack.result})")
+                said = self.rec.state.statustexts[-1:] or [""]
+                raise FlightError(f"the vehicle refused {what} "
+                                  f"({MAV_RESULTS.get(ack.result, ack.result)})"
+                                  + (f": {said[0]}" if said[0] else ""))
             return
-    raise FlightError(f"no answer to command {cmd}")
+        raise FlightError(f"no answer to {what} after {tries} tries")
 
+    def set_mode(self, mode: int, name: str, timeout_s: float = 10.0) -> None:
+        self.command(self.M.MAV_CMD_DO_SET_MODE, (1, mode), f"mode {name}")
+        self.rec.wait(lambda st: st.custom_mode == mode, timeout_s,
+                      f"the vehicle to report mode {name}", self.lt)
 
-def _upload(conn, items) -> None:
-    for _ in range(5):
-        conn.mav.mission_count_send(1, 1, len(items), 0)
-        while True:
-            msg = conn.recv_match(type=["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                                  blocking=True, timeout=3)
+    def intervals(self) -> None:
+        """Ask for the stream the record needs (runtime only: no parameter is changed)."""
+        rates = {33: 10, 30: 10, 42: 2, 245: 2, 1: 1, 158: 10, 285: 10, 24: 1, 253: 0}
+        for msg_id, hz in rates.items():
+            if hz:
+                self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                           0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def param(self, name: str) -> float | None:
+        for _ in range(3):
+            self.rec.flush("PARAM_VALUE")
+            self.mav.param_request_read_send(*self.target, name.encode(), -1)
+            pv = self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
+            if pv is not None:
+                return float(pv.param_value)
+        return None
+
+    def set_param(self, name: str, value: float) -> None:
+        self.mav.param_set_send(*self.target, name.encode(), float(value),
+                                self.M.MAV_PARAM_TYPE_REAL32)
+        self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
+        self.rec.record.event("params", f"{name} set to {value:g}")
+
+    def home(self, timeout_s: float = 60.0):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            self.mav.command_long_send(*self.target, self.M.MAV_CMD_REQUEST_MESSAGE, 0, 242,
+                                       0, 0, 0, 0, 0, 0)
+            hp = self.rec.take("HOME_POSITION", 2.0)
+            self.rec.check(self.lt, "the home position")
+            if hp is not None and (hp.latitude, hp.longitude) != (0, 0):
+                return hp
+        raise FlightError(f"the vehicle reported no home position within {timeout_s:.0f} s "
+                          f"(no GPS fix?): nothing was uploaded")
+
+    def upload(self, items, timeout_s: float = 30.0) -> None:
+        """The mission protocol as QGC/MAVSDK do it: answer every request (duplicates too);
+        a NACK for a sequence already answered (INVALID_SEQUENCE) is not fatal; the final
+        MISSION_ACK decides."""
+        kinds = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+        self.rec.flush(kinds)
+        n = len(items)
+        self.mav.mission_count_send(*self.target, n, 0)
+        t0 = last = time.monotonic()
+        count_sent, answered = 1, set()
+        while time.monotonic() - t0 < timeout_s:
+            msg = self.rec.take(kinds, 0.5)
+            self.rec.check(self.lt, "the mission upload")
             if msg is None:
-                break  # lost: start over
+                if not answered and time.monotonic() - last > 2.0 and count_sent < 5:
+                    self.mav.mission_count_send(*self.target, n, 0)  # the count was lost
+                    count_sent, last = count_sent + 1, time.monotonic()
+                continue
+            last = time.monotonic()
             if msg.get_type() == "MISSION_ACK":
+                if getattr(msg, "mission_type", 0) not in (0, None):
+                    continue
                 if msg.type == 0:
                     return
-                raise FlightError(f"the vehicle refused the mission upload "
-                                  f"(MAV_MISSION_RESULT {msg.type})")
+                if msg.type == 13:  # INVALID_SEQUENCE: the answer to a duplicate request
+                    continue
+                raise FlightError(f"the vehicle refused the mission upload: "
+                                  f"MAV_MISSION_{MISSION_RESULTS.get(msg.type, msg.type)}"
+                                  f" (after {len(answered)} of {n} items)")
+            if not 0 <= msg.seq < n:
+                continue
             it = items[msg.seq]
             k = encode.xy_scale(it.frame)
-            conn.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
-                                           it.autocontinue, it.param1, it.param2, it.param3,
-                                           it.param4, int(round(it.x * k)),
-                                           int(round(it.y * k)), it.z, 0)
-    raise FlightError("mission upload failed: no acknowledgement after 5 tries")
+            self.mav.mission_item_int_send(*self.target, it.seq, it.frame, it.command,
+                                           it.current, it.autocontinue, it.param1,
+                                           it.param2, it.param3, it.param4,
+                                           int(round(it.x * k)), int(round(it.y * k)), it.z, 0)
+            answered.add(msg.seq)
+        raise FlightError(f"mission upload: no final acknowledgement within {timeout_s:.0f} s "
+                          f"({len(answered)} of {n} items requested)")
+
+    def arm(self, timeout_s: float = 90.0) -> None:
+        """Arm, retrying while the pre-arm checks (EKF, GPS) are not yet passed."""
+        t0 = time.monotonic()
+        while True:
+            try:
+                self.command(self.M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arming")
+                break
+            except FlightError as e:
+                if "refused" not in str(e) or time.monotonic() - t0 > timeout_s:
+                    raise
+                time.sleep(1.0)
+        self.rec.wait(lambda st: st.armed, 10, "the vehicle to report armed", self.lt)
+
+    def download_log(self, folder: Path, timeout_s: float = 300.0) -> Path | None:
+        """The newest DataFlash log (LOG_REQUEST_LIST / LOG_REQUEST_DATA) into ``folder``."""
+        self.rec.flush(("LOG_ENTRY", "LOG_DATA"))
+        self.mav.log_request_list_send(*self.target, 0, 0xFFFF)
+        entries = {}
+        while True:
+            e = self.rec.take("LOG_ENTRY", 3.0)
+            if e is None:
+                break
+            if e.num_logs == 0:
+                break
+            entries[e.id] = e
+            if len(entries) >= e.num_logs:
+                break
+        if not entries:
+            self.rec.record.event("log", "the vehicle lists no log")
+            return None
+        entry = entries[max(entries)]
+        size = entry.size
+        data = bytearray(size)
+        have = [False] * ((size + 89) // 90)
+        t0 = time.monotonic()
+        self.mav.log_request_data_send(*self.target, entry.id, 0, 0xFFFFFFFF)
+        while not all(have) and time.monotonic() - t0 < timeout_s:
+            d = self.rec.take("LOG_DATA", 1.0, lambda x: x.id == entry.id)
+            if d is None:
+                gap = have.index(False)
+                end = gap
+                while end < len(have) and not have[end]:
+                    end += 1
+                self.mav.log_request_data_send(*self.target, entry.id, gap * 90,
+                                               (end - gap) * 90)
+                continue
+            if d.count == 0 or d.ofs >= size:
+                continue
+            data[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
+            have[d.ofs // 90] = True
+        self.mav.log_request_end_send(*self.target)
+        if not all(have):
+            self.rec.record.event("log", f"log {entry.id}: {sum(have)} of {len(have)} "
+                                  f"blocks after {timeout_s:.0f} s; not saved")
+            return None
+        path = Path(folder) / f"autopilot_{entry.id}.bin"
+        path.write_bytes(bytes(data))
+        self.rec.record.event("log", f"downloaded log {entry.id} ({size} bytes) to {path.name}")
+        return path
+
+
+def _param_id(p) -> str:
+    pid = p.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")
+
+
+def _ap_preflight(m: Mission, ap: _Ap, set_params: bool) -> None:
+    """CAM1_TYPE / MNT1_TYPE and the gimbal's pitch limits against the plan's photos."""
+    if m.n_photos == 0:
+        return
+    problems = []
+    cam = ap.param("CAM1_TYPE")
+    if cam is not None and cam == 0:
+        problems.append(("CAM1_TYPE", int(cam), "a camera type (1 servo, 2 relay, ...)"))
+    lo, hi = _pitch_range(m)
+    mnt = ap.param("MNT1_TYPE")
+    if mnt is not None and mnt == 0 and (lo < -0.5 or hi > 0.5):
+        problems.append(("MNT1_TYPE", int(mnt), "a gimbal type (1 servo, ...)"))
+    if mnt:
+        pmin, pmax = ap.param("MNT1_PITCH_MIN"), ap.param("MNT1_PITCH_MAX")
+        for name, have, bad, want in (("MNT1_PITCH_MIN", pmin, pmin is not None and pmin > lo + 0.5,
+                                       math.floor(lo)),
+                                      ("MNT1_PITCH_MAX", pmax, pmax is not None and pmax < hi - 0.5,
+                                       math.ceil(hi))):
+            if bad and set_params:
+                ap.set_param(name, want)  # read live by AP_Mount: no restart needed
+            elif bad:
+                problems.append((name, have, f"{'<=' if 'MIN' in name else '>='} {want} "
+                                             "(the plan's photos)"))
+    if set_params:
+        for name, _, _ in problems:
+            ap.set_param(name, 1)
+    _need(problems, set_params)
+
+
+def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Ap, rec: LinkRecorder,
+               status: FlightStatus, on_status) -> None:
+    M, lt = ap.M, ap.lt
+    items = encode.ardupilot_items(m, sortie)
+    ap.upload(items)
+    rec.record.event("upload", f"sortie {k}: {len(items)} items")
+    status.phase, status.total = "arming", len(items)
+    on_status(status)
+    # A default ArduCopter refuses to arm in AUTO (AUTO_OPTIONS bit 0): arm in GUIDED,
+    # take off, then AUTO, as a pilot would.
+    ap.set_mode(AP_GUIDED, "GUIDED")
+    ap.arm()
+    alt = float(items[1].z) if len(items) > 1 else 10.0
+    status.phase = "takeoff"
+    on_status(status)
+    ap.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), "the take-off")
+    rec.wait(lambda st: (st.relative_alt_m or 0.0) > min(2.0, 0.5 * alt)
+             or st.landed_state == LANDED_IN_AIR, 60, "the vehicle to report it is in the air",
+             lt, lambda st: "it disarmed" if not st.armed else None)
+    ap.mav.mission_set_current_send(*ap.target, 1)
+    rec.wait(lambda st: st.mission_seq == 1, 10, "the vehicle to make item 1 current", lt)
+    ap.set_mode(AP_AUTO, "AUTO")
+    status.phase = "mission"
+    n_photos, start = sortie.n_photos, rec.photos
+    _wait_sortie(rec, status, on_status, len(items), n_photos, start,
+                 _flight_timeout_s(sortie), lt)
+    status.phase = "landed"
+    on_status(status)
+    _settle_photos(rec, start, n_photos, k)
+
+
+def _ap_interrupt(action: str, ap: _Ap) -> None:
+    if action == "none" or not ap.rec.state.armed:
+        return
+    mode, name = {"rtl": (AP_RTL, "RTL"), "hold": (AP_LOITER, "LOITER"),
+                  "land": (AP_LAND, "LAND")}[action]
+    ap.set_mode(mode, name)
+
+
+def _fly_ardupilot(m: Mission, rec: LinkRecorder, status: FlightStatus,
+                   on_status: Callable[[FlightStatus], None], opts: FlyOptions,
+                   battery_change: Callable[[int], None] | None) -> None:
+    ap = _Ap(rec, opts.link_timeout_s)
+    try:
+        rec.wait(lambda st: st.sysid is not None, 15, "an autopilot's heartbeat",
+                 opts.link_timeout_s)
+    except FlightError:
+        raise FlightError("no autopilot answered within 15 s") from None
+    ap.intervals()
+    hp = ap.home()
+    _check_home_distance(m, hp.latitude / 1e7, hp.longitude / 1e7)
+    _ap_preflight(m, ap, opts.set_params)
+    try:
+        for k, sortie in enumerate(m.sorties, start=1):
+            _begin_sortie(k, status, on_status, battery_change)
+            _ap_sortie(m, k, sortie, ap, rec, status, on_status)
+    except Interrupted:
+        rec.abort.clear()
+        _ap_interrupt(opts.on_interrupt, ap)
+        raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+    if opts.download_log and opts.log_dir is not None:
+        status.phase = "log download"
+        on_status(status)
+        time.sleep(1.0)  # ArduPilot closes the log a moment after the disarm
+        path = ap.download_log(opts.log_dir)
+        if path is not None:
+            status.logs.append(path)
 
 
 def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
                 on_status: Callable[[FlightStatus], None] = lambda s: None,
                 link_timeout_s: float = 3.0,
                 battery_change: Callable[[int], None] | None = None,
-                forward_to: str | None = None) -> FlightStatus:
+                forward_to: str | None = None, options: FlyOptions | None = None
+                ) -> FlightStatus:
     """Fly every sortie of ``m`` on the vehicle at ``api_url``; returns the last status.
 
-    ``forward_to`` (PX4/MAVSDK only): a MAVSDK URL where MAVSDK forwards the vehicle's
-    stream for the recorder, when the recorder cannot listen to the vehicle itself.
+    ArduPilot: ``recorder`` must read the vehicle's own link (``api_url`` is only named in
+    messages); commands go out on it. PX4: MAVSDK connects to ``api_url``;
+    ``forward_to`` is a MAVSDK URL where MAVSDK forwards the vehicle's stream for the
+    recorder, when the recorder cannot listen to the vehicle itself.
     """
+    opts = options or FlyOptions(link_timeout_s=link_timeout_s)
     status = FlightStatus(sorties=len(m.sorties))
     if m.vehicle.autopilot == "ardupilot":
-        _fly_ardupilot(m, api_url, recorder, status, on_status, link_timeout_s,
-                       battery_change)
-        return status
-
-    async def main():
-        watch = asyncio.create_task(_watch(recorder, link_timeout_s, status))
-        fly = asyncio.create_task(_fly_px4(m, api_url, recorder, status, on_status,
-                                           link_timeout_s, battery_change, forward_to))
-        done, _ = await asyncio.wait({watch, fly}, return_when=asyncio.FIRST_COMPLETED)
-        for t in (watch, fly):
-            if t not in done:
-                t.cancel()
-        for t in done:
-            t.result()
-
-    asyncio.run(main())
+        _fly_ardupilot(m, recorder, status, on_status, opts, battery_change)
+    else:
+        asyncio.run(_fly_px4_watched(m, api_url, recorder, status, on_status, opts,
+                                     battery_change, forward_to))
     status.phase = "done"
     on_status(status)
     return status
+
+
+async def _fly_px4_watched(m, url, rec, status, on_status, opts, battery_change, forward_to):
+    """The PX4 flight, cut short when the recorder hears nothing (MAVSDK may block)."""
+    fly = asyncio.create_task(_fly_px4(m, url, rec, status, on_status, opts,
+                                       battery_change, forward_to))
+    while not fly.done():
+        await asyncio.wait({fly}, timeout=0.2)
+        if fly.done():
+            break
+        if not rec.heard.is_set() and time.monotonic() - rec.started_at > 20.0:
+            fly.cancel()
+            raise FlightError("the flight record hears no MAVLink from the vehicle after 20 s")
+        if rec.heard.is_set() and rec.silence_s > opts.link_timeout_s:
+            fly.cancel()
+            raise FlightError(
+                f"lost the vehicle: no MAVLink for {rec.silence_s:.1f} s during "
+                f"{status.phase} (sortie {status.sortie}/{status.sorties}, "
+                f"{status.photos} photos recorded)")
+    fly.result()

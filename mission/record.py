@@ -106,26 +106,77 @@ class FlightRecord:
             self._tlog.close()
 
 
-class LinkRecorder:
-    """Listen to ``url`` (pymavlink syntax, e.g. ``udpin:127.0.0.1:14550``) in a thread."""
+class Interrupted(Exception):
+    """The user asked the flight to stop (Ctrl-C / SIGTERM) while fly-plan waited."""
 
-    def __init__(self, url: str, record: FlightRecord):
+
+class VehicleState:
+    """What the vehicle last said about itself, one field per confirmation we wait for."""
+
+    def __init__(self):
+        self.sysid: int | None = None
+        self.armed = False
+        self.custom_mode: int | None = None
+        self.landed_state: int | None = None  # MAV_LANDED_STATE (1 ground, 2 air, ...)
+        self.relative_alt_m: float | None = None
+        self.mission_seq: int | None = None
+        self.mission_total: int | None = None
+        self.mission_state: int | None = None  # MISSION_STATE (1 none ... 5 complete)
+        self.reached: int | None = None
+        self.statustexts: list[str] = []
+        self.heartbeats = 0
+        self.mission_currents = 0  # MISSION_CURRENT messages so far (to wait for a fresh one)
+
+
+def _gimbal_from(msg) -> tuple[float, float] | None:
+    """(pitch, yaw from the nose) degrees of a MOUNT_STATUS or GIMBAL_DEVICE_ATTITUDE_STATUS."""
+    t = msg.get_type()
+    if t == "MOUNT_STATUS":
+        return msg.pointing_a / 100.0, msg.pointing_c / 100.0
+    _, pitch, yaw = quaternion_to_euler_deg(msg.q)
+    if not (math.isfinite(pitch) and math.isfinite(yaw)):
+        return None
+    return pitch, (yaw + 180.0) % 360.0 - 180.0
+
+
+class LinkRecorder:
+    """Listen to ``url`` (pymavlink syntax, e.g. ``udpin:127.0.0.1:14550``) in a thread.
+
+    ``conn``: an open pymavlink connection to read instead (the ArduPilot flyer shares its
+    link: one reader, so no message is consumed twice). Besides writing the record it keeps
+    a :class:`VehicleState` and hands mission-protocol, COMMAND_ACK, PARAM_VALUE and
+    LOG_* messages to whoever waits for them (:meth:`take`).
+    """
+
+    PROTOCOL = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "COMMAND_ACK",
+                "PARAM_VALUE", "LOG_ENTRY", "LOG_DATA", "HOME_POSITION")
+
+    def __init__(self, url: str | None, record: FlightRecord, conn=None, baud: int = 57600):
         from pymavlink import mavutil
         self.record = record
-        self.conn = mavutil.mavlink_connection(url, source_system=255, source_component=191,
-                                               dialect="ardupilotmega")
+        self.conn = conn if conn is not None else mavutil.mavlink_connection(
+            url, baud=baud, source_system=255, source_component=191,
+            dialect="ardupilotmega")
         self.last_rx = time.monotonic()
         self.heard = threading.Event()
         self._stop = threading.Event()
         self._mode = None
         self._pos = None
         self._att = None
+        self._gimbal: tuple[float, float] | None = None
+        self._shutters: set[int] = set()
         self._thread = threading.Thread(target=self._run, name="fly-plan-recorder",
                                         daemon=True)
+        self._cond = threading.Condition()
+        self._inbox: list = []
+        self.state = VehicleState()
         self.photos = 0
         self.battery_percent = None
+        self.started_at = time.monotonic()
+        self.abort = threading.Event()  # set by the signal handler: waits raise Interrupted
 
     def start(self) -> "LinkRecorder":
+        self.started_at = time.monotonic()
         self._thread.start()
         return self
 
@@ -138,57 +189,179 @@ class LinkRecorder:
     def silence_s(self) -> float:
         return time.monotonic() - self.last_rx
 
+    # --- waiting for the vehicle -------------------------------------------------------
+    def check(self, link_timeout_s: float, what: str) -> None:
+        """Raise when the user interrupts or the vehicle has been silent too long."""
+        if self.abort.is_set():
+            raise Interrupted(what)
+        if self.heard.is_set() and self.silence_s > link_timeout_s:
+            from mission.fly import FlightError
+            raise FlightError(f"lost the vehicle: no MAVLink for {self.silence_s:.1f} s "
+                              f"while waiting for {what} ({self.photos} photos recorded)")
+
+    def wait(self, pred, timeout_s: float, what: str, link_timeout_s: float = 3.0,
+             fail=None):
+        """Block until ``pred(state)`` is truthy; a one-line FlightError after ``timeout_s``.
+
+        ``fail(state)``: a reason (str) to give up at once (a refusal the vehicle sent).
+        """
+        from mission.fly import FlightError
+        t0 = time.monotonic()
+        with self._cond:
+            while True:
+                got = pred(self.state)
+                if got:
+                    return got
+                reason = fail(self.state) if fail is not None else None
+                if reason:
+                    raise FlightError(f"{what}: {reason}")
+                self.check(link_timeout_s, what)
+                if time.monotonic() - t0 > timeout_s:
+                    last = self.state.statustexts[-1:] or ["nothing"]
+                    raise FlightError(f"timed out after {timeout_s:.0f} s waiting for "
+                                      f"{what} (the vehicle last said: {last[0]})")
+                self._cond.wait(0.1)
+
+    def take(self, types, timeout_s: float, condition=None):
+        """The next protocol message of ``types`` (queued since the last take), or None."""
+        types = (types,) if isinstance(types, str) else tuple(types)
+        t0 = time.monotonic()
+        with self._cond:
+            while True:
+                for k, m in enumerate(self._inbox):
+                    if m.get_type() in types and (condition is None or condition(m)):
+                        del self._inbox[k]
+                        return m
+                if self.abort.is_set():
+                    raise Interrupted(types[0])
+                left = timeout_s - (time.monotonic() - t0)
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.1))
+
+    def flush(self, types) -> None:
+        """Forget queued protocol messages of ``types`` (before a new exchange)."""
+        types = (types,) if isinstance(types, str) else tuple(types)
+        with self._cond:
+            self._inbox = [m for m in self._inbox if m.get_type() not in types]
+
+    # --- the reader -------------------------------------------------------------------
+    def _is_vehicle(self, msg) -> bool:
+        """Messages of the autopilot's system (its sysid learnt from its first heartbeat)."""
+        if self.state.sysid is None:
+            if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8 and msg.type not in (6, 18):
+                self.state.sysid = msg.get_srcSystem()
+            else:
+                return False
+        return msg.get_srcSystem() == self.state.sysid
+
     def _run(self) -> None:
-        last_track = 0.0
         while not self._stop.is_set():
-            msg = self.conn.recv_match(blocking=True, timeout=0.2)
-            if msg is None or msg.get_type() == "BAD_DATA":
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.2)
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    return
+                time.sleep(0.1)
                 continue
-            if msg.get_srcSystem() != 1:
+            if msg is None or msg.get_type() == "BAD_DATA" or not self._is_vehicle(msg):
                 continue
-            self.last_rx = time.monotonic()
-            self.heard.set()
-            now = time.time()
-            self.record.tlog(msg.get_msgbuf(), now)
-            t = msg.get_type()
-            if t == "CAMERA_IMAGE_CAPTURED":
+            with self._cond:
+                self.last_rx = time.monotonic()
+                self.heard.set()
+                self._handle(msg, time.time())
+                self._cond.notify_all()
+
+    def _shutter(self, index: int) -> bool:
+        """True the first time a shutter index is seen: one photo, one capture record."""
+        if index in self._shutters:
+            return False
+        self._shutters.add(index)
+        self.photos += 1
+        return True
+
+    def _handle(self, msg, now: float) -> None:
+        self.record.tlog(msg.get_msgbuf(), now)
+        t = msg.get_type()
+        st = self.state
+        if t in self.PROTOCOL:
+            self._inbox.append(msg)
+            del self._inbox[:-500]
+        if t == "CAMERA_IMAGE_CAPTURED":
+            # PX4: q is the camera's attitude (camera_feedback composes the gimbal).
+            if self._shutter(msg.image_index):
                 roll, pitch, yaw = quaternion_to_euler_deg(msg.q)
                 self.record.capture(msg.image_index, msg.lat / 1e7, msg.lon / 1e7,
                                     msg.alt / 1000.0, yaw, pitch, roll,
                                     "CAMERA_IMAGE_CAPTURED", msg.time_utc / 1e6 or now)
-                self.photos += 1
-            elif t == "CAMERA_FEEDBACK":
-                self.record.capture(msg.img_idx - 1, msg.lat / 1e7, msg.lng / 1e7, msg.alt_msl,
-                                    msg.yaw, msg.pitch, msg.roll, "CAMERA_FEEDBACK", now)
-                self.photos += 1
-            elif t == "GLOBAL_POSITION_INT":
-                self._pos = msg
-            elif t == "ATTITUDE":
-                self._att = msg
-            elif t == "SYS_STATUS":
-                self.battery_percent = msg.battery_remaining
-            elif t == "HEARTBEAT":
-                mode = (msg.base_mode & 128, msg.custom_mode)
-                if mode != self._mode:
-                    self._mode = mode
-                    self.record.event("mode", f"custom_mode {msg.custom_mode}, "
-                                      f"{'armed' if msg.base_mode & 128 else 'disarmed'}",
-                                      custom_mode=msg.custom_mode,
-                                      armed=bool(msg.base_mode & 128))
-            elif t == "STATUSTEXT":
-                self.record.event("statustext", msg.text, severity=msg.severity)
-            if self._pos is not None and self._att is not None and now - last_track >= 0.2:
-                last_track = now
-                p = self._pos
-                e, n = self.record.frame.lonlat2enu(p.lon / 1e7, p.lat / 1e7)
-                self.record.track({
-                    "time_utc": _utc(now), "lat_deg": p.lat / 1e7, "lon_deg": p.lon / 1e7,
-                    "alt_amsl_m": p.alt / 1000.0, "alt_rel_m": p.relative_alt / 1000.0,
-                    "east_m": round(float(e), 3), "north_m": round(float(n), 3),
-                    "roll_deg": round(math.degrees(self._att.roll), 2),
-                    "pitch_deg": round(math.degrees(self._att.pitch), 2),
-                    "yaw_deg": round(math.degrees(self._att.yaw) % 360.0, 2),
-                    "speed_m_s": round(float(np.hypot(p.vx, p.vy)) / 100.0, 2)})
+        elif t == "CAMERA_FEEDBACK":
+            # ArduPilot: roll/pitch/yaw are the VEHICLE's
+            # (AP_Camera_Backend::prep_mavlink_msg_camera_feedback); the camera is the
+            # vehicle turned by the gimbal, whose pitch is earth-stabilised.
+            if self._shutter(msg.img_idx - 1):
+                az, el, roll = self._camera_from_vehicle(msg.roll, msg.pitch, msg.yaw)
+                self.record.capture(msg.img_idx - 1, msg.lat / 1e7, msg.lng / 1e7,
+                                    msg.alt_msl, az, el, roll, "CAMERA_FEEDBACK",
+                                    msg.time_usec / 1e6 if msg.time_usec > 1e15 else now)
+        elif t in ("MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"):
+            g = _gimbal_from(msg)
+            if g is not None:
+                self._gimbal = g
+        elif t == "GLOBAL_POSITION_INT":
+            self._pos = msg
+            st.relative_alt_m = msg.relative_alt / 1000.0
+        elif t == "ATTITUDE":
+            self._att = msg
+        elif t == "SYS_STATUS":
+            self.battery_percent = msg.battery_remaining
+        elif t == "EXTENDED_SYS_STATE":
+            st.landed_state = msg.landed_state
+        elif t == "MISSION_CURRENT":
+            st.mission_seq = msg.seq
+            st.mission_total = getattr(msg, "total", None)
+            st.mission_state = getattr(msg, "mission_state", None)
+            st.mission_currents += 1
+        elif t == "MISSION_ITEM_REACHED":
+            st.reached = msg.seq
+        elif t == "HEARTBEAT":
+            if msg.get_srcComponent() != 1 and st.custom_mode is not None:
+                return  # a camera's or gimbal's heartbeat says nothing of the vehicle
+            st.heartbeats += 1
+            st.armed, st.custom_mode = bool(msg.base_mode & 128), msg.custom_mode
+            mode = (msg.base_mode & 128, msg.custom_mode)
+            if mode != self._mode:
+                self._mode = mode
+                self.record.event("mode", f"custom_mode {msg.custom_mode}, "
+                                  f"{'armed' if msg.base_mode & 128 else 'disarmed'}",
+                                  custom_mode=msg.custom_mode,
+                                  armed=bool(msg.base_mode & 128))
+        elif t == "STATUSTEXT":
+            st.statustexts.append(msg.text)
+            del st.statustexts[:-50]
+            self.record.event("statustext", msg.text, severity=msg.severity)
+        self._track(now)
+
+    def _camera_from_vehicle(self, roll_deg, pitch_deg, yaw_deg):
+        """(azimuth, elevation, roll) of a gimbal camera from the vehicle's attitude."""
+        if self._gimbal is None:
+            return yaw_deg % 360.0, -90.0 + pitch_deg, 0.0  # fixed, looking down
+        g_pitch, g_yaw = self._gimbal
+        return (yaw_deg + g_yaw) % 360.0, g_pitch, 0.0
+
+    def _track(self, now: float) -> None:
+        if self._pos is None or self._att is None or now - getattr(self, "_last_track", 0) < 0.2:
+            return
+        self._last_track = now
+        p = self._pos
+        e, n = self.record.frame.lonlat2enu(p.lon / 1e7, p.lat / 1e7)
+        self.record.track({
+            "time_utc": _utc(now), "lat_deg": p.lat / 1e7, "lon_deg": p.lon / 1e7,
+            "alt_amsl_m": p.alt / 1000.0, "alt_rel_m": p.relative_alt / 1000.0,
+            "east_m": round(float(e), 3), "north_m": round(float(n), 3),
+            "roll_deg": round(math.degrees(self._att.roll), 2),
+            "pitch_deg": round(math.degrees(self._att.pitch), 2),
+            "yaw_deg": round(math.degrees(self._att.yaw) % 360.0, 2),
+            "speed_m_s": round(float(np.hypot(p.vx, p.vy)) / 100.0, 2)})
 
 
 def read_captures(path: str | Path) -> list[dict]:

@@ -36,7 +36,8 @@ class FlyPlanGroup(click.Group):
             return super().invoke(ctx)
         except _known_errors() as exc:
             click.echo(f"fly-plan: error: {exc}", err=True)
-            ctx.exit(EXIT_USAGE)
+            # An interrupted flight exits 130 (128 + SIGINT), as a shell expects.
+            ctx.exit(getattr(exc, "exit_code", EXIT_USAGE))
 
 
 @click.group(cls=FlyPlanGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -227,10 +228,21 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
 @click.option("--render-photos", is_flag=True,
               help="Render every capture's photo (flight/photos/, GPS EXIF + DJI XMP) with "
                    "the simulated camera, for rescore and simulate --flight.")
+@click.option("--on-interrupt", type=click.Choice(["rtl", "hold", "land", "none"]),
+              default="rtl", show_default=True,
+              help="What Ctrl-C / SIGTERM during the flight commands (a second Ctrl-C "
+                   "leaves at once).")
+@click.option("--set-params", is_flag=True,
+              help="Let the pre-flight check set the camera/gimbal parameters it finds "
+                   "wrong (otherwise it only refuses, naming them).")
+@click.option("--no-log-download", is_flag=True,
+              help="Do not download the autopilot's own log after landing (--connect).")
 @click.option("--json", "as_json", is_flag=True, help="Print rescore.json.")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
-        sitl_link_drop_at_s, render_photos, as_json) -> None:
+        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
+        as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
+    from pathlib import Path
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -261,7 +273,9 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
             faults = Faults(link_drop_at_s=sitl_link_drop_at_s)
         result = run_flight(site_file, out_dir, connect, autopilot, speedup, on_status,
                             progress, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
-                            sitl_faults=faults, render_photos=render_photos)
+                            sitl_faults=faults, render_photos=render_photos,
+                            on_interrupt=on_interrupt, set_params=set_params,
+                            download_log=not no_log_download)
     if as_json:
         click.echo(json.dumps(result, indent=2))
         return
@@ -272,12 +286,29 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
     click.echo(f"planned : coverage {100 * p['coverage']:.2f} %, reconstructable "
                f"{100 * p['functional_coverage']:.2f} %")
     click.echo(f"executed: coverage {100 * e['coverage']:.2f} %, reconstructable "
-               f"{100 * e['functional_coverage']:.2f} %")
+               f"{100 * e['functional_coverage']:.2f} %  (flight record)")
+    log = result.get("autopilot_log")
+    if log and "executed" in log:
+        a = log["executed"]
+        click.echo(f"executed: coverage {100 * a['coverage']:.2f} %, reconstructable "
+                   f"{100 * a['functional_coverage']:.2f} %  (autopilot log "
+                   f"{Path(log['path']).name}: {log['photos_taken']} photos)")
+        d = log.get("record_vs_log")
+        if d:
+            click.echo(f"record vs autopilot log: {d['matched']} photos, position "
+                       f"<= {d['position_m_max']:.2f} m, azimuth <= {d['azimuth_deg_max']:.2f} "
+                       f"deg, elevation <= {d['elevation_deg_max']:.2f} deg")
+    elif log:
+        click.echo(f"autopilot log {log['path']}: {log['error']}")
     if pe["matched"]:
         click.echo(f"pose error: position median {pe['position_m']['median']:.2f} m "
                    f"(p95 {pe['position_m']['p95']:.2f}), azimuth median "
                    f"{pe['azimuth_deg']['median']:.2f} deg, elevation median "
                    f"{pe['elevation_deg']['median']:.2f} deg")
+    if result["photos_taken"] < result["photos_planned"]:
+        click.echo(f"fly-plan: error: {result['photos_planned'] - result['photos_taken']} of "
+                   f"{result['photos_planned']} planned photos were not taken", err=True)
+        sys.exit(1)
 
 
 @main.command()

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import signal
 import socket
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -61,16 +64,21 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
                listeners: list | None = None, vehicle_hook: Callable | None = None,
                mqtt_url: str | None = None, rerun_mode: str = "save",
                record_url: str | None = None, sitl_faults=None,
-               render_photos: bool = False) -> dict:
+               render_photos: bool = False, on_interrupt: str = "rtl",
+               set_params: bool = False, download_log: bool = True) -> dict:
     """Plan (or re-use the plan), fly it, record, re-score; returns the re-score dict.
 
     ``render_photos``: render the photo of every capture into ``flight/photos/`` (the
     simulated camera: true pose, recorded pose in the tags). ``connect``: a vehicle URL (MAVSDK syntax) instead of the built-in SITL; MAVSDK then
     forwards the vehicle's stream to the flight recorder (ArduPilot, flown over pymavlink:
     the record listens on ``record_url``, default udpin:127.0.0.1:14550). ``vehicle_hook(vehicle)`` sees the built-in vehicle once started (tests use it
-    to inject faults).
+    to inject faults). ``on_interrupt``: what a Ctrl-C / SIGTERM during the flight commands
+    (rtl, hold, land, none); the record is kept, what was flown re-scored, and
+    :class:`mission.fly.FlightAborted` raised. ``set_params``: let the pre-flight check
+    set the camera/gimbal parameters it finds wrong. ``download_log``: fetch the
+    autopilot's own log after landing (a --connect vehicle) and re-score it too.
     """
-    from mission.fly import fly_mission
+    from mission.fly import FlightAborted, FlyOptions, fly_mission, pymavlink_url
     from mission.planning import make_mission
     from mission.record import FlightRecord, LinkRecorder
     from mission.rescore import rescore, rescore_markdown
@@ -120,18 +128,27 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
         if sitl_faults is not None:
             vehicle.cfg.faults = sitl_faults
         url = f"udpin://0.0.0.0:{api}"
-        rec_url = f"udpin:127.0.0.1:{gcs}"
+        # ArduPilot: the flyer commands over the link the recorder reads (one reader).
+        rec_url = (f"udpin:127.0.0.1:{api}", 57600) if ap == "ardupilot" else \
+            (f"udpin:127.0.0.1:{gcs}", 57600)
         forward_to = None
-    elif record_url is not None or ap == "ardupilot":
-        # ArduPilot over pymavlink: the record listens where the ground-station stream goes.
-        url, rec_url, forward_to = connect, record_url or "udpin:127.0.0.1:14550", None
+    elif ap == "ardupilot":
+        url, rec_url, forward_to = connect, pymavlink_url(connect), None
+    elif record_url is not None:
+        url, rec_url, forward_to = connect, (record_url, 57600), None
     else:
         # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
         port = free_udp_port()
-        url, rec_url = connect, f"udpin:127.0.0.1:{port}"
+        url, rec_url = connect, (f"udpin:127.0.0.1:{port}", 57600)
         forward_to = f"udpout://127.0.0.1:{port}"
-    recorder = LinkRecorder(rec_url, record).start()
+    opts = FlyOptions(on_interrupt=on_interrupt, set_params=set_params,
+                      download_log=download_log and connect is not None,
+                      log_dir=out / "flight")
+    recorder = LinkRecorder(rec_url[0], record, baud=rec_url[1]).start()
     t0 = time.monotonic()
+    aborted = None
+    status = None
+    restore = _catch_interrupts(recorder)
     try:
         if vehicle is not None:
             vehicle.start()
@@ -145,10 +162,16 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
             record.event("battery", f"battery change before sortie {k}")
             if vehicle is not None:
                 vehicle.battery = 100.0  # the pilot swaps the pack
-        fly_mission(mission, url, recorder, on_status, battery_change=battery_change,
-                    forward_to=forward_to)
+        try:
+            status = fly_mission(mission, url, recorder, on_status,
+                                 battery_change=battery_change, forward_to=forward_to,
+                                 options=opts)
+        except FlightAborted as e:
+            aborted = e
+            record.event("aborted", str(e), action=e.action)
         time.sleep(0.5)  # the last capture and track lines
     finally:
+        restore()
         recorder.stop()
         if vehicle is not None:
             vehicle.stop()
@@ -169,12 +192,71 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
         _rerun(bundle, views, record, out, rerun_mode)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
+    if status is not None and status.logs:
+        result["autopilot_log"] = rescore_autopilot_log(bundle, views, status.logs[-1],
+                                                        record.captures)
+    if aborted is not None:
+        result["aborted"] = str(aborted)
     write_json_atomic(out / "flight" / "rescore.json", result)
     md = (out / "report.md").read_text() if (out / "report.md").exists() else ""
     marker = "\n## Flight re-score"
     md = md.split(marker)[0] + rescore_markdown(result)
     write_text_atomic(out / "report.md", md)
+    if aborted is not None:
+        raise aborted
     return result
+
+
+def _catch_interrupts(recorder) -> Callable[[], None]:
+    """SIGINT/SIGTERM during the flight ask the flyer to stop (it commands the interrupt
+    action and waits for the vehicle's answer); a second one leaves at once: every record
+    file is flushed line by line, so nothing is lost. Returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    hits = []
+
+    def handler(signum, frame):
+        hits.append(signum)
+        if len(hits) > 1:
+            os.write(2, b"fly-plan: interrupted twice: leaving now, the record is kept\n")
+            os._exit(130)
+        os.write(2, b"fly-plan: interrupt: commanding the vehicle (Ctrl-C again to leave "
+                    b"at once)\n")
+        recorder.abort.set()
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore():
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return restore
+
+
+def rescore_autopilot_log(bundle, views, path: Path, captures: list[dict]) -> dict:
+    """Re-score the autopilot's own log (matched in flight order) and compare it, photo by
+    photo, with the flight record."""
+    from mission.postflight import _records, load_poses, usable_poses
+    from mission.rescore import rescore
+    try:
+        recs = _records(usable_poses(load_poses(path), bundle))
+    except MissionError as e:
+        return {"path": str(path), "error": str(e)}
+    res = rescore(bundle, views, recs, match="order")
+    out = {"path": str(path), "photos_taken": res["photos_taken"],
+           "executed": res["executed"], "pose_errors": res.get("pose_errors")}
+    pairs = list(zip(captures, recs))
+    if pairs:
+        d_pos, d_az, d_el = [], [], []
+        for c, r in pairs:
+            e1, n1 = bundle.frame.lonlat2enu(c["lon_deg"], c["lat_deg"])
+            e2, n2 = bundle.frame.lonlat2enu(r["lon_deg"], r["lat_deg"])
+            dz = (c["alt_amsl_m"] or 0.0) - (r["alt_amsl_m"] or 0.0)
+            d_pos.append(float(np.sqrt((e1 - e2) ** 2 + (n1 - n2) ** 2 + dz ** 2)))
+            d_az.append(abs((c["azimuth_deg"] - r["azimuth_deg"] + 180.0) % 360.0 - 180.0))
+            d_el.append(abs(c["elevation_deg"] - r["elevation_deg"]))
+        out["record_vs_log"] = {"matched": len(pairs), "position_m_max": round(max(d_pos), 3),
+                                "azimuth_deg_max": round(max(d_az), 3),
+                                "elevation_deg_max": round(max(d_el), 3)}
+    return out
 
 
 def _rerun(bundle, views, record, out: Path, mode: str) -> None:
@@ -198,7 +280,10 @@ def _rerun(bundle, views, record, out: Path, mode: str) -> None:
 
 
 def check_connect_url(url: str) -> str:
-    ok = url.startswith(("udpin://", "udpout://", "tcpout://", "tcpin://", "serial://"))
-    if not ok:
-        raise SitlError(f"--connect {url!r}: use udpin://, udpout://, tcpout:// or serial://")
+    """``url`` when it is a MAVSDK connection URL fly-plan can use, else a one-line error."""
+    from mission.fly import FlightError, parse_connect_url
+    try:
+        parse_connect_url(url)
+    except FlightError as e:
+        raise SitlError(str(e)) from None
     return url
