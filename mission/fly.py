@@ -20,8 +20,11 @@ return (``on_interrupt``) and :class:`FlightAborted` is raised once it has ackno
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import gc
 import math
+import struct
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -224,15 +227,17 @@ async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float,
     return await asyncio.to_thread(rec.wait, pred, timeout_s, what, lt, fail)
 
 
-def _not_used(it) -> tuple[float, float, float, float]:
-    """Params 1-4 with NaN ("not used") where QGC and MAVSDK put it: PX4 reads a 0 pitch
-    or yaw rate of DO_GIMBAL_MANAGER_PITCHYAW as a rate command (the gimbal stays at 0),
-    and a 0 TAKEOFF yaw as "face north". (Belongs in mission.encode; see issue 14 item 4.)"""
+def _not_used(it, first_yaw_deg: float) -> tuple[float, float, float, float]:
+    """Params 1-4 as PX4 must read them: NaN ("not used", as QGC and MAVSDK write it) for
+    DO_GIMBAL_MANAGER_PITCHYAW's pitch and yaw rates, which PX4 otherwise takes as a rate
+    command of 0 (the gimbal stays level); the TAKEOFF yaw is the first photo's heading,
+    as MAVSDK's mission plugin sets it, so the vehicle turns while it climbs instead of
+    facing north. (Belongs in mission.encode: issue 14 item 4.)"""
     p = [it.param1, it.param2, it.param3, it.param4]
     if it.command == encode.DO_GIMBAL_MANAGER_PITCHYAW:
         p[2] = p[3] = math.nan
     elif it.command == encode.NAV_TAKEOFF:
-        p[3] = math.nan
+        p[3] = first_yaw_deg
     return tuple(p)
 
 
@@ -241,7 +246,7 @@ def _px4_items(m: Mission, s: Sortie):
     out = []
     for it in encode.px4_items(m, s):
         k = encode.xy_scale(it.frame)
-        p1, p2, p3, p4 = _not_used(it)
+        p1, p2, p3, p4 = _not_used(it, s.waypoints[0].yaw_deg)
         out.append(MissionItem(seq=it.seq, frame=it.frame, command=it.command,
                                current=1 if it.seq == 0 else 0,
                                autocontinue=it.autocontinue, param1=p1,
@@ -251,7 +256,7 @@ def _px4_items(m: Mission, s: Sortie):
     return out
 
 
-async def _px4_preflight(m: Mission, par, set_params: bool, rec: LinkRecorder) -> None:
+def _px4_preflight(m: Mission, link: "_Link", set_params: bool) -> None:
     """TRIG_MODE / TRIG_INTERFACE / MNT_MODE_IN / MNT_MIN_PITCH decide whether photos happen."""
     if m.n_photos == 0:
         return
@@ -260,26 +265,21 @@ async def _px4_preflight(m: Mission, par, set_params: bool, rec: LinkRecorder) -
             "MNT_MODE_IN": (lambda v: v in (3, 4), 4, "4 (MAVLink gimbal v2)")}
     problems = []
     for name, (ok, value, text) in want.items():
-        try:
-            have = await asyncio.wait_for(par.get_param_int(name), 10)
-        except asyncio.TimeoutError:
-            raise PreflightError(f"the vehicle did not answer the parameter {name} within "
-                                 f"10 s: nothing was uploaded") from None
-        except Exception:  # not present on this build: nothing to check
+        have = link.param(name)
+        if have is None:
+            link.rec.record.event("params", f"{name}: no answer, not checked")
+            if name == "TRIG_MODE":
+                return  # a vehicle that serves no parameters: nothing can be checked
             continue
-        if not ok(have):
-            problems.append((name, have, text))
+        if not ok(int(have)):
+            problems.append((name, int(have), text))
             if set_params:
-                await par.set_param_int(name, value)
+                link.set_param(name, value, integer=True)
     lo, _ = _pitch_range(m)
-    try:
-        min_pitch = await asyncio.wait_for(par.get_param_float("MNT_MIN_PITCH"), 10)
-    except Exception:
-        min_pitch = None
+    min_pitch = link.param("MNT_MIN_PITCH")
     if min_pitch is not None and min_pitch > lo + 0.5:
         if set_params:
-            await par.set_param_float("MNT_MIN_PITCH", float(math.floor(lo)))
-            rec.record.event("params", f"MNT_MIN_PITCH set to {math.floor(lo)}")
+            link.set_param("MNT_MIN_PITCH", float(math.floor(lo)))
         else:
             problems.append(("MNT_MIN_PITCH", min_pitch, f"<= {lo:.1f} (the plan's "
                                                          "steepest photo)"))
@@ -300,7 +300,9 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     t_set = rec.state.mission_currents
 
     def ready(st):
-        return (st.mission_currents > t_set and st.mission_total == n and st.mission_seq == 0
+        # (a vehicle on MAVLink before 2023 leaves MISSION_CURRENT.total 0)
+        return (st.mission_currents > t_set and st.mission_total in (n, 0, None)
+                and st.mission_seq == 0
                 and st.mission_state not in (MISSION_STATE_NO_MISSION,
                                              MISSION_STATE_COMPLETE))
     await _wait(rec, ready, 15, "PX4 to take the new mission (MISSION_CURRENT total "
@@ -352,7 +354,6 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.log_files import LogFilesAsync
     from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
-    from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     _quiet_mavsdk(rec)
@@ -369,10 +370,10 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     if system is None:
         raise FlightError(f"no autopilot answered on {url} within 15 s")
     raw, act, tel = MissionRawAsync(system), ActionAsync(system), TelemetryAsync(system)
-    par, logs = ParamAsync(system), LogFilesAsync(system)
+    logs = LogFilesAsync(system)
     try:
         await _check_home(m, tel)
-        await _px4_preflight(m, par, opts.set_params, rec)
+        await asyncio.to_thread(_px4_preflight, m, _Link(rec, lt), opts.set_params)
         try:
             for k, sortie in enumerate(m.sorties, start=1):
                 _begin_sortie(k, status, on_status, battery_change)
@@ -388,7 +389,7 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
             if path is not None:
                 status.logs.append(path)
     finally:
-        del raw, act, tel, par, logs, system  # MAVSDK aborts if Mavsdk dies before these
+        del raw, act, tel, logs, system  # MAVSDK aborts if Mavsdk dies before these
         gc.collect()
         del mav
 
@@ -461,8 +462,9 @@ def _aborted_text(action: str, status: FlightStatus) -> str:
 
 
 # --- ArduPilot (pymavlink) ----------------------------------------------------------------
-class _Ap:
-    """Commands, parameters, mission upload and log download over one pymavlink link."""
+class _Link:
+    """Commands, parameters, mission upload and log download over the recorder's pymavlink
+    link (for PX4 through MAVSDK's forwarding, which passes them on to the vehicle)."""
 
     def __init__(self, rec: LinkRecorder, lt: float):
         from pymavlink import mavutil
@@ -508,18 +510,24 @@ class _Ap:
                 self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
                                            0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
-    def param(self, name: str) -> float | None:
-        for _ in range(3):
+    def param(self, name: str, tries: int = 2, timeout_s: float = 1.0) -> float | None:
+        """A parameter's value, or None when the vehicle does not answer."""
+        for _ in range(tries):
             self.rec.flush("PARAM_VALUE")
             self.mav.param_request_read_send(*self.target, name.encode(), -1)
-            pv = self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
+            pv = self.rec.take("PARAM_VALUE", timeout_s, lambda p: _param_id(p) == name)
             if pv is not None:
-                return float(pv.param_value)
+                return _param_number(pv, self.rec.state.autopilot)
         return None
 
-    def set_param(self, name: str, value: float) -> None:
-        self.mav.param_set_send(*self.target, name.encode(), float(value),
-                                self.M.MAV_PARAM_TYPE_REAL32)
+    def set_param(self, name: str, value: float, integer: bool = False) -> None:
+        M = self.M
+        v, kind = float(value), M.MAV_PARAM_TYPE_REAL32
+        if integer:
+            kind = M.MAV_PARAM_TYPE_INT32
+            if self.rec.state.autopilot == M.MAV_AUTOPILOT_PX4:  # bytewise (PX4)
+                v = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.mav.param_set_send(*self.target, name.encode(), v, kind)
         self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
         self.rec.record.event("params", f"{name} set to {value:g}")
 
@@ -637,6 +645,13 @@ class _Ap:
         return path
 
 
+def _param_number(pv, autopilot: int | None) -> float:
+    """PARAM_VALUE's number: PX4 sends integers bytewise in the float, ArduPilot as floats."""
+    if autopilot == 12 and pv.param_type in (1, 2, 3, 4, 5, 6):
+        return float(struct.unpack("<i", struct.pack("<f", pv.param_value))[0])
+    return float(pv.param_value)
+
+
 def _param_id(p) -> str:
     pid = p.param_id
     if isinstance(pid, bytes):
@@ -644,7 +659,7 @@ def _param_id(p) -> str:
     return pid.rstrip("\x00")
 
 
-def _ap_preflight(m: Mission, ap: _Ap, set_params: bool) -> None:
+def _ap_preflight(m: Mission, ap: _Link, set_params: bool) -> None:
     """CAM1_TYPE / MNT1_TYPE and the gimbal's pitch limits against the plan's photos."""
     if m.n_photos == 0:
         return
@@ -673,7 +688,7 @@ def _ap_preflight(m: Mission, ap: _Ap, set_params: bool) -> None:
     _need(problems, set_params)
 
 
-def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Ap, rec: LinkRecorder,
+def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
                status: FlightStatus, on_status) -> None:
     M, lt = ap.M, ap.lt
     items = encode.ardupilot_items(m, sortie)
@@ -704,7 +719,7 @@ def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Ap, rec: LinkRecorder,
     _settle_photos(rec, start, n_photos, k)
 
 
-def _ap_interrupt(action: str, ap: _Ap) -> None:
+def _ap_interrupt(action: str, ap: _Link) -> None:
     if action == "none" or not ap.rec.state.armed:
         return
     mode, name = {"rtl": (AP_RTL, "RTL"), "hold": (AP_LOITER, "LOITER"),
@@ -715,7 +730,7 @@ def _ap_interrupt(action: str, ap: _Ap) -> None:
 def _fly_ardupilot(m: Mission, rec: LinkRecorder, status: FlightStatus,
                    on_status: Callable[[FlightStatus], None], opts: FlyOptions,
                    battery_change: Callable[[int], None] | None) -> None:
-    ap = _Ap(rec, opts.link_timeout_s)
+    ap = _Link(rec, opts.link_timeout_s)
     try:
         rec.wait(lambda st: st.sysid is not None, 15, "an autopilot's heartbeat",
                  opts.link_timeout_s)
@@ -760,11 +775,45 @@ def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
     if m.vehicle.autopilot == "ardupilot":
         _fly_ardupilot(m, recorder, status, on_status, opts, battery_change)
     else:
-        asyncio.run(_fly_px4_watched(m, api_url, recorder, status, on_status, opts,
-                                     battery_change, forward_to))
+        _run_async(_fly_px4_watched(m, api_url, recorder, status, on_status, opts,
+                                    battery_change, forward_to))
     status.phase = "done"
     on_status(status)
     return status
+
+
+class _DaemonExecutor(concurrent.futures.ThreadPoolExecutor):
+    """Each call in its own daemon thread: a MAVSDK call blocked in C on a vehicle that
+    went silent must not keep fly-plan from ending (asyncio.run and the interpreter's
+    exit both join the default executor's threads)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        f = concurrent.futures.Future()
+
+        def run():
+            if f.set_running_or_notify_cancel():
+                try:
+                    f.set_result(fn(*args, **kwargs))
+                except BaseException as e:  # handed to the awaiting coroutine
+                    f.set_exception(e)
+        threading.Thread(target=run, daemon=True, name="fly-plan-mavsdk").start()
+        return f
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        pass
+
+
+def _run_async(coro):
+    """asyncio.run without waiting for blocked executor threads on the way out."""
+    loop = asyncio.new_event_loop()
+    loop.set_default_executor(_DaemonExecutor(max_workers=1))
+    try:
+        return loop.run_until_complete(coro)
+    finally:
+        for t in asyncio.all_tasks(loop):
+            t.cancel()
+        loop.run_until_complete(asyncio.sleep(0))
+        loop.close()
 
 
 async def _fly_px4_watched(m, url, rec, status, on_status, opts, battery_change, forward_to):

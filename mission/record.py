@@ -115,6 +115,7 @@ class VehicleState:
 
     def __init__(self):
         self.sysid: int | None = None
+        self.autopilot: int | None = None  # MAV_AUTOPILOT of the vehicle's heartbeat
         self.armed = False
         self.custom_mode: int | None = None
         self.landed_state: int | None = None  # MAV_LANDED_STATE (1 ground, 2 air, ...)
@@ -251,6 +252,7 @@ class LinkRecorder:
         if self.state.sysid is None:
             if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8 and msg.type not in (6, 18):
                 self.state.sysid = msg.get_srcSystem()
+                self.state.autopilot = msg.autopilot
             else:
                 return False
         return msg.get_srcSystem() == self.state.sysid
@@ -281,8 +283,9 @@ class LinkRecorder:
         return True
 
     def _handle(self, msg, now: float) -> None:
-        self.record.tlog(msg.get_msgbuf(), now)
         t = msg.get_type()
+        if t != "LOG_DATA":  # the log itself is saved whole after the download
+            self.record.tlog(msg.get_msgbuf(), now)
         st = self.state
         if t in self.PROTOCOL:
             self._inbox.append(msg)

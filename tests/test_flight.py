@@ -149,7 +149,7 @@ def test_vehicle_lost_mid_flight_exits_with_one_line(tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "sitl.cli", str(site), "--out", str(out),
-                        "--speedup", "20", "--sitl-link-drop-at-s", "70", "--rerun", "off"],
+                        "--speedup", "20", "--sitl-link-drop-at-s", "150", "--rerun", "off"],
                        capture_output=True, text=True, cwd=REPO, timeout=300)
     assert r.returncode == 2, r.stdout + r.stderr
     err = [line for line in r.stderr.strip().splitlines() if line.startswith("fly-plan")]
