@@ -36,6 +36,7 @@ from mission.mission import Mission, Sortie
 from mission.record import Interrupted, LinkRecorder
 
 HOME_TOLERANCE_M = 50.0
+NAV_LOITER_TIME = 19
 ON_INTERRUPT = ("rtl", "hold", "land", "none")
 
 # PX4 custom modes (px4_custom_mode.h): main mode in bits 16-23, AUTO sub mode in 24-31.
@@ -241,16 +242,49 @@ def _not_used(it, first_yaw_deg: float) -> tuple[float, float, float, float]:
     return tuple(p)
 
 
+def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
+    """The PX4 items as PX4 must fly them (belongs in mission.encode: issue 14 items 3-4).
+
+    * NaN ("not used", as QGC and MAVSDK write it) for DO_GIMBAL_MANAGER_PITCHYAW's pitch
+      and yaw rates, which PX4 otherwise takes as a rate command of 0 (gimbal level).
+    * TAKEOFF yaw: the first photo's heading, as MAVSDK sets it (turn while climbing).
+    * A photo waypoint gets MAVSDK's 0.5 s hold so that PX4 stops on it instead of
+      cutting past within the acceptance radius.
+    * The photo hold is NAV_LOITER_TIME at the waypoint rather than NAV_DELAY: NAV_DELAY
+      carries no position, and PX4 holds at its altitude field, 0 AMSL (the vehicle sank
+      ~1.5 m/s until the photo); NAV_LOITER_TIME holds the waypoint.
+    """
+    out, last_wp = [], None
+    for it in encode.px4_items(m, s):
+        p = [it.param1, it.param2, it.param3, it.param4]
+        frame, cmd, x, y, z = it.frame, it.command, it.x, it.y, it.z
+        if cmd == encode.DO_GIMBAL_MANAGER_PITCHYAW:
+            p[2] = p[3] = math.nan
+        elif cmd == encode.NAV_TAKEOFF:
+            p[3] = s.waypoints[0].yaw_deg
+        elif cmd == encode.NAV_WAYPOINT:
+            last_wp = it
+            if it.photo >= 0:
+                p[0] = max(p[0], 0.5)
+        elif cmd == encode.NAV_DELAY and last_wp is not None:
+            cmd, frame = NAV_LOITER_TIME, last_wp.frame
+            p = [it.param1, 0.0, 0.0, math.nan]
+            x, y, z = last_wp.x, last_wp.y, last_wp.z
+        out.append(encode.RawItem(it.seq, frame, cmd, it.current, it.autocontinue, *p,
+                                  x, y, z, it.photo))
+    return out
+
+
 def _px4_items(m: Mission, s: Sortie):
+    """MAVSDK MissionRaw items of :func:`_px4_flight_items`."""
     from mavsdk.plugins.mission_raw import MissionItem
     out = []
-    for it in encode.px4_items(m, s):
+    for it in _px4_flight_items(m, s):
         k = encode.xy_scale(it.frame)
-        p1, p2, p3, p4 = _not_used(it, s.waypoints[0].yaw_deg)
         out.append(MissionItem(seq=it.seq, frame=it.frame, command=it.command,
                                current=1 if it.seq == 0 else 0,
-                               autocontinue=it.autocontinue, param1=p1,
-                               param2=p2, param3=p3, param4=p4,
+                               autocontinue=it.autocontinue, param1=it.param1,
+                               param2=it.param2, param3=it.param3, param4=it.param4,
                                x=int(round(it.x * k)), y=int(round(it.y * k)), z=it.z,
                                mission_type=0))
     return out
@@ -406,6 +440,7 @@ async def _px4_download_log(logs, folder: Path, rec: LinkRecorder) -> Path | Non
         return None
     entry = max(entries, key=lambda e: e.id)
     path = Path(folder) / f"autopilot_{entry.id}.ulg"
+    path.unlink(missing_ok=True)  # MAVSDK will not overwrite (INVALID_ARGUMENT)
     try:
         async def go():
             async for _ in logs.download_log_file(entry, str(path)):

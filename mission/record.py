@@ -129,15 +129,19 @@ class VehicleState:
         self.mission_currents = 0  # MISSION_CURRENT messages so far (to wait for a fresh one)
 
 
-def _gimbal_from(msg) -> tuple[float, float] | None:
-    """(pitch, yaw from the nose) degrees of a MOUNT_STATUS or GIMBAL_DEVICE_ATTITUDE_STATUS."""
-    t = msg.get_type()
-    if t == "MOUNT_STATUS":
-        return msg.pointing_a / 100.0, msg.pointing_c / 100.0
+def _gimbal_from(msg) -> tuple[float, float, bool] | None:
+    """(pitch, yaw, yaw is earth-framed) degrees of a MOUNT_STATUS or
+    GIMBAL_DEVICE_ATTITUDE_STATUS; the yaw is from the nose unless the status says north
+    (GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME 64, or the older YAW_LOCK 16 without
+    YAW_IN_VEHICLE_FRAME 32)."""
+    if msg.get_type() == "MOUNT_STATUS":
+        return msg.pointing_a / 100.0, msg.pointing_c / 100.0, False
     _, pitch, yaw = quaternion_to_euler_deg(msg.q)
     if not (math.isfinite(pitch) and math.isfinite(yaw)):
         return None
-    return pitch, (yaw + 180.0) % 360.0 - 180.0
+    flags = int(msg.flags)
+    earth = bool(flags & 64) or (bool(flags & 16) and not flags & 32)
+    return pitch, (yaw if earth else (yaw + 180.0) % 360.0 - 180.0), earth
 
 
 class LinkRecorder:
@@ -164,7 +168,7 @@ class LinkRecorder:
         self._mode = None
         self._pos = None
         self._att = None
-        self._gimbal: tuple[float, float] | None = None
+        self._gimbal: tuple[float, float, bool] | None = None
         self._shutters: set[int] = set()
         self._thread = threading.Thread(target=self._run, name="fly-plan-recorder",
                                         daemon=True)
@@ -348,8 +352,8 @@ class LinkRecorder:
         """(azimuth, elevation, roll) of a gimbal camera from the vehicle's attitude."""
         if self._gimbal is None:
             return yaw_deg % 360.0, -90.0 + pitch_deg, 0.0  # fixed, looking down
-        g_pitch, g_yaw = self._gimbal
-        return (yaw_deg + g_yaw) % 360.0, g_pitch, 0.0
+        g_pitch, g_yaw, earth = self._gimbal
+        return ((g_yaw if earth else yaw_deg + g_yaw) % 360.0), g_pitch, 0.0
 
     def _track(self, now: float) -> None:
         if self._pos is None or self._att is None or now - getattr(self, "_last_track", 0) < 0.2:

@@ -20,6 +20,7 @@ def fake_binary(path, record):
 def test_not_found_says_what_to_do(monkeypatch, tmp_path):
     monkeypatch.delenv("PX4_DIR", raising=False)
     monkeypatch.delenv("ARDUPILOT_DIR", raising=False)
+    monkeypatch.setenv("FLYPLAN_TOOLS", str(tmp_path / "no-tools"))
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(LauncherNotFound, match="PX4_DIR"):
         px4_spec((47.0, 8.0, 500.0))
@@ -27,7 +28,8 @@ def test_not_found_says_what_to_do(monkeypatch, tmp_path):
         ardupilot_spec((47.0, 8.0, 500.0))
     r = subprocess.run([sys.executable, "-m", "sitl.cli", "sitl", "--real", "--autopilot",
                         "ardupilot"], capture_output=True, text=True, cwd=REPO,
-                       env={**os.environ, "PATH": str(tmp_path)})
+                       env={**os.environ, "PATH": str(tmp_path),
+                            "FLYPLAN_TOOLS": str(tmp_path / "no-tools")})
     assert r.returncode == 2 and "ArduCopter SITL not found" in r.stderr
 
 
