@@ -393,13 +393,16 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     _quiet_mavsdk(rec)
     lt = opts.link_timeout_s
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    if forward_to:
-        # The vehicle's whole stream is forwarded to the recorder (a serial or TCP link
-        # has no second ground-station port to listen to).
-        await mav.add_any_connection(url, ForwardingOption.ON)
-        await mav.add_any_connection(forward_to, ForwardingOption.ON)
-    else:
-        await mav.add_any_connection(url)
+    try:
+        if forward_to:
+            # The vehicle's whole stream is forwarded to the recorder (a serial or TCP
+            # link has no second ground-station port to listen to).
+            await mav.add_any_connection(url, ForwardingOption.ON)
+            await mav.add_any_connection(forward_to, ForwardingOption.ON)
+        else:
+            await mav.add_any_connection(url)
+    except Exception as e:  # refused TCP, missing serial device, port in use
+        raise FlightError(f"cannot open {url}: {e}".replace("\n", " ")) from None
     system = await mav.first_autopilot(timeout_s=15)
     if system is None:
         raise FlightError(f"no autopilot answered on {url} within 15 s")
@@ -762,7 +765,7 @@ def _ap_interrupt(action: str, ap: _Link) -> None:
     ap.set_mode(mode, name)
 
 
-def _fly_ardupilot(m: Mission, rec: LinkRecorder, status: FlightStatus,
+def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus,
                    on_status: Callable[[FlightStatus], None], opts: FlyOptions,
                    battery_change: Callable[[int], None] | None) -> None:
     ap = _Link(rec, opts.link_timeout_s)
@@ -770,7 +773,7 @@ def _fly_ardupilot(m: Mission, rec: LinkRecorder, status: FlightStatus,
         rec.wait(lambda st: st.sysid is not None, 15, "an autopilot's heartbeat",
                  opts.link_timeout_s)
     except FlightError:
-        raise FlightError("no autopilot answered within 15 s") from None
+        raise FlightError(f"no autopilot answered on {url} within 15 s") from None
     ap.intervals()
     hp = ap.home()
     _check_home_distance(m, hp.latitude / 1e7, hp.longitude / 1e7)
@@ -808,7 +811,7 @@ def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
     opts = options or FlyOptions(link_timeout_s=link_timeout_s)
     status = FlightStatus(sorties=len(m.sorties))
     if m.vehicle.autopilot == "ardupilot":
-        _fly_ardupilot(m, recorder, status, on_status, opts, battery_change)
+        _fly_ardupilot(m, api_url, recorder, status, on_status, opts, battery_change)
     else:
         _run_async(_fly_px4_watched(m, api_url, recorder, status, on_status, opts,
                                     battery_change, forward_to))

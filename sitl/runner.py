@@ -78,7 +78,8 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
     set the camera/gimbal parameters it finds wrong. ``download_log``: fetch the
     autopilot's own log after landing (a --connect vehicle) and re-score it too.
     """
-    from mission.fly import FlightAborted, FlyOptions, fly_mission, pymavlink_url
+    from mission.fly import (FlightAborted, FlightError, FlyOptions, fly_mission,
+                             pymavlink_url)
     from mission.planning import make_mission
     from mission.record import FlightRecord, LinkRecorder
     from mission.rescore import rescore, rescore_markdown
@@ -144,7 +145,15 @@ def run_flight(site_file: str, out_dir: str | None = None, connect: str | None =
     opts = FlyOptions(on_interrupt=on_interrupt, set_params=set_params,
                       download_log=download_log and connect is not None,
                       log_dir=out / "flight")
-    recorder = LinkRecorder(rec_url[0], record, baud=rec_url[1]).start()
+    try:
+        recorder = LinkRecorder(rec_url[0], record, baud=rec_url[1]).start()
+    except OSError as e:  # refused TCP, missing serial device, port in use
+        record.event("error", f"cannot open {connect or rec_url[0]}: {e}")
+        record.close()
+        if publisher is not None:
+            publisher.stop()
+        raise FlightError(f"cannot open {connect or rec_url[0]}: "
+                          f"{e.strerror or e}") from None
     t0 = time.monotonic()
     aborted = None
     status = None

@@ -1,0 +1,211 @@
+"""The demo mission flown end to end on REAL PX4 SIH and REAL ArduCopter SITL.
+
+The autopilots come from ``../shared/tools`` (skipped with a reason where absent); each
+flight runs in its own network namespace with a private /tmp (PX4 takes fixed ports and a
+lock in /tmp), so tests and other users can fly at once. Every photo is counted from the
+autopilot's OWN log (ULog ``camera_capture``, DataFlash ``CAM``), downloaded over MAVLink
+after landing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sitl.launchers import PX4_CAMERA_GIMBAL, can_isolate, isolated_argv, tools_dir
+from tests.conftest import REPO
+from tests.test_flight import small_demo
+
+TOOLS = REPO.parent / "shared" / "tools"
+
+
+def _need(kind: str) -> None:
+    exe = TOOLS / ("px4-sitl/bin/px4" if kind == "px4" else "ardupilot-sitl/arducopter")
+    if not exe.is_file():
+        pytest.skip(f"{exe} is absent: the real {kind} SITL is not installed here")
+    why = can_isolate()
+    if why:
+        pytest.skip(f"cannot isolate a real SITL: {why}")
+    assert tools_dir() == TOOLS
+
+
+def _plan(tmp, **changes):
+    """The demo site, planned here (outside the namespace) so that the flight re-uses it."""
+    from mission.site import load_site
+    from sitl.runner import plan_or_reuse
+    site = small_demo(tmp, **changes)
+    out = tmp / "out"
+    out.mkdir(parents=True, exist_ok=True)
+    plan_or_reuse(load_site(site), out)
+    return site, out
+
+
+def fly_real(tmp, kind: str, fly_args: list[str], sitl_args: list[str] = (),
+             shell: str | None = None, timeout_s: float = 420):
+    """Run ``fly-plan`` against a real SITL in a namespace; the CompletedProcess."""
+    py = sys.executable
+    fly = [py, "-m", "sitl.cli", "fly", "--connect", "{connect}", "--rerun", "off", *fly_args]
+    cmd = ["sh", "-c", shell.replace("FLY", " ".join(fly))] if shell else fly
+    inner = [py, "-m", "sitl.launchers", "--autopilot", kind, "--work", str(tmp / kind),
+             "--speedup", "5", *sitl_args, "--", *cmd]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run(isolated_argv(inner, [tmp, REPO]), capture_output=True,
+                          text=True, cwd=REPO, env=env, timeout=timeout_s)
+
+
+def _one_line(r) -> str:
+    err = [x for x in r.stderr.splitlines() if x.startswith("fly-plan: error")]
+    assert len(err) == 1 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    return err[0]
+
+
+PX4_PARAMS = [f"--px4-param={k}={v}" for k, v in PX4_CAMERA_GIMBAL.items()]
+
+
+@pytest.fixture(scope="module")
+def px4_flight(tmp_path_factory):
+    """The demo on PX4 SIH (camera + gimbal configured), then the SAME mission again."""
+    _need("px4")
+    tmp = tmp_path_factory.mktemp("px4")
+    site, out = _plan(tmp)
+    t0 = time.monotonic()
+    # Item 2: the second upload is the mission PX4 has just flown ("finished").
+    shell = (f"FLY {site} --out {out} --json > {tmp}/first.json && "
+             f"FLY {site} --out {tmp}/again --no-log-download --json > {tmp}/again.json")
+    (tmp / "again").mkdir()
+    for name in ("plan.json", "report.json"):
+        (tmp / "again" / name).write_bytes((out / name).read_bytes())
+    r = fly_real(tmp, "px4", [], PX4_PARAMS, shell=shell)
+    return r, site, out, tmp, time.monotonic() - t0
+
+
+@pytest.fixture(scope="module")
+def ardupilot_flight(tmp_path_factory):
+    """The demo on ArduCopter SITL with mount_camera.parm (servo gimbal + camera)."""
+    _need("ardupilot")
+    tmp = tmp_path_factory.mktemp("ardupilot")
+    site, out = _plan(tmp, vehicle={"autopilot": "ardupilot", "battery_minutes": 20})
+    t0 = time.monotonic()
+    r = fly_real(tmp, "ardupilot", [str(site), "--out", str(out), "--json"])
+    (tmp / "first.json").write_text(r.stdout)
+    return r, site, out, tmp, time.monotonic() - t0
+
+
+def _flown(flight):
+    r, site, out, tmp, wall = flight
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads((tmp / "first.json").read_text()), site, out, wall
+
+
+def _check_flight(result, n_log_photos: int):
+    planned = result["photos_planned"]
+    assert planned > 0 and result["photos_taken"] == planned == n_log_photos
+    # Every photo where and how the plan put it.
+    for p in result["photos"]:
+        assert p["position_error_m"] < 3.0, p
+        assert p["azimuth_error_deg"] < 3.0 and p["elevation_error_deg"] < 3.0, p
+    fc_p = result["planned"]["functional_coverage"]
+    assert result["executed"]["functional_coverage"] > fc_p - 0.02
+
+
+def _check_log_equals_record(result, site, out):
+    log = result["autopilot_log"]
+    d = log["record_vs_log"]
+    assert d["matched"] == result["photos_taken"]
+    assert d["position_m_max"] < 0.5 and d["azimuth_deg_max"] < 1.0 and \
+        d["elevation_deg_max"] < 1.0, d
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "rescore", log["path"], "--site",
+                        str(site), "--plan", str(out / "plan.json"), "--json", "--out",
+                        str(out / "rescore-log")], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert abs(doc["executed"]["functional_coverage"]
+               - result["executed"]["functional_coverage"]) <= 0.01
+
+
+def _ulog_captures(path) -> int:
+    from pyulog import ULog
+    return len(ULog(str(path), ["camera_capture"]).get_dataset("camera_capture")
+               .data["timestamp"])
+
+
+def _dataflash_cams(path) -> int:
+    from pymavlink import DFReader
+    log = DFReader.DFReader_binary(str(path))
+    n = 0
+    while log.recv_match(type="CAM") is not None:
+        n += 1
+    return n
+
+
+def test_px4_sih_flies_every_photo_of_the_demo(px4_flight):
+    result, _, out, wall = _flown(px4_flight)
+    log = result["autopilot_log"]
+    assert log["path"].endswith(".ulg")
+    _check_flight(result, _ulog_captures(log["path"]))
+    assert wall < 300
+
+
+def test_px4_flies_a_mission_it_has_already_flown(px4_flight):
+    """Issue 14 item 2: PX4 keeps a flown mission 'finished'; fly-plan resets it to item 0."""
+    r, _, _, tmp, _ = px4_flight
+    assert r.returncode == 0, r.stderr[-3000:]
+    again = json.loads((tmp / "again.json").read_text())
+    assert again["photos_taken"] == again["photos_planned"] > 0
+
+
+@pytest.mark.xfail(strict=True, reason="PX4's camera_capture.q is the camera's attitude "
+                   "(issue 14 item 5): needs the ULog reader fix in mission/logs (H3)")
+def test_px4_ulog_equals_the_flight_record(px4_flight):
+    result, site, out, _ = _flown(px4_flight)
+    _check_log_equals_record(result, site, out)
+
+
+def test_ardupilot_flies_every_photo_of_the_demo(ardupilot_flight):
+    result, _, out, wall = _flown(ardupilot_flight)
+    log = result["autopilot_log"]
+    assert log["path"].endswith(".bin")
+    _check_flight(result, _dataflash_cams(log["path"]))
+    assert wall < 300
+
+
+def test_ardupilot_dataflash_equals_the_flight_record(ardupilot_flight):
+    result, site, out, _ = _flown(ardupilot_flight)
+    _check_log_equals_record(result, site, out)
+
+
+# --- refusals: one line, non-zero exit, within 30 s, record kept -----------------------
+def test_ardupilot_without_camera_is_refused_before_upload(tmp_path):
+    """Issue 14 item 10: CAM1_TYPE 0 (a default vehicle without the camera .parm)."""
+    _need("ardupilot")
+    site, out = _plan(tmp_path, vehicle={"autopilot": "ardupilot"})
+    defaults = f"--ap-defaults={TOOLS / 'ardupilot-sitl' / 'copter.parm'}"
+    t0 = time.monotonic()
+    r = fly_real(tmp_path, "ardupilot", [str(site), "--out", str(out)], [defaults],
+                 timeout_s=120)
+    took = time.monotonic() - t0
+    assert r.returncode == 2
+    line = _one_line(r)
+    assert "CAM1_TYPE is 0" in line and "nothing was uploaded" in line, line
+    assert took < 45  # 30 s of fly-plan + the SITL's start in the namespace
+    events = (out / "flight" / "events.jsonl").read_text()
+    assert '"kind": "start"' in events and '"upload"' not in events
+
+
+def test_px4_without_camera_trigger_is_refused_before_upload(tmp_path):
+    """Stock PX4 SITL: TRIG_MODE 0 - a mission would fly and take no photo."""
+    _need("px4")
+    site, out = _plan(tmp_path)
+    t0 = time.monotonic()
+    r = fly_real(tmp_path, "px4", [str(site), "--out", str(out)], timeout_s=120)
+    took = time.monotonic() - t0
+    assert r.returncode == 2
+    line = _one_line(r)
+    assert "TRIG_MODE is 0, needs 1" in line and "nothing was uploaded" in line, line
+    assert took < 45
+    assert (out / "flight" / "events.jsonl").exists()
