@@ -252,7 +252,7 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
       cutting past within the acceptance radius.
     * The photo hold is NAV_LOITER_TIME at the waypoint rather than NAV_DELAY: NAV_DELAY
       carries no position, and PX4 holds at its altitude field, 0 AMSL (the vehicle sank
-      ~1.5 m/s until the photo); NAV_LOITER_TIME holds the waypoint.
+      ~1.5 m/s until the photo); NAV_LOITER_TIME holds the waypoint and its yaw.
     """
     out, last_wp = [], None
     for it in encode.px4_items(m, s):
@@ -268,7 +268,8 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
                 p[0] = max(p[0], 0.5)
         elif cmd == encode.NAV_DELAY and last_wp is not None:
             cmd, frame = NAV_LOITER_TIME, last_wp.frame
-            p = [it.param1, 0.0, 0.0, math.nan]
+            # param4: PX4 takes it as the multicopter's yaw (parse_mavlink_mission_item).
+            p = [it.param1, 0.0, 0.0, last_wp.param4]
             x, y, z = last_wp.x, last_wp.y, last_wp.z
         out.append(encode.RawItem(it.seq, frame, cmd, it.current, it.autocontinue, *p,
                                   x, y, z, it.photo))
@@ -324,6 +325,12 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
                       status: FlightStatus, on_status, lt: float) -> None:
     items = _px4_items(m, sortie)
     n = len(items)
+    if rec.state.custom_mode == PX4_AUTO_MISSION:
+        # PX4 stays in Mission mode after it has landed a mission; there, a reset mission
+        # finishes again at once ("Mission finished, landed"). Hold first, as a pilot would.
+        await _await(act.hold(), 10, "mode HOLD (leaving the finished mission)")
+        await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_LOITER, 10,
+                    "the vehicle to report mode HOLD", lt)
     await _await(raw.upload_mission(items), 60, f"the upload of sortie {k}")
     rec.record.event("upload", f"sortie {k}: {n} items")
     # PX4 takes a new mission asynchronously (dataman, then the navigator's feasibility
@@ -335,12 +342,13 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
 
     def ready(st):
         # (a vehicle on MAVLink before 2023 leaves MISSION_CURRENT.total 0)
+        # (MISSION_CURRENT.mission_state is recomputed only when vehicle_status changes,
+        # MavlinkMissionManager::update_mission_state: a flown mission may still read
+        # COMPLETE here although the reset has cleared it; only NO_MISSION is trusted.)
         return (st.mission_currents > t_set and st.mission_total in (n, 0, None)
-                and st.mission_seq == 0
-                and st.mission_state not in (MISSION_STATE_NO_MISSION,
-                                             MISSION_STATE_COMPLETE))
+                and st.mission_seq == 0 and st.mission_state != MISSION_STATE_NO_MISSION)
     await _wait(rec, ready, 15, "PX4 to take the new mission (MISSION_CURRENT total "
-                f"{n}, item 0, not finished)", lt)
+                f"{n}, item 0)", lt)
     status.phase, status.total = "arming", n
     on_status(status)
     await _await(act.arm(), 20, "arming")
