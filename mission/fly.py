@@ -249,7 +249,8 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
       and yaw rates, which PX4 otherwise takes as a rate command of 0 (gimbal level).
     * TAKEOFF yaw: the first photo's heading, as MAVSDK sets it (turn while climbing).
     * A photo waypoint gets MAVSDK's 0.5 s hold so that PX4 stops on it instead of
-      cutting past within the acceptance radius.
+      cutting past within the acceptance radius; the sortie's first one holds long
+      enough for a half turn (PX4 forgets the TAKEOFF yaw after the climb).
     * The photo hold is NAV_LOITER_TIME at the waypoint rather than NAV_DELAY: NAV_DELAY
       carries no position, and PX4 holds at its altitude field, 0 AMSL (the vehicle sank
       ~1.5 m/s until the photo); NAV_LOITER_TIME holds the waypoint and its yaw.
@@ -263,13 +264,19 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
         elif cmd == encode.NAV_TAKEOFF:
             p[3] = s.waypoints[0].yaw_deg
         elif cmd == encode.NAV_WAYPOINT:
-            last_wp = it
             if it.photo >= 0:
                 p[0] = max(p[0], 0.5)
+                if last_wp is None:
+                    # PX4 drops the TAKEOFF yaw once it has climbed (Mission::
+                    # set_mission_items, "ignore yaw here"): the heading at the first
+                    # waypoint is unknown, so it holds long enough to turn half round.
+                    p[0] = max(p[0], 180.0 / m.vehicle.yaw_rate_deg_s)
+            last_wp = it
         elif cmd == encode.NAV_DELAY and last_wp is not None:
             cmd, frame = NAV_LOITER_TIME, last_wp.frame
-            # param4: PX4 takes it as the multicopter's yaw (parse_mavlink_mission_item).
-            p = [it.param1, 0.0, 0.0, last_wp.param4]
+            # param2 > 0: force_heading (the hold starts once the yaw is reached); param4:
+            # the multicopter's yaw (PX4 parse_mavlink_mission_item, MAV_CMD_NAV_LOITER_TIME).
+            p = [it.param1, 1.0, 0.0, last_wp.param4]
             x, y, z = last_wp.x, last_wp.y, last_wp.z
         out.append(encode.RawItem(it.seq, frame, cmd, it.current, it.autocontinue, *p,
                                   x, y, z, it.photo))
