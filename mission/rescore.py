@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from mission.site import SiteBundle
@@ -12,7 +10,8 @@ from mission.site import SiteBundle
 def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     """Executed views (n, 5) in the local frame from capture records (WGS84, true azimuth).
 
-    A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead.
+    A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead; one
+    with neither is refused in one line naming it.
     """
     if not captures:
         return np.zeros((0, 5))
@@ -21,9 +20,19 @@ def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     e, n = bundle.frame.lonlat2enu(lon, lat)
     az = bundle.frame.true2grid_azimuth_deg(np.array([c["azimuth_deg"] for c in captures]),
                                             e, n)
-    up = [c["alt_amsl_m"] if c.get("alt_amsl_m") is not None
-          else c["alt_rel_m"] + bundle.home_alt_amsl_m for c in captures]
+    up = [_altitude_amsl_m(c, k, bundle.home_alt_amsl_m) for k, c in enumerate(captures)]
     return np.column_stack([e, n, up, az, [c["elevation_deg"] for c in captures]])
+
+
+def _altitude_amsl_m(capture: dict, k: int, home_alt_amsl_m: float) -> float:
+    """A capture's altitude above mean sea level, from either altitude it has."""
+    if capture.get("alt_amsl_m") is not None:
+        return float(capture["alt_amsl_m"])
+    if capture.get("alt_rel_m") is not None:
+        return float(capture["alt_rel_m"]) + home_alt_amsl_m
+    from mission.logs import NoPoseError
+    raise NoPoseError(f"capture {capture.get('name') or k}: no altitude (neither alt_amsl_m "
+                      f"nor alt_rel_m): a photo needs one to be scored")
 
 
 def match_poses(executed: np.ndarray, planned: np.ndarray, max_distance_m: float = 25.0,
@@ -45,6 +54,14 @@ def match_poses(executed: np.ndarray, planned: np.ndarray, max_distance_m: float
     cost = d + deg_as_m * (daz + del_)
     rows, cols = linear_sum_assignment(cost)
     return [(int(r), int(c)) for r, c in zip(rows, cols) if d[r, c] <= max_distance_m]
+
+
+def _error_model(executed: np.ndarray, planned: np.ndarray, match: str):
+    """The execution error model of the matched photos (None with fewer than 3)."""
+    from planner.errormodel import MIN_SAMPLES, ErrorModel, residuals
+    if len(executed) < MIN_SAMPLES:
+        return None
+    return ErrorModel(residuals(executed, planned), sources=(f"matched by {match}",))
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -87,8 +104,10 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
                "azimuth_error_deg": round(float(az_err[k]), 3),
                "elevation_error_deg": round(float(el_err[k]), 3)}
               for k, (e, p) in enumerate(pairs)]
+    fitted = _error_model(executed[ei], planned_views[pi], match)
     return {
         "planned": planned.summary(), **result,
+        **({"error_model": fitted.as_dict()} if fitted is not None else {}),
         "photos_planned": int(len(planned_views)),
         "pose_errors": {
             "matched": len(pairs), "match": match,
@@ -100,51 +119,3 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
             "azimuth_deg": _stats(az_err), "elevation_deg": _stats(el_err)},
         "photos": photos,
     }
-
-
-def write_rescore(bundle: SiteBundle, result: dict, executed: np.ndarray,
-                  out_dir: Path) -> None:
-    """rescore.json, rescore.md and coverage.png (the executed poses' Fig. 9) in out_dir."""
-    from mission.planfile import write_bytes_atomic, write_json_atomic, write_text_atomic
-    from mission.planning import _coverage_png
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if len(executed):
-        score = bundle.site.scorer().score(executed)
-        write_bytes_atomic(out_dir / "coverage.png", _coverage_png(bundle, executed, score))
-    write_text_atomic(out_dir / "rescore.md", rescore_markdown(result))
-    write_json_atomic(out_dir / "rescore.json", result)
-
-
-def rescore_markdown(result: dict) -> str:
-    e = result["executed"]
-    lines = ["", "## Flight re-score", "",
-             "| | Images | Percent viewable | Percent reconstructable |",
-             "| --- | ---: | ---: | ---: |"]
-    p = result.get("planned")
-    if p is not None:
-        lines.append(f"| Planned | {p['n_images']} | {100 * p['coverage']:.2f} | "
-                     f"{100 * p['functional_coverage']:.2f} |")
-    lines += [f"| Executed | {e['n_images']} | {100 * e['coverage']:.2f} | "
-              f"{100 * e['functional_coverage']:.2f} |", ""]
-    if p is None:
-        lines.append(f"Photos taken {result['photos_taken']} (no plan to compare with).")
-    else:
-        lines.append(f"Photos taken {result['photos_taken']} of {result['photos_planned']} "
-                     f"planned.")
-    pe = result.get("pose_errors")
-    if pe and pe["matched"]:
-        lines += ["", f"Matched {pe['matched']} photos ({pe['match']}).", "",
-                  "| Pose error | mean | median | p95 | max |",
-                  "| --- | ---: | ---: | ---: | ---: |"]
-        for key, label in (("position_m", "position (m)"), ("horizontal_m", "horizontal (m)"),
-                           ("vertical_m", "vertical (m)"), ("azimuth_deg", "azimuth (deg)"),
-                           ("elevation_deg", "elevation (deg)")):
-            s = pe[key]
-            lines.append(f"| {label} | {s['mean']:.3f} | {s['median']:.3f} | {s['p95']:.3f} | "
-                         f"{s['max']:.3f} |")
-    src = result.get("source")
-    if src:
-        lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
-                  f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
-    return "\n".join(lines) + "\n"

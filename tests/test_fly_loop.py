@@ -13,12 +13,12 @@ import time
 
 import pytest
 
-from mission.fly import FlightError, _Link, parse_connect_url, pymavlink_url
-from mission.record import FlightRecord, LinkRecorder
-from sitl.runner import free_udp_port
+from mission.flight.fly import FlightError, _Link, parse_connect_url, pymavlink_url
+from mission.flight.record import FlightRecord, LinkRecorder
+from flyplan.actions.fly import free_udp_port
 from tests.conftest import REPO
-from tests.sitl_helpers import HOME_ALT, HOME_LAT, HOME_LON, small_mission, wait_for
-from tests.test_flight import small_demo
+from tests.helpers import HOME_ALT, HOME_LAT, HOME_LON, small_mission, wait_for
+from tests.helpers import small_demo
 
 
 # --- --connect URLs (issue 14 item 9) ---------------------------------------------------
@@ -50,12 +50,12 @@ def test_nothing_on_the_port_ends_in_one_line_within_30_s(tmp_path):
     site = small_demo(tmp_path, vehicle={"autopilot": "ardupilot", "battery_minutes": 20})
     out = tmp_path / "out"
     from mission.site import load_site
-    from sitl.runner import plan_or_reuse
+    from flyplan.actions.fly import plan_or_reuse
     out.mkdir()
     plan_or_reuse(load_site(site), out)
     for url in (f"tcpout://127.0.0.1:{free_udp_port()}", f"udpin://127.0.0.1:{free_udp_port()}"):
         t0 = time.monotonic()
-        r = subprocess.run([sys.executable, "-m", "sitl.cli", str(site), "--out", str(out),
+        r = subprocess.run([sys.executable, "-m", "flyplan", str(site), "--out", str(out),
                             "--connect", url, "--rerun", "off"], capture_output=True,
                            text=True, cwd=REPO, timeout=60)
         assert time.monotonic() - t0 < 30
@@ -224,10 +224,10 @@ def _fly_subprocess(tmp_path, autopilot: str, *extra):
     site = small_demo(tmp_path, vehicle={"autopilot": autopilot, "battery_minutes": 20})
     out = tmp_path / "out"
     from mission.site import load_site
-    from sitl.runner import plan_or_reuse
+    from flyplan.actions.fly import plan_or_reuse
     out.mkdir()
     plan_or_reuse(load_site(site), out)
-    proc = subprocess.Popen([sys.executable, "-m", "sitl.cli", str(site), "--out", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "flyplan", str(site), "--out", str(out),
                              "--speedup", "10", "--rerun", "off", *extra], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     caps = out / "flight" / "captures.jsonl"

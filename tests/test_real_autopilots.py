@@ -19,7 +19,7 @@ import pytest
 
 from sitl.launchers import PX4_CAMERA_GIMBAL, can_isolate, isolated_argv, tools_dir
 from tests.conftest import REPO
-from tests.test_flight import small_demo
+from tests.helpers import small_demo
 
 TOOLS = REPO.parent / "shared" / "tools"
 
@@ -37,7 +37,7 @@ def _need(kind: str) -> None:
 def _plan(tmp, **changes):
     """The demo site, planned here (outside the namespace) so that the flight re-uses it."""
     from mission.site import load_site
-    from sitl.runner import plan_or_reuse
+    from flyplan.actions.fly import plan_or_reuse
     site = small_demo(tmp, **changes)
     out = tmp / "out"
     out.mkdir(parents=True, exist_ok=True)
@@ -49,7 +49,7 @@ def fly_real(tmp, kind: str, fly_args: list[str], sitl_args: list[str] = (),
              shell: str | None = None, timeout_s: float = 420):
     """Run ``fly-plan`` against a real SITL in a namespace; the CompletedProcess."""
     py = sys.executable
-    fly = [py, "-m", "sitl.cli", "fly", "--connect", "{connect}", "--rerun", "off", *fly_args]
+    fly = [py, "-m", "flyplan", "fly", "--connect", "{connect}", "--rerun", "off", *fly_args]
     cmd = ["sh", "-c", shell.replace("FLY", " ".join(fly))] if shell else fly
     inner = [py, "-m", "sitl.launchers", "--autopilot", kind, "--work", str(tmp / kind),
              "--speedup", "5", *sitl_args, "--", *cmd]
@@ -119,7 +119,7 @@ def _check_log_equals_record(result, site, out):
     assert d["matched"] == result["photos_taken"]
     assert d["position_m_max"] < 0.5 and d["azimuth_deg_max"] < 1.0 and \
         d["elevation_deg_max"] < 1.0, d
-    r = subprocess.run([sys.executable, "-m", "sitl.cli", "rescore", log["path"], "--site",
+    r = subprocess.run([sys.executable, "-m", "flyplan", "rescore", log["path"], "--site",
                         str(site), "--plan", str(out / "plan.json"), "--json", "--out",
                         str(out / "rescore-log")], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr

@@ -1,0 +1,118 @@
+"""``fly-plan fly`` (and its short form ``fly-plan SITE.yaml``)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from flyplan.cli.options import json_option, site_argument
+from flyplan.cli.progress import ConsoleProgress
+
+
+def _status_text(s) -> str:
+    battery = s.battery_percent if s.battery_percent is not None else "?"
+    return (f"sortie {s.sortie}/{s.sorties} {s.phase}, {s.photos} photos, battery "
+            f"{battery} %")
+
+
+def _print_result(result: dict) -> None:
+    p, e, pe = result["planned"], result["executed"], result["pose_errors"]
+    click.echo(f"flown in {result['flight_seconds']:.1f} s: {result['photos_taken']} of "
+               f"{result['photos_planned']} photos")
+    click.echo(f"planned : coverage {100 * p['coverage']:.2f} %, reconstructable "
+               f"{100 * p['functional_coverage']:.2f} %")
+    click.echo(f"executed: coverage {100 * e['coverage']:.2f} %, reconstructable "
+               f"{100 * e['functional_coverage']:.2f} %  (flight record)")
+    _print_autopilot_log(result.get("autopilot_log"))
+    if pe["matched"]:
+        click.echo(f"pose error: position median {pe['position_m']['median']:.2f} m "
+                   f"(p95 {pe['position_m']['p95']:.2f}), azimuth median "
+                   f"{pe['azimuth_deg']['median']:.2f} deg, elevation median "
+                   f"{pe['elevation_deg']['median']:.2f} deg")
+
+
+def _print_autopilot_log(log: dict | None) -> None:
+    """The autopilot's own log beside the record: its re-score and the largest gaps."""
+    if not log:
+        return
+    if "executed" not in log:
+        click.echo(f"autopilot log {log['path']}: {log['error']}")
+        return
+    a = log["executed"]
+    click.echo(f"executed: coverage {100 * a['coverage']:.2f} %, reconstructable "
+               f"{100 * a['functional_coverage']:.2f} %  (autopilot log "
+               f"{Path(log['path']).name}: {log['photos_taken']} photos)")
+    d = log.get("record_vs_log")
+    if d:
+        click.echo(f"record vs autopilot log: {d['matched']} photos, position <= "
+                   f"{d['position_m_max']:.2f} m, azimuth <= {d['azimuth_deg_max']:.2f} deg, "
+                   f"elevation <= {d['elevation_deg_max']:.2f} deg")
+
+
+@click.command()
+@site_argument()
+@click.option("--out", "out_dir", metavar="DIR", type=click.Path(file_okay=False),
+              help="Output folder (default: out/<site name>).")
+@click.option("--connect", metavar="URL", help="Fly a vehicle at this URL (udpin://0.0.0.0:14540 for PX4 "
+              "SITL, serial:///dev/ttyACM0:57600) instead of the built-in SITL.")
+@click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]),
+              help="Override the site file's vehicle.autopilot.")
+@click.option("--speedup", type=click.FloatRange(min=0.1, max=200), default=25.0,
+              show_default=True, help="Built-in SITL speed-up.")
+@click.option("--mqtt", "mqtt_url", metavar="URL", help="Publish telemetry to mqtt://host:port[/prefix].")
+@click.option("--rerun", "rerun_mode", type=click.Choice(["save", "spawn", "connect", "off"]),
+              default="save", show_default=True,
+              help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")
+@click.option("--sitl-link-drop-at-s", type=click.FloatRange(min=0),
+              help="Fault drill: the built-in vehicle goes silent at this simulated time.")
+@click.option("--render-photos", is_flag=True,
+              help="Render every capture's photo (flight/photos/, GPS EXIF + DJI XMP) with "
+                   "the simulated camera, for rescore and simulate --flight.")
+@click.option("--on-interrupt", type=click.Choice(["rtl", "hold", "land", "none"]),
+              default="rtl", show_default=True,
+              help="What Ctrl-C / SIGTERM during the flight commands (a second Ctrl-C "
+                   "leaves at once); exit 130.")
+@click.option("--set-params", is_flag=True,
+              help="Let the pre-flight check set the camera/gimbal parameters it finds "
+                   "wrong (otherwise it refuses, naming them).")
+@click.option("--no-log-download", is_flag=True,
+              help="Do not download the autopilot's own log after landing (--connect).")
+@json_option("rescore.json")
+def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
+        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
+        as_json) -> None:
+    """Plan, fly in the built-in SITL (or --connect), record, re-score."""
+    from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
+
+    if connect:
+        check_connect_url(connect)
+    faults = None
+    if sitl_link_drop_at_s is not None:
+        from sitl import Faults
+        faults = Faults(link_drop_at_s=sitl_link_drop_at_s)
+    with ConsoleProgress(as_json) as bar:
+        plan_task = bar.task("optimising")
+        fly_task = bar.task("flying", visible=False)
+
+        def on_status(s):
+            bar.update(plan_task, visible=False)
+            bar.update(fly_task, visible=True, total=max(s.total, 1), completed=s.current,
+                       info=_status_text(s))
+        hooks = FlightHooks(on_status=on_status, progress=bar.generations(plan_task))
+        result = run_flight(site_file, out_dir, hooks, connect=connect, autopilot=autopilot,
+                            speedup=speedup, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
+                            sitl_faults=faults, render_photos=render_photos,
+                            on_interrupt=on_interrupt, set_params=set_params,
+                            download_log=not no_log_download)
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        _print_result(result)
+    missing = result["photos_planned"] - result["photos_taken"]
+    if missing > 0:
+        click.echo(f"fly-plan: error: {missing} of {result['photos_planned']} planned photos "
+                   f"were not taken", err=True)
+        sys.exit(1)

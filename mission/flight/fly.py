@@ -1,0 +1,583 @@
+"""Fly a mission: pre-flight checks, upload, arm, start, follow, land, fetch the vehicle's log.
+
+:func:`fly_mission` drives one vehicle through every sortie of a :class:`Mission` as a
+state machine that only moves on when the vehicle has confirmed the last step (mission
+accepted and current, mode reported, armed, in the air, items reached, photos, landed,
+disarmed). Every wait has a timeout and ends, when it fails, in a one-line
+:class:`FlightError`; the record so far stays on disk.
+
+* PX4 (and generic autopilots): MAVSDK (raw mission items, the same ones the .plan
+  export holds), with the confirmations read from the vehicle's own stream, which MAVSDK
+  forwards to the :class:`~mission.flight.record.LinkRecorder`.
+* ArduPilot: pymavlink on one link that the recorder reads; the mission protocol as QGC
+  and MAVSDK implement it; arm in GUIDED, take off, then AUTO (a default ArduCopter
+  refuses to arm in AUTO: ``AUTO_OPTIONS`` bit 0).
+
+A Ctrl-C / SIGTERM sets ``recorder.abort``: the current wait stops, the vehicle is told to
+return (``on_interrupt``) and :class:`FlightAborted` is raised once it has acknowledged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import gc
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from mission import encode
+from mission.errors import MissionError
+from mission.build import Mission, Sortie
+from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
+from mission.flight.px4_items import _px4_items
+from mission.flight.record import Interrupted, LinkRecorder
+from mission.frames import lonlat_to_local_offset_m
+
+HOME_TOLERANCE_M = 50.0
+ON_INTERRUPT = ("rtl", "hold", "land", "none")
+
+# PX4 custom modes (px4_custom_mode.h): main mode in bits 16-23, AUTO sub mode in 24-31.
+PX4_AUTO_MISSION = (4 << 16) | (4 << 24)
+PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+PX4_AUTO_RTL = (4 << 16) | (5 << 24)
+PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+# ArduCopter modes (Copter/mode.h).
+AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 3, 4, 5, 6, 9
+MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1, 2, 5
+LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
+
+
+class PreflightError(FlightError):
+    """A vehicle parameter means the plan's photos would not happen; nothing was uploaded."""
+
+
+class FlightAborted(MissionError, RuntimeError):
+    """The user interrupted the flight; the vehicle was told ``action`` and acknowledged."""
+
+    exit_code = 130  # 128 + SIGINT, as a shell expects
+
+    def __init__(self, text: str, action: str):
+        super().__init__(text)
+        self.action = action
+
+
+@dataclass
+class FlightStatus:
+    """What the console and MQTT show while flying."""
+
+    sortie: int = 0
+    sorties: int = 0
+    current: int = 0
+    total: int = 0
+    photos: int = 0
+    battery_percent: float | None = None
+    distance_m: float = 0.0
+    phase: str = "connecting"
+    logs: list = field(default_factory=list)  # the autopilot's own logs, downloaded
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    """How to fly: link timeout, what an interrupt commands, parameters, log download."""
+
+    link_timeout_s: float = 3.0
+    on_interrupt: str = "rtl"
+    set_params: bool = False
+    download_log: bool = True
+    log_dir: Path | None = None
+
+
+def _distance_m(lat1, lon1, lat2, lon2) -> float:
+    east, north = lonlat_to_local_offset_m(lon1, lat1, lon2, lat2)
+    return math.hypot(float(east), float(north))
+
+
+# --- shared steps -----------------------------------------------------------------------
+def _flight_timeout_s(s: Sortie) -> float:
+    """Generous wall-clock limit for one sortie: a vehicle at real time, then some."""
+    return 2.0 * s.flight_time_s + 120.0
+
+
+def _check_home_distance(m: Mission, lat: float, lon: float) -> None:
+    d = _distance_m(m.home_lat_deg, m.home_lon_deg, lat, lon)
+    if d > HOME_TOLERANCE_M:
+        raise FlightError(
+            f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d:.0f} m from the site's home "
+            f"({m.home_lat_deg:.6f}, {m.home_lon_deg:.6f}); the limit is "
+            f"{HOME_TOLERANCE_M:g} m: nothing was uploaded")
+
+
+def _pitch_range(m: Mission) -> tuple[float, float]:
+    p = [w.gimbal_pitch_deg for s in m.sorties for w in s.waypoints if w.photo >= 0]
+    return (min(p), max(p)) if p else (0.0, 0.0)
+
+
+def _need(problems: list[tuple[str, object, object]], set_params: bool) -> None:
+    """Refuse (or, with --set-params, say what was set) in one line."""
+    if not problems:
+        return
+    parts = "; ".join(f"{name} is {have}, needs {want}" for name, have, want in problems)
+    if set_params:
+        raise PreflightError(f"parameters set ({parts}): restart the vehicle so that "
+                             f"they take effect and fly again; nothing was uploaded")
+    raise PreflightError(f"the vehicle would take no usable photo: {parts} (set it, or "
+                         f"pass --set-params); nothing was uploaded")
+
+
+def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: int,
+                 n_photos: int, start_photos: int, timeout_s: float, lt: float) -> None:
+    """Follow the mission until the vehicle has landed and disarmed after its last item."""
+    t0 = time.monotonic()
+    flew = False
+    while True:
+        st = rec.state
+        rec.check(lt, "the mission to complete")
+        status.current = st.mission_seq or 0
+        status.photos = rec.photos
+        status.battery_percent = rec.battery_percent
+        on_status(status)
+        flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
+                                      (st.relative_alt_m or 0.0) > 1.0))
+        if flew and not st.armed:
+            at_end = (st.mission_state == MISSION_STATE_COMPLETE
+                      or (st.mission_seq or 0) >= n_items - 1)
+            if not at_end:
+                raise FlightError(f"the vehicle landed and disarmed at mission item "
+                                  f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
+                                  f" of {n_photos} photos)")
+            return
+        if time.monotonic() - t0 > timeout_s:
+            raise FlightError(f"timed out after {timeout_s:.0f} s waiting for the mission to "
+                              f"complete (item {st.mission_seq} of {n_items}, "
+                              f"{rec.photos - start_photos} of {n_photos} photos)")
+        time.sleep(0.1)
+
+
+def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) -> None:
+    """The last photo events can trail the disarm; then 0 of N photos is a failure."""
+    t0 = time.monotonic()
+    while rec.photos - start_photos < n_photos and time.monotonic() - t0 < 2.0:
+        time.sleep(0.1)
+    got = rec.photos - start_photos
+    rec.record.event("sortie", f"sortie {k} landed: {got} of {n_photos} photos")
+    if got == 0 and n_photos:
+        raise FlightError(f"sortie {k} was flown but the vehicle reported no photo (0 of "
+                          f"{n_photos}): is its camera configured and connected?")
+
+
+# --- PX4 (MAVSDK) -----------------------------------------------------------------------
+async def _await(coro, timeout_s: float, what: str):
+    try:
+        return await asyncio.wait_for(coro, timeout_s)
+    except asyncio.TimeoutError:
+        raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}") from None
+    except Exception as e:  # MAVSDK's errors carry the vehicle's answer
+        if isinstance(e, (FlightError, Interrupted)):
+            raise
+        raise FlightError(f"{what}: {type(e).__name__}: {e}".replace("\n", " ")) from None
+
+
+async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float, fail=None):
+    return await asyncio.to_thread(rec.wait, pred, timeout_s, what, lt, fail)
+
+
+def _px4_preflight(m: Mission, link: "_Link", set_params: bool) -> None:
+    """TRIG_MODE / TRIG_INTERFACE / MNT_MODE_IN / MNT_MIN_PITCH decide whether photos happen."""
+    if m.n_photos == 0:
+        return
+    want = {"TRIG_MODE": (lambda v: v in (1, 2, 3, 4), 1, "1 (trigger on command)"),
+            "TRIG_INTERFACE": (lambda v: v == 3, 3, "3 (MAVLink camera)"),
+            "MNT_MODE_IN": (lambda v: v in (3, 4), 4, "4 (MAVLink gimbal v2)")}
+    problems = []
+    for name, (ok, value, text) in want.items():
+        have = link.param(name)
+        if have is None:
+            link.rec.record.event("params", f"{name}: no answer, not checked")
+            if name == "TRIG_MODE":
+                return  # a vehicle that serves no parameters: nothing can be checked
+            continue
+        if not ok(int(have)):
+            problems.append((name, int(have), text))
+            if set_params:
+                link.set_param(name, value, integer=True)
+    lo, _ = _pitch_range(m)
+    min_pitch = link.param("MNT_MIN_PITCH")
+    if min_pitch is not None and min_pitch > lo + 0.5:
+        if set_params:
+            link.set_param("MNT_MIN_PITCH", float(math.floor(lo)))
+        else:
+            problems.append(("MNT_MIN_PITCH", min_pitch, f"<= {lo:.1f} (the plan's "
+                                                         "steepest photo)"))
+    _need(problems, set_params)
+
+
+async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRecorder,
+                      status: FlightStatus, on_status, lt: float) -> None:
+    items = _px4_items(m, sortie)
+    n = len(items)
+    if rec.state.custom_mode == PX4_AUTO_MISSION:
+        # PX4 stays in Mission mode after it has landed a mission; there, a reset mission
+        # finishes again at once ("Mission finished, landed"). Hold first, as a pilot would.
+        await _await(act.hold(), 10, "mode HOLD (leaving the finished mission)")
+        await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_LOITER, 10,
+                    "the vehicle to report mode HOLD", lt)
+    await _await(raw.upload_mission(items), 60, f"the upload of sortie {k}")
+    rec.record.event("upload", f"sortie {k}: {n} items")
+    # PX4 takes a new mission asynchronously (dataman, then the navigator's feasibility
+    # check): a start before that is refused ("Switching to Mission is currently not
+    # available"). A mission PX4 has already flown stays "finished" until its current
+    # item is reset (MissionBase::set_mission_result on a changed current_seq).
+    await _await(raw.set_current_mission_item(0), 15, "the mission's current item reset")
+    t_set = rec.state.mission_currents
+
+    def ready(st):
+        # (a vehicle on MAVLink before 2023 leaves MISSION_CURRENT.total 0)
+        # (MISSION_CURRENT.mission_state is recomputed only when vehicle_status changes,
+        # MavlinkMissionManager::update_mission_state: a flown mission may still read
+        # COMPLETE here although the reset has cleared it; only NO_MISSION is trusted.)
+        return (st.mission_currents > t_set and st.mission_total in (n, 0, None)
+                and st.mission_seq == 0 and st.mission_state != MISSION_STATE_NO_MISSION)
+    await _wait(rec, ready, 15, "PX4 to take the new mission (MISSION_CURRENT total "
+                f"{n}, item 0)", lt)
+    status.phase, status.total = "arming", n
+    on_status(status)
+    await _await(act.arm(), 20, "arming")
+    await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
+    for attempt in range(3):
+        try:
+            await _await(raw.start_mission(), 10, "the mission start")
+            break
+        except FlightError:
+            if attempt == 2:
+                raise
+            await asyncio.sleep(1.0)
+
+    def refused(st):
+        return "the vehicle disarmed before the mission started" if not st.armed else None
+    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
+                (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
+                refused)
+    status.phase = "mission"
+    n_photos, start = sortie.n_photos, rec.photos
+    await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
+                            _flight_timeout_s(sortie), lt)
+    status.phase = "landed"
+    on_status(status)
+    await asyncio.to_thread(_settle_photos, rec, start, n_photos, k)
+
+
+async def _px4_interrupt(action: str, act, rec: LinkRecorder, lt: float) -> None:
+    """Command the interrupt action and wait until the vehicle reports it."""
+    if action == "none" or not rec.state.armed:
+        return
+    call, mode = {"rtl": (act.return_to_launch, PX4_AUTO_RTL),
+                  "hold": (act.hold, PX4_AUTO_LOITER),
+                  "land": (act.land, PX4_AUTO_LAND)}[action]
+    await _await(call(), 10, f"the vehicle's acknowledgement of {action.upper()}")
+    await _wait(rec, lambda st: st.custom_mode == mode or not st.armed, 10,
+                f"the vehicle to report {action.upper()}", lt)
+
+
+async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus,
+                   on_status: Callable[[FlightStatus], None], opts: FlyOptions,
+                   battery_change: Callable[[int], None] | None,
+                   forward_to: str | None = None) -> None:
+    from mavsdk.asyncio import ComponentType, Configuration, ForwardingOption, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.log_files import LogFilesAsync
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    _quiet_mavsdk(rec)
+    lt = opts.link_timeout_s
+    mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        if forward_to:
+            # The vehicle's whole stream is forwarded to the recorder (a serial or TCP
+            # link has no second ground-station port to listen to).
+            await mav.add_any_connection(url, ForwardingOption.ON)
+            await mav.add_any_connection(forward_to, ForwardingOption.ON)
+        else:
+            await mav.add_any_connection(url)
+    except Exception as e:  # refused TCP, missing serial device, port in use
+        raise FlightError(f"cannot open {url}: {e}".replace("\n", " ")) from None
+    system = await mav.first_autopilot(timeout_s=15)
+    if system is None:
+        raise FlightError(f"no autopilot answered on {url} within 15 s")
+    raw, act, tel = MissionRawAsync(system), ActionAsync(system), TelemetryAsync(system)
+    logs = LogFilesAsync(system)
+    try:
+        await _check_home(m, tel)
+        await asyncio.to_thread(_px4_preflight, m, _Link(rec, lt), opts.set_params)
+        try:
+            for k, sortie in enumerate(m.sorties, start=1):
+                _begin_sortie(k, status, on_status, battery_change)
+                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt)
+        except Interrupted:
+            rec.abort.clear()
+            await _px4_interrupt(opts.on_interrupt, act, rec, lt)
+            raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+        if opts.download_log and opts.log_dir is not None:
+            status.phase = "log download"
+            on_status(status)
+            path = await _px4_download_log(logs, opts.log_dir, rec)
+            if path is not None:
+                status.logs.append(path)
+    finally:
+        del raw, act, tel, logs, system  # MAVSDK aborts if Mavsdk dies before these
+        gc.collect()
+        del mav
+
+
+async def _px4_download_log(logs, folder: Path, rec: LinkRecorder) -> Path | None:
+    """The newest ULog over MAVLink (MAVSDK LogFiles) into ``folder``; None if none."""
+    try:
+        entries = await asyncio.wait_for(logs.get_entries(), 20)
+    except Exception as e:
+        rec.record.event("log", f"no log list from the vehicle: {e}")
+        return None
+    if not entries:
+        rec.record.event("log", "the vehicle lists no log")
+        return None
+    entry = max(entries, key=lambda e: e.id)
+    path = Path(folder) / f"autopilot_{entry.id}.ulg"
+    path.unlink(missing_ok=True)  # MAVSDK will not overwrite (INVALID_ARGUMENT)
+    try:
+        async def go():
+            async for _ in logs.download_log_file(entry, str(path)):
+                pass
+        await asyncio.wait_for(go(), 300)
+    except Exception as e:
+        rec.record.event("log", f"log {entry.id} download failed: {e}")
+        return None
+    rec.record.event("log", f"downloaded log {entry.id} ({entry.size_bytes} bytes) to "
+                     f"{path.name}")
+    return path
+
+
+def _quiet_mavsdk(recorder: LinkRecorder) -> None:
+    """Keep MAVSDK's log off the console: warnings and errors go to the event log."""
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    def handler(level, message, file, line):
+        if level >= LogLevel.WARN:
+            recorder.record.event("mavsdk", message, level=level.name)
+        return True
+    log_subscribe(handler)
+
+
+async def _first_valid_home(tel):
+    async for h in tel.subscribe_home():
+        if math.isfinite(h.latitude_deg) and math.isfinite(h.longitude_deg) and \
+                (h.latitude_deg, h.longitude_deg) != (0.0, 0.0):
+            return h
+
+
+async def _check_home(m: Mission, tel) -> None:
+    try:
+        home = await asyncio.wait_for(_first_valid_home(tel), 30)
+    except asyncio.TimeoutError:
+        raise FlightError("the vehicle reported no home position within 30 s: nothing was "
+                          "uploaded") from None
+    _check_home_distance(m, home.latitude_deg, home.longitude_deg)
+
+
+def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
+    """Announce sortie k; before every sortie but the first, the battery is changed."""
+    status.sortie, status.phase = k, "upload"
+    on_status(status)
+    if k > 1 and battery_change is not None:
+        battery_change(k)
+
+
+def _aborted_text(action: str, status: FlightStatus) -> str:
+    told = {"rtl": "returning to launch", "hold": "holding", "land": "landing",
+            "none": "left as it was"}[action]
+    return (f"interrupted during {status.phase} (sortie {status.sortie}/{status.sorties}, "
+            f"{status.photos} photos): the vehicle is {told}")
+
+
+# --- ArduPilot (pymavlink) ----------------------------------------------------------------
+def _ap_preflight(m: Mission, ap: _Link, set_params: bool) -> None:
+    """CAM1_TYPE / MNT1_TYPE and the gimbal's pitch limits against the plan's photos."""
+    if m.n_photos == 0:
+        return
+    problems = []
+    cam = ap.param("CAM1_TYPE")
+    if cam is not None and cam == 0:
+        problems.append(("CAM1_TYPE", int(cam), "a camera type (1 servo, 2 relay, ...)"))
+    lo, hi = _pitch_range(m)
+    mnt = ap.param("MNT1_TYPE")
+    if mnt is not None and mnt == 0 and (lo < -0.5 or hi > 0.5):
+        problems.append(("MNT1_TYPE", int(mnt), "a gimbal type (1 servo, ...)"))
+    if mnt:
+        pmin, pmax = ap.param("MNT1_PITCH_MIN"), ap.param("MNT1_PITCH_MAX")
+        for name, have, bad, want in (("MNT1_PITCH_MIN", pmin, pmin is not None and pmin > lo + 0.5,
+                                       math.floor(lo)),
+                                      ("MNT1_PITCH_MAX", pmax, pmax is not None and pmax < hi - 0.5,
+                                       math.ceil(hi))):
+            if bad and set_params:
+                ap.set_param(name, want)  # read live by AP_Mount: no restart needed
+            elif bad:
+                problems.append((name, have, f"{'<=' if 'MIN' in name else '>='} {want} "
+                                             "(the plan's photos)"))
+    if set_params:
+        for name, _, _ in problems:
+            ap.set_param(name, 1)
+    _need(problems, set_params)
+
+
+def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
+               status: FlightStatus, on_status) -> None:
+    M, lt = ap.M, ap.lt
+    items = encode.ardupilot_items(m, sortie)
+    ap.upload(items)
+    rec.record.event("upload", f"sortie {k}: {len(items)} items")
+    status.phase, status.total = "arming", len(items)
+    on_status(status)
+    # A default ArduCopter refuses to arm in AUTO (AUTO_OPTIONS bit 0): arm in GUIDED,
+    # take off, then AUTO, as a pilot would.
+    ap.set_mode(AP_GUIDED, "GUIDED")
+    ap.arm()
+    alt = float(items[1].z) if len(items) > 1 else 10.0
+    status.phase = "takeoff"
+    on_status(status)
+    ap.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), "the take-off")
+    rec.wait(lambda st: (st.relative_alt_m or 0.0) > min(2.0, 0.5 * alt)
+             or st.landed_state == LANDED_IN_AIR, 60, "the vehicle to report it is in the air",
+             lt, lambda st: "it disarmed" if not st.armed else None)
+    ap.mav.mission_set_current_send(*ap.target, 1)
+    rec.wait(lambda st: st.mission_seq == 1, 10, "the vehicle to make item 1 current", lt)
+    ap.set_mode(AP_AUTO, "AUTO")
+    status.phase = "mission"
+    n_photos, start = sortie.n_photos, rec.photos
+    _wait_sortie(rec, status, on_status, len(items), n_photos, start,
+                 _flight_timeout_s(sortie), lt)
+    status.phase = "landed"
+    on_status(status)
+    _settle_photos(rec, start, n_photos, k)
+
+
+def _ap_interrupt(action: str, ap: _Link) -> None:
+    if action == "none" or not ap.rec.state.armed:
+        return
+    mode, name = {"rtl": (AP_RTL, "RTL"), "hold": (AP_LOITER, "LOITER"),
+                  "land": (AP_LAND, "LAND")}[action]
+    ap.set_mode(mode, name)
+
+
+def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus,
+                   on_status: Callable[[FlightStatus], None], opts: FlyOptions,
+                   battery_change: Callable[[int], None] | None) -> None:
+    ap = _Link(rec, opts.link_timeout_s)
+    try:
+        rec.wait(lambda st: st.sysid is not None, 15, "an autopilot's heartbeat",
+                 opts.link_timeout_s)
+    except FlightError:
+        raise FlightError(f"no autopilot answered on {url} within 15 s") from None
+    ap.intervals()
+    hp = ap.home()
+    _check_home_distance(m, hp.latitude / 1e7, hp.longitude / 1e7)
+    _ap_preflight(m, ap, opts.set_params)
+    try:
+        for k, sortie in enumerate(m.sorties, start=1):
+            _begin_sortie(k, status, on_status, battery_change)
+            _ap_sortie(m, k, sortie, ap, rec, status, on_status)
+    except Interrupted:
+        rec.abort.clear()
+        _ap_interrupt(opts.on_interrupt, ap)
+        raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+    if opts.download_log and opts.log_dir is not None:
+        status.phase = "log download"
+        on_status(status)
+        time.sleep(1.0)  # ArduPilot closes the log a moment after the disarm
+        path = ap.download_log(opts.log_dir)
+        if path is not None:
+            status.logs.append(path)
+
+
+def fly_mission(m: Mission, api_url: str, recorder: LinkRecorder,
+                on_status: Callable[[FlightStatus], None] = lambda s: None,
+                link_timeout_s: float = 3.0,
+                battery_change: Callable[[int], None] | None = None,
+                forward_to: str | None = None, options: FlyOptions | None = None
+                ) -> FlightStatus:
+    """Fly every sortie of ``m`` on the vehicle at ``api_url``; returns the last status.
+
+    ArduPilot: ``recorder`` must read the vehicle's own link (``api_url`` is only named in
+    messages); commands go out on it. PX4: MAVSDK connects to ``api_url``;
+    ``forward_to`` is a MAVSDK URL where MAVSDK forwards the vehicle's stream for the
+    recorder, when the recorder cannot listen to the vehicle itself.
+    """
+    opts = options or FlyOptions(link_timeout_s=link_timeout_s)
+    status = FlightStatus(sorties=len(m.sorties))
+    if m.vehicle.autopilot == "ardupilot":
+        _fly_ardupilot(m, api_url, recorder, status, on_status, opts, battery_change)
+    else:
+        _run_async(_fly_px4_watched(m, api_url, recorder, status, on_status, opts,
+                                    battery_change, forward_to))
+    status.phase = "done"
+    on_status(status)
+    return status
+
+
+class _DaemonExecutor(concurrent.futures.ThreadPoolExecutor):
+    """Each call in its own daemon thread: a MAVSDK call blocked in C on a vehicle that
+    went silent must not keep fly-plan from ending (asyncio.run and the interpreter's
+    exit both join the default executor's threads)."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        f = concurrent.futures.Future()
+
+        def run():
+            if f.set_running_or_notify_cancel():
+                try:
+                    f.set_result(fn(*args, **kwargs))
+                except BaseException as e:  # handed to the awaiting coroutine
+                    f.set_exception(e)
+        threading.Thread(target=run, daemon=True, name="fly-plan-mavsdk").start()
+        return f
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        pass
+
+
+def _run_async(coro):
+    """asyncio.run without waiting for blocked executor threads on the way out."""
+    loop = asyncio.new_event_loop()
+    loop.set_default_executor(_DaemonExecutor(max_workers=1))
+    try:
+        return loop.run_until_complete(coro)
+    finally:
+        for t in asyncio.all_tasks(loop):
+            t.cancel()
+        loop.run_until_complete(asyncio.sleep(0))
+        loop.close()
+
+
+async def _fly_px4_watched(m, url, rec, status, on_status, opts, battery_change, forward_to):
+    """The PX4 flight, cut short when the recorder hears nothing (MAVSDK may block)."""
+    fly = asyncio.create_task(_fly_px4(m, url, rec, status, on_status, opts,
+                                       battery_change, forward_to))
+    while not fly.done():
+        await asyncio.wait({fly}, timeout=0.2)
+        if fly.done():
+            break
+        if not rec.heard.is_set() and time.monotonic() - rec.started_at > 20.0:
+            fly.cancel()
+            raise FlightError("the flight record hears no MAVLink from the vehicle after 20 s")
+        if rec.heard.is_set() and rec.silence_s > opts.link_timeout_s:
+            fly.cancel()
+            raise FlightError(
+                f"lost the vehicle: no MAVLink for {rec.silence_s:.1f} s during "
+                f"{status.phase} (sortie {status.sortie}/{status.sorties}, "
+                f"{status.photos} photos recorded)")
+    fly.result()
+
+
+__all__ = ["FlightAborted", "FlightError", "FlightStatus", "FlyOptions", "PreflightError",
+           "fly_mission", "parse_connect_url", "pymavlink_url"]

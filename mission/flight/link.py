@@ -1,0 +1,252 @@
+"""The flight's MAVLink plumbing: --connect URLs, and commands, parameters, the mission
+upload handshake and the log download over the recorder's pymavlink link."""
+
+from __future__ import annotations
+
+import struct
+import time
+from pathlib import Path
+
+from mission import encode
+from mission.errors import MissionError
+from mission.flight.record import LinkRecorder
+
+MISSION_RESULTS = {1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE",
+                   5: "INVALID", 6: "INVALID_PARAM1", 7: "INVALID_PARAM2",
+                   8: "INVALID_PARAM3", 9: "INVALID_PARAM4", 10: "INVALID_PARAM5_X",
+                   11: "INVALID_PARAM6_Y", 12: "INVALID_PARAM7", 13: "INVALID_SEQUENCE",
+                   14: "DENIED", 15: "OPERATION_CANCELLED"}
+MAV_RESULTS = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+               5: "IN_PROGRESS", 6: "CANCELLED"}
+
+
+class FlightError(MissionError, RuntimeError):
+    """The flight could not go on (vehicle lost, refused command, wrong home)."""
+
+
+# --- connection URLs ------------------------------------------------------------------
+def parse_connect_url(url: str) -> tuple[str, str, int]:
+    """(scheme, host or device, port or baud) of a MAVSDK URL; one-line error otherwise.
+
+    ``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcpout://HOST:PORT``,
+    ``tcpin://HOST:PORT`` and ``serial://DEV:BAUD`` (MAVSDK's syntax).
+    """
+    scheme, sep, rest = url.partition("://")
+    allowed = "udpin://HOST:PORT, udpout://HOST:PORT, tcpout://HOST:PORT or serial://DEV:BAUD"
+    if not sep or scheme not in ("udpin", "udpout", "tcpout", "tcpin", "serial"):
+        raise FlightError(f"--connect {url!r}: use {allowed}")
+    where, _, num = rest.rpartition(":")
+    if not where or not num.isdigit():
+        what = "DEV:BAUD" if scheme == "serial" else "HOST:PORT"
+        raise FlightError(f"--connect {url!r}: {scheme}:// needs {what} (e.g. "
+                          f"{'serial:///dev/ttyACM0:57600' if scheme == 'serial' else scheme + '://127.0.0.1:14540'})")
+    n = int(num)
+    if scheme != "serial" and not 0 < n < 65536:
+        raise FlightError(f"--connect {url!r}: port {n} is not in 1..65535")
+    return scheme, where, n
+
+
+def pymavlink_url(url: str) -> tuple[str, int]:
+    """(pymavlink device string, baud) for a MAVSDK URL."""
+    scheme, where, n = parse_connect_url(url)
+    if scheme == "serial":
+        return where, n
+    return {"udpin": "udpin", "udpout": "udpout", "tcpout": "tcp",
+            "tcpin": "tcpin"}[scheme] + f":{where}:{n}", 57600
+
+
+class _Link:
+    """Commands, parameters, mission upload and log download over the recorder's pymavlink
+    link (for PX4 through MAVSDK's forwarding, which passes them on to the vehicle)."""
+
+    def __init__(self, rec: LinkRecorder, lt: float):
+        from pymavlink import mavutil
+        self.M = mavutil.mavlink
+        self.rec, self.lt = rec, lt
+        self.mav = rec.conn.mav
+
+    @property
+    def target(self) -> tuple[int, int]:
+        return self.rec.state.sysid or 1, 1
+
+    def command(self, cmd: int, params, what: str, timeout_s: float = 5.0,
+                tries: int = 3) -> None:
+        """COMMAND_LONG until its COMMAND_ACK; a refusal is one line with the vehicle's words."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for _ in range(tries):
+            self.rec.flush("COMMAND_ACK")
+            self.mav.command_long_send(*self.target, cmd, 0, *p)
+            ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
+            while ack is not None and ack.result == 5:  # IN_PROGRESS: the final one follows
+                ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
+            self.rec.check(self.lt, what)
+            if ack is None:
+                continue
+            if ack.result != 0:
+                said = self.rec.state.statustexts[-1:] or [""]
+                raise FlightError(f"the vehicle refused {what} "
+                                  f"({MAV_RESULTS.get(ack.result, ack.result)})"
+                                  + (f": {said[0]}" if said[0] else ""))
+            return
+        raise FlightError(f"no answer to {what} after {tries} tries")
+
+    def set_mode(self, mode: int, name: str, timeout_s: float = 10.0) -> None:
+        self.command(self.M.MAV_CMD_DO_SET_MODE, (1, mode), f"mode {name}")
+        self.rec.wait(lambda st: st.custom_mode == mode, timeout_s,
+                      f"the vehicle to report mode {name}", self.lt)
+
+    def intervals(self) -> None:
+        """Ask for the stream the record needs (runtime only: no parameter is changed)."""
+        rates = {33: 10, 30: 10, 42: 2, 245: 2, 1: 1, 158: 10, 285: 10, 24: 1, 253: 0}
+        for msg_id, hz in rates.items():
+            if hz:
+                self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                           0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+
+    def param(self, name: str, tries: int = 2, timeout_s: float = 1.0) -> float | None:
+        """A parameter's value, or None when the vehicle does not answer."""
+        for _ in range(tries):
+            self.rec.flush("PARAM_VALUE")
+            self.mav.param_request_read_send(*self.target, name.encode(), -1)
+            pv = self.rec.take("PARAM_VALUE", timeout_s, lambda p: _param_id(p) == name)
+            if pv is not None:
+                return _param_number(pv, self.rec.state.autopilot)
+        return None
+
+    def set_param(self, name: str, value: float, integer: bool = False) -> None:
+        M = self.M
+        v, kind = float(value), M.MAV_PARAM_TYPE_REAL32
+        if integer:
+            kind = M.MAV_PARAM_TYPE_INT32
+            if self.rec.state.autopilot == M.MAV_AUTOPILOT_PX4:  # bytewise (PX4)
+                v = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        self.mav.param_set_send(*self.target, name.encode(), v, kind)
+        self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
+        self.rec.record.event("params", f"{name} set to {value:g}")
+
+    def home(self, timeout_s: float = 60.0):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            self.mav.command_long_send(*self.target, self.M.MAV_CMD_REQUEST_MESSAGE, 0, 242,
+                                       0, 0, 0, 0, 0, 0)
+            hp = self.rec.take("HOME_POSITION", 2.0)
+            self.rec.check(self.lt, "the home position")
+            if hp is not None and (hp.latitude, hp.longitude) != (0, 0):
+                return hp
+        raise FlightError(f"the vehicle reported no home position within {timeout_s:.0f} s "
+                          f"(no GPS fix?): nothing was uploaded")
+
+    def upload(self, items, timeout_s: float = 30.0) -> None:
+        """The mission protocol as QGC/MAVSDK do it: answer every request (duplicates too);
+        a NACK for a sequence already answered (INVALID_SEQUENCE) is not fatal; the final
+        MISSION_ACK decides."""
+        kinds = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+        self.rec.flush(kinds)
+        n = len(items)
+        self.mav.mission_count_send(*self.target, n, 0)
+        t0 = last = time.monotonic()
+        count_sent, answered = 1, set()
+        while time.monotonic() - t0 < timeout_s:
+            msg = self.rec.take(kinds, 0.5)
+            self.rec.check(self.lt, "the mission upload")
+            if msg is None:
+                if not answered and time.monotonic() - last > 2.0 and count_sent < 5:
+                    self.mav.mission_count_send(*self.target, n, 0)  # the count was lost
+                    count_sent, last = count_sent + 1, time.monotonic()
+                continue
+            last = time.monotonic()
+            if msg.get_type() == "MISSION_ACK":
+                if getattr(msg, "mission_type", 0) not in (0, None):
+                    continue
+                if msg.type == 0:
+                    return
+                if msg.type == 13:  # INVALID_SEQUENCE: the answer to a duplicate request
+                    continue
+                raise FlightError(f"the vehicle refused the mission upload: "
+                                  f"MAV_MISSION_{MISSION_RESULTS.get(msg.type, msg.type)}"
+                                  f" (after {len(answered)} of {n} items)")
+            if not 0 <= msg.seq < n:
+                continue
+            it = items[msg.seq]
+            k = encode.xy_scale(it.frame)
+            self.mav.mission_item_int_send(*self.target, it.seq, it.frame, it.command,
+                                           it.current, it.autocontinue, it.param1,
+                                           it.param2, it.param3, it.param4,
+                                           int(round(it.x * k)), int(round(it.y * k)), it.z, 0)
+            answered.add(msg.seq)
+        raise FlightError(f"mission upload: no final acknowledgement within {timeout_s:.0f} s "
+                          f"({len(answered)} of {n} items requested)")
+
+    def arm(self, timeout_s: float = 90.0) -> None:
+        """Arm, retrying while the pre-arm checks (EKF, GPS) are not yet passed."""
+        t0 = time.monotonic()
+        while True:
+            try:
+                self.command(self.M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arming")
+                break
+            except FlightError as e:
+                if "refused" not in str(e) or time.monotonic() - t0 > timeout_s:
+                    raise
+                time.sleep(1.0)
+        self.rec.wait(lambda st: st.armed, 10, "the vehicle to report armed", self.lt)
+
+    def download_log(self, folder: Path, timeout_s: float = 300.0) -> Path | None:
+        """The newest DataFlash log (LOG_REQUEST_LIST / LOG_REQUEST_DATA) into ``folder``."""
+        self.rec.flush(("LOG_ENTRY", "LOG_DATA"))
+        self.mav.log_request_list_send(*self.target, 0, 0xFFFF)
+        entries = {}
+        while True:
+            e = self.rec.take("LOG_ENTRY", 3.0)
+            if e is None:
+                break
+            if e.num_logs == 0:
+                break
+            entries[e.id] = e
+            if len(entries) >= e.num_logs:
+                break
+        if not entries:
+            self.rec.record.event("log", "the vehicle lists no log")
+            return None
+        entry = entries[max(entries)]
+        size = entry.size
+        data = bytearray(size)
+        have = [False] * ((size + 89) // 90)
+        t0 = time.monotonic()
+        self.mav.log_request_data_send(*self.target, entry.id, 0, 0xFFFFFFFF)
+        while not all(have) and time.monotonic() - t0 < timeout_s:
+            d = self.rec.take("LOG_DATA", 1.0, lambda x: x.id == entry.id)
+            if d is None:
+                gap = have.index(False)
+                end = gap
+                while end < len(have) and not have[end]:
+                    end += 1
+                self.mav.log_request_data_send(*self.target, entry.id, gap * 90,
+                                               (end - gap) * 90)
+                continue
+            if d.count == 0 or d.ofs >= size:
+                continue
+            data[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
+            have[d.ofs // 90] = True
+        self.mav.log_request_end_send(*self.target)
+        if not all(have):
+            self.rec.record.event("log", f"log {entry.id}: {sum(have)} of {len(have)} "
+                                  f"blocks after {timeout_s:.0f} s; not saved")
+            return None
+        path = Path(folder) / f"autopilot_{entry.id}.bin"
+        path.write_bytes(bytes(data))
+        self.rec.record.event("log", f"downloaded log {entry.id} ({size} bytes) to {path.name}")
+        return path
+
+
+def _param_number(pv, autopilot: int | None) -> float:
+    """PARAM_VALUE's number: PX4 sends integers bytewise in the float, ArduPilot as floats."""
+    if autopilot == 12 and pv.param_type in (1, 2, 3, 4, 5, 6):
+        return float(struct.unpack("<i", struct.pack("<f", pv.param_value))[0])
+    return float(pv.param_value)
+
+
+def _param_id(p) -> str:
+    pid = p.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")

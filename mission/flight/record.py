@@ -1,0 +1,382 @@
+"""The flight record, written as it happens and flushed line by line.
+
+``DIR/flight/captures.jsonl`` (one line per photo), ``track.jsonl`` (pose at telemetry
+rate), ``events.jsonl`` (mode changes, warnings, faults) and the raw MAVLink stream as
+``mavlink.tlog`` (each packet behind its 8-byte big-endian microsecond timestamp, as
+MAVProxy and QGroundControl write tlogs). A crash or a lost link keeps everything already
+received.
+
+:class:`LinkRecorder` listens to a MAVLink link (the ground-station port that PX4 SITL
+and the built-in SITL send to) in a thread and feeds the record: it sees every
+CAMERA_IMAGE_CAPTURED / CAMERA_FEEDBACK as it arrives, so no photo is lost to MAVSDK's
+camera plugin discovering the camera late.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import threading
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from mission.frames import LocalFrame
+
+
+def _utc(t_unix_s: float) -> str:
+    return datetime.fromtimestamp(t_unix_s, tz=timezone.utc).isoformat(timespec="milliseconds")
+
+
+def quaternion_to_euler_deg(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) degrees of a NED (w, x, y, z) quaternion (Z-Y-X order)."""
+    w, x, y, z = (float(v) for v in q)
+    sinp = 2 * (w * y - z * x)
+    if abs(sinp) > 1 - 1e-7:
+        # Gimbal lock (straight up or down): only yaw -/+ roll is defined; give it all to
+        # yaw, as a camera looking straight down has no roll of its own.
+        pitch = math.copysign(90.0, sinp)
+        yaw = -math.copysign(2.0, sinp) * math.atan2(x, w)
+        return 0.0, pitch, math.degrees(yaw) % 360.0
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(sinp)
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return math.degrees(roll), math.degrees(pitch), math.degrees(yaw) % 360.0
+
+
+class FlightRecord:
+    """Append-only JSONL files plus the tlog, flushed after every write."""
+
+    def __init__(self, folder: Path, frame: LocalFrame, home_alt_amsl_m: float):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.frame = frame
+        self.home_alt_amsl_m = home_alt_amsl_m
+        self._files = {name: open(self.folder / f"{name}.jsonl", "w", encoding="utf-8")
+                       for name in ("captures", "track", "events")}
+        self._tlog = open(self.folder / "mavlink.tlog", "wb")
+        self._lock = threading.Lock()
+        self.captures: list[dict] = []
+        self.listeners: list = []  # callables(kind, record): MQTT, Rerun, console
+
+    def _write(self, name: str, rec: dict) -> None:
+        with self._lock:
+            f = self._files[name]
+            f.write(json.dumps(rec) + "\n")
+            f.flush()
+        for fn in self.listeners:
+            fn(name, rec)
+
+    def tlog(self, raw: bytes, t_unix_s: float | None = None) -> None:
+        t = time.time() if t_unix_s is None else t_unix_s
+        with self._lock:
+            self._tlog.write(struct.pack(">Q", int(t * 1e6)) + raw)
+            self._tlog.flush()
+
+    def capture(self, image_index: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+                azimuth_deg: float, elevation_deg: float, roll_deg: float, source: str,
+                t_unix_s: float, planned_index: int | None = None) -> dict:
+        e, n = self.frame.lonlat2enu(lon_deg, lat_deg)
+        rec = {"image_index": int(image_index), "planned_index": planned_index,
+               "time_utc": _utc(t_unix_s), "lat_deg": lat_deg, "lon_deg": lon_deg,
+               "alt_amsl_m": round(alt_amsl_m, 3),
+               "alt_rel_m": round(alt_amsl_m - self.home_alt_amsl_m, 3),
+               "east_m": round(float(e), 3), "north_m": round(float(n), 3),
+               "up_m": round(alt_amsl_m, 3), "azimuth_deg": round(azimuth_deg % 360.0, 3),
+               "elevation_deg": round(elevation_deg, 3), "roll_deg": round(roll_deg, 3),
+               "source": source}
+        self.captures.append(rec)
+        self._write("captures", rec)
+        return rec
+
+    def track(self, rec: dict) -> None:
+        self._write("track", rec)
+
+    def event(self, kind: str, text: str, **extra) -> None:
+        self._write("events", {"time_utc": _utc(time.time()), "kind": kind, "text": text,
+                               **extra})
+
+    def close(self) -> None:
+        with self._lock:
+            for f in self._files.values():
+                f.close()
+            self._tlog.close()
+
+
+class Interrupted(Exception):
+    """The user asked the flight to stop (Ctrl-C / SIGTERM) while fly-plan waited."""
+
+
+class VehicleState:
+    """What the vehicle last said about itself, one field per confirmation we wait for."""
+
+    def __init__(self):
+        self.sysid: int | None = None
+        self.autopilot: int | None = None  # MAV_AUTOPILOT of the vehicle's heartbeat
+        self.armed = False
+        self.custom_mode: int | None = None
+        self.landed_state: int | None = None  # MAV_LANDED_STATE (1 ground, 2 air, ...)
+        self.relative_alt_m: float | None = None
+        self.mission_seq: int | None = None
+        self.mission_total: int | None = None
+        self.mission_state: int | None = None  # MISSION_STATE (1 none ... 5 complete)
+        self.reached: int | None = None
+        self.statustexts: list[str] = []
+        self.heartbeats = 0
+        self.mission_currents = 0  # MISSION_CURRENT messages so far (to wait for a fresh one)
+
+
+def _gimbal_from(msg) -> tuple[float, float, bool] | None:
+    """(pitch, yaw, yaw is earth-framed) degrees of a MOUNT_STATUS or
+    GIMBAL_DEVICE_ATTITUDE_STATUS; the yaw is from the nose unless the status says north
+    (GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME 64, or the older YAW_LOCK 16 without
+    YAW_IN_VEHICLE_FRAME 32)."""
+    if msg.get_type() == "MOUNT_STATUS":
+        return msg.pointing_a / 100.0, msg.pointing_c / 100.0, False
+    _, pitch, yaw = quaternion_to_euler_deg(msg.q)
+    if not (math.isfinite(pitch) and math.isfinite(yaw)):
+        return None
+    flags = int(msg.flags)
+    earth = bool(flags & 64) or (bool(flags & 16) and not flags & 32)
+    return pitch, (yaw if earth else (yaw + 180.0) % 360.0 - 180.0), earth
+
+
+class LinkRecorder:
+    """Listen to ``url`` (pymavlink syntax, e.g. ``udpin:127.0.0.1:14550``) in a thread.
+
+    ``conn``: an open pymavlink connection to read instead (the ArduPilot flyer shares its
+    link: one reader, so no message is consumed twice). Besides writing the record it keeps
+    a :class:`VehicleState` and hands mission-protocol, COMMAND_ACK, PARAM_VALUE and
+    LOG_* messages to whoever waits for them (:meth:`take`).
+    """
+
+    PROTOCOL = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "COMMAND_ACK",
+                "PARAM_VALUE", "LOG_ENTRY", "LOG_DATA", "HOME_POSITION")
+
+    def __init__(self, url: str | None, record: FlightRecord, conn=None, baud: int = 57600):
+        from pymavlink import mavutil
+        self.record = record
+        self.conn = conn if conn is not None else mavutil.mavlink_connection(
+            url, baud=baud, source_system=255, source_component=191,
+            dialect="ardupilotmega")
+        self.last_rx = time.monotonic()
+        self.heard = threading.Event()
+        self._stop = threading.Event()
+        self._mode = None
+        self._pos = None
+        self._att = None
+        self._gimbal: tuple[float, float, bool] | None = None
+        self._shutters: set[int] = set()
+        self._thread = threading.Thread(target=self._run, name="fly-plan-recorder",
+                                        daemon=True)
+        self._cond = threading.Condition()
+        self._inbox: list = []
+        self.state = VehicleState()
+        self.photos = 0
+        self.battery_percent = None
+        self.started_at = time.monotonic()
+        self.abort = threading.Event()  # set by the signal handler: waits raise Interrupted
+
+    def start(self) -> "LinkRecorder":
+        self.started_at = time.monotonic()
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3)
+        self.conn.close()
+
+    @property
+    def silence_s(self) -> float:
+        return time.monotonic() - self.last_rx
+
+    # --- waiting for the vehicle -------------------------------------------------------
+    def check(self, link_timeout_s: float, what: str) -> None:
+        """Raise when the user interrupts or the vehicle has been silent too long."""
+        if self.abort.is_set():
+            raise Interrupted(what)
+        if self.heard.is_set() and self.silence_s > link_timeout_s:
+            from mission.flight.fly import FlightError
+            raise FlightError(f"lost the vehicle: no MAVLink for {self.silence_s:.1f} s "
+                              f"while waiting for {what} ({self.photos} photos recorded)")
+
+    def wait(self, pred, timeout_s: float, what: str, link_timeout_s: float = 3.0,
+             fail=None):
+        """Block until ``pred(state)`` is truthy; a one-line FlightError after ``timeout_s``.
+
+        ``fail(state)``: a reason (str) to give up at once (a refusal the vehicle sent).
+        """
+        from mission.flight.fly import FlightError
+        t0 = time.monotonic()
+        with self._cond:
+            while True:
+                got = pred(self.state)
+                if got:
+                    return got
+                reason = fail(self.state) if fail is not None else None
+                if reason:
+                    raise FlightError(f"{what}: {reason}")
+                self.check(link_timeout_s, what)
+                if time.monotonic() - t0 > timeout_s:
+                    last = self.state.statustexts[-1:] or ["nothing"]
+                    raise FlightError(f"timed out after {timeout_s:.0f} s waiting for "
+                                      f"{what} (the vehicle last said: {last[0]})")
+                self._cond.wait(0.1)
+
+    def take(self, types, timeout_s: float, condition=None):
+        """The next protocol message of ``types`` (queued since the last take), or None."""
+        types = (types,) if isinstance(types, str) else tuple(types)
+        t0 = time.monotonic()
+        with self._cond:
+            while True:
+                for k, m in enumerate(self._inbox):
+                    if m.get_type() in types and (condition is None or condition(m)):
+                        del self._inbox[k]
+                        return m
+                if self.abort.is_set():
+                    raise Interrupted(types[0])
+                left = timeout_s - (time.monotonic() - t0)
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.1))
+
+    def flush(self, types) -> None:
+        """Forget queued protocol messages of ``types`` (before a new exchange)."""
+        types = (types,) if isinstance(types, str) else tuple(types)
+        with self._cond:
+            self._inbox = [m for m in self._inbox if m.get_type() not in types]
+
+    # --- the reader -------------------------------------------------------------------
+    def _is_vehicle(self, msg) -> bool:
+        """Messages of the autopilot's system (its sysid learnt from its first heartbeat)."""
+        if self.state.sysid is None:
+            if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8 and msg.type not in (6, 18):
+                self.state.sysid = msg.get_srcSystem()
+                self.state.autopilot = msg.autopilot
+            else:
+                return False
+        return msg.get_srcSystem() == self.state.sysid
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.2)
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    return
+                time.sleep(0.1)
+                continue
+            if msg is None or msg.get_type() == "BAD_DATA" or not self._is_vehicle(msg):
+                continue
+            with self._cond:
+                self.last_rx = time.monotonic()
+                self.heard.set()
+                self._handle(msg, time.time())
+                self._cond.notify_all()
+
+    def _shutter(self, index: int) -> bool:
+        """True the first time a shutter index is seen: one photo, one capture record."""
+        if index in self._shutters:
+            return False
+        self._shutters.add(index)
+        self.photos += 1
+        return True
+
+    def _handle(self, msg, now: float) -> None:
+        t = msg.get_type()
+        if t != "LOG_DATA":  # the log itself is saved whole after the download
+            self.record.tlog(msg.get_msgbuf(), now)
+        st = self.state
+        if t in self.PROTOCOL:
+            self._inbox.append(msg)
+            del self._inbox[:-500]
+        if t == "CAMERA_IMAGE_CAPTURED":
+            # PX4: q is the camera's attitude (camera_feedback composes the gimbal).
+            if self._shutter(msg.image_index):
+                roll, pitch, yaw = quaternion_to_euler_deg(msg.q)
+                self.record.capture(msg.image_index, msg.lat / 1e7, msg.lon / 1e7,
+                                    msg.alt / 1000.0, yaw, pitch, roll,
+                                    "CAMERA_IMAGE_CAPTURED", msg.time_utc / 1e6 or now)
+        elif t == "CAMERA_FEEDBACK":
+            # ArduPilot: roll/pitch/yaw are the VEHICLE's
+            # (AP_Camera_Backend::prep_mavlink_msg_camera_feedback); the camera is the
+            # vehicle turned by the gimbal, whose pitch is earth-stabilised.
+            if self._shutter(msg.img_idx - 1):
+                az, el, roll = self._camera_from_vehicle(msg.roll, msg.pitch, msg.yaw)
+                self.record.capture(msg.img_idx - 1, msg.lat / 1e7, msg.lng / 1e7,
+                                    msg.alt_msl, az, el, roll, "CAMERA_FEEDBACK",
+                                    msg.time_usec / 1e6 if msg.time_usec > 1e15 else now)
+        elif t in ("MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"):
+            g = _gimbal_from(msg)
+            if g is not None:
+                self._gimbal = g
+        elif t == "GLOBAL_POSITION_INT":
+            self._pos = msg
+            st.relative_alt_m = msg.relative_alt / 1000.0
+        elif t == "ATTITUDE":
+            self._att = msg
+        elif t == "SYS_STATUS":
+            self.battery_percent = msg.battery_remaining
+        elif t == "EXTENDED_SYS_STATE":
+            st.landed_state = msg.landed_state
+        elif t == "MISSION_CURRENT":
+            st.mission_seq = msg.seq
+            st.mission_total = getattr(msg, "total", None)
+            st.mission_state = getattr(msg, "mission_state", None)
+            st.mission_currents += 1
+        elif t == "MISSION_ITEM_REACHED":
+            st.reached = msg.seq
+        elif t == "HEARTBEAT":
+            if msg.get_srcComponent() != 1 and st.custom_mode is not None:
+                return  # a camera's or gimbal's heartbeat says nothing of the vehicle
+            st.heartbeats += 1
+            st.armed, st.custom_mode = bool(msg.base_mode & 128), msg.custom_mode
+            mode = (msg.base_mode & 128, msg.custom_mode)
+            if mode != self._mode:
+                self._mode = mode
+                self.record.event("mode", f"custom_mode {msg.custom_mode}, "
+                                  f"{'armed' if msg.base_mode & 128 else 'disarmed'}",
+                                  custom_mode=msg.custom_mode,
+                                  armed=bool(msg.base_mode & 128))
+        elif t == "STATUSTEXT":
+            st.statustexts.append(msg.text)
+            del st.statustexts[:-50]
+            self.record.event("statustext", msg.text, severity=msg.severity)
+        self._track(now)
+
+    def _camera_from_vehicle(self, roll_deg, pitch_deg, yaw_deg):
+        """(azimuth, elevation, roll) of a gimbal camera from the vehicle's attitude."""
+        if self._gimbal is None:
+            return yaw_deg % 360.0, -90.0 + pitch_deg, 0.0  # fixed, looking down
+        g_pitch, g_yaw, earth = self._gimbal
+        return ((g_yaw if earth else yaw_deg + g_yaw) % 360.0), g_pitch, 0.0
+
+    def _track(self, now: float) -> None:
+        if self._pos is None or self._att is None or now - getattr(self, "_last_track", 0) < 0.2:
+            return
+        self._last_track = now
+        p = self._pos
+        e, n = self.record.frame.lonlat2enu(p.lon / 1e7, p.lat / 1e7)
+        self.record.track({
+            "time_utc": _utc(now), "lat_deg": p.lat / 1e7, "lon_deg": p.lon / 1e7,
+            "alt_amsl_m": p.alt / 1000.0, "alt_rel_m": p.relative_alt / 1000.0,
+            "east_m": round(float(e), 3), "north_m": round(float(n), 3),
+            "roll_deg": round(math.degrees(self._att.roll), 2),
+            "pitch_deg": round(math.degrees(self._att.pitch), 2),
+            "yaw_deg": round(math.degrees(self._att.yaw) % 360.0, 2),
+            "speed_m_s": round(float(np.hypot(p.vx, p.vy)) / 100.0, 2)})
+
+
+def read_captures(path: str | Path) -> list[dict]:
+    """The lines of a captures.jsonl (a truncated last line is ignored)."""
+    out = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return out
