@@ -159,8 +159,6 @@ def test_px4_flies_a_mission_it_has_already_flown(px4_flight):
     assert again["photos_taken"] == again["photos_planned"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="PX4's camera_capture.q is the camera's attitude "
-                   "(issue 14 item 5): needs the ULog reader fix in mission/logs (H3)")
 def test_px4_ulog_equals_the_flight_record(px4_flight):
     result, site, out, _ = _flown(px4_flight)
     _check_log_equals_record(result, site, out)

@@ -211,22 +211,33 @@ class _Link:
         size = entry.size
         data = bytearray(size)
         have = [False] * ((size + 89) // 90)
+        got = [0]
+
+        def sink(d):
+            if d.id == entry.id and d.count and d.ofs < size and not have[d.ofs // 90]:
+                data[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
+                have[d.ofs // 90] = True
+                got[0] += 1
+        self.rec.log_sink = sink
         t0 = time.monotonic()
-        self.mav.log_request_data_send(*self.target, entry.id, 0, 0xFFFFFFFF)
-        while not all(have) and time.monotonic() - t0 < timeout_s:
-            d = self.rec.take("LOG_DATA", 1.0, lambda x: x.id == entry.id)
-            if d is None:
-                gap = have.index(False)
-                end = gap
-                while end < len(have) and not have[end]:
-                    end += 1
-                self.mav.log_request_data_send(*self.target, entry.id, gap * 90,
-                                               (end - gap) * 90)
-                continue
-            if d.count == 0 or d.ofs >= size:
-                continue
-            data[d.ofs:d.ofs + d.count] = bytes(d.data[:d.count])
-            have[d.ofs // 90] = True
+        try:
+            self.mav.log_request_data_send(*self.target, entry.id, 0, 0xFFFFFFFF)
+            last = (got[0], time.monotonic())
+            while got[0] < len(have) and time.monotonic() - t0 < timeout_s:
+                time.sleep(0.2)
+                self.rec.check(self.lt, "the log download")
+                if got[0] != last[0]:
+                    last = (got[0], time.monotonic())
+                elif time.monotonic() - last[1] > 1.0:  # the stream stopped: ask for a gap
+                    gap = have.index(False)
+                    end = gap
+                    while end < len(have) and not have[end]:
+                        end += 1
+                    self.mav.log_request_data_send(*self.target, entry.id, gap * 90,
+                                                   (end - gap) * 90)
+                    last = (got[0], time.monotonic())
+        finally:
+            self.rec.log_sink = None
         self.mav.log_request_end_send(*self.target)
         if not all(have):
             self.rec.record.event("log", f"log {entry.id}: {sum(have)} of {len(have)} "

@@ -11,44 +11,52 @@ NAV_LOITER_TIME = 19
 
 
 def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
-    """The PX4 items as PX4 must fly them (belongs in mission.encode: issue 14 items 3-4).
+    """The PX4 items of :func:`mission.encode.px4_items` as fly-plan flies them (measured
+    on real PX4 SIH, tests/test_real_autopilots.py; issue 14 items 3-4):
 
     * NaN ("not used", as QGC and MAVSDK write it) for DO_GIMBAL_MANAGER_PITCHYAW's pitch
       and yaw rates, which PX4 otherwise takes as a rate command of 0 (gimbal level).
     * TAKEOFF yaw: the first photo's heading, as MAVSDK sets it (turn while climbing).
-    * A photo waypoint gets MAVSDK's 0.5 s hold so that PX4 stops on it instead of
-      cutting past within the acceptance radius; the sortie's first one holds long
-      enough for a half turn (PX4 forgets the TAKEOFF yaw after the climb).
-    * The photo hold is NAV_LOITER_TIME at the waypoint rather than NAV_DELAY: NAV_DELAY
-      carries no position, and PX4 holds at its altitude field, 0 AMSL (the vehicle sank
-      ~1.5 m/s until the photo); NAV_LOITER_TIME holds the waypoint and its yaw.
+    * A photo waypoint keeps MAVSDK's 0.5 s hold (PX4 stops on it instead of cutting
+      past within the acceptance radius), and the photo hold follows as NAV_LOITER_TIME
+      at the waypoint with force_heading (param2 1) and the yaw (param4): PX4 counts a
+      waypoint "reached" within MIS_YAW_ERR (12 deg) of its yaw and holds the heading it
+      has, so a hold on the waypoint alone left photos up to 3.4 deg off and the demo
+      3.6 points below its plan; with the loiter, every photo is within 0.2 deg.
+      (NAV_DELAY carries no position: PX4 held its altitude field, 0 AMSL.)
+    * The sortie's first photo waypoint holds for a half turn: PX4 drops the TAKEOFF
+      yaw once it has climbed (Mission::set_mission_items, "ignore yaw here").
     """
-    out, last_wp = [], None
+    out, first = [], True
+
+    def add(frame, cmd, p, x, y, z, it):
+        out.append(encode.RawItem(len(out), frame, cmd, it.current, it.autocontinue, *p,
+                                  x, y, z, it.photo))
     for it in encode.px4_items(m, s):
         p = [it.param1, it.param2, it.param3, it.param4]
-        frame, cmd, x, y, z = it.frame, it.command, it.x, it.y, it.z
-        if cmd == encode.DO_GIMBAL_MANAGER_PITCHYAW:
+        if it.command == encode.DO_GIMBAL_MANAGER_PITCHYAW:
             p[2] = p[3] = math.nan
-        elif cmd == encode.NAV_TAKEOFF:
+        elif it.command == encode.NAV_TAKEOFF:
             p[3] = s.waypoints[0].yaw_deg
-        elif cmd == encode.NAV_WAYPOINT:
-            if it.photo >= 0:
-                p[0] = max(p[0], 0.5)
-                if last_wp is None:
-                    # PX4 drops the TAKEOFF yaw once it has climbed (Mission::
-                    # set_mission_items, "ignore yaw here"): the heading at the first
-                    # waypoint is unknown, so it holds long enough to turn half round.
-                    p[0] = max(p[0], 180.0 / m.vehicle.yaw_rate_deg_s)
-            last_wp = it
-        elif cmd == encode.NAV_DELAY and last_wp is not None:
-            cmd, frame = NAV_LOITER_TIME, last_wp.frame
-            # param2 > 0: force_heading (the hold starts once the yaw is reached); param4:
-            # the multicopter's yaw (PX4 parse_mavlink_mission_item, MAV_CMD_NAV_LOITER_TIME).
-            p = [it.param1, 1.0, 0.0, last_wp.param4]
-            x, y, z = last_wp.x, last_wp.y, last_wp.z
-        out.append(encode.RawItem(it.seq, frame, cmd, it.current, it.autocontinue, *p,
-                                  x, y, z, it.photo))
+        elif it.command == encode.NAV_DELAY:
+            continue  # (an older encoding's hold: the loiter below replaces it)
+        if it.command == encode.NAV_WAYPOINT and it.photo >= 0:
+            hold = max(it.param1, _delay_after(it, s))
+            p[0] = 180.0 / m.vehicle.yaw_rate_deg_s if first else 0.5
+            first = False
+            add(it.frame, it.command, p, it.x, it.y, it.z, it)
+            add(it.frame, NAV_LOITER_TIME, [hold, 1.0, 0.0, it.param4], it.x, it.y, it.z, it)
+            continue
+        add(it.frame, it.command, p, it.x, it.y, it.z, it)
     return out
+
+
+def _delay_after(wp: encode.RawItem, s: Sortie) -> float:
+    """The photo's planned hold (the waypoint's loiter time)."""
+    for w in s.waypoints:
+        if w.photo == wp.photo:
+            return w.loiter_time_s
+    return 0.0
 
 
 def _px4_items(m: Mission, s: Sortie):

@@ -175,6 +175,7 @@ class LinkRecorder:
         self._cond = threading.Condition()
         self._inbox: list = []
         self.state = VehicleState()
+        self.log_sink = None  # callable(LOG_DATA) while a log is downloaded
         self.photos = 0
         self.battery_percent = None
         self.started_at = time.monotonic()
@@ -291,7 +292,9 @@ class LinkRecorder:
         if t != "LOG_DATA":  # the log itself is saved whole after the download
             self.record.tlog(msg.get_msgbuf(), now)
         st = self.state
-        if t in self.PROTOCOL:
+        if t == "LOG_DATA" and self.log_sink is not None:
+            self.log_sink(msg)  # straight into the download: thousands a second
+        elif t in self.PROTOCOL:
             self._inbox.append(msg)
             del self._inbox[:-500]
         if t == "CAMERA_IMAGE_CAPTURED":
