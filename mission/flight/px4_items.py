@@ -24,6 +24,9 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
       has, so a hold on the waypoint alone left photos up to 3.4 deg off and the demo
       3.6 points below its plan; with the loiter, every photo is within 0.2 deg.
       (NAV_DELAY carries no position: PX4 held its altitude field, 0 AMSL.)
+    * DO_GIMBAL_MANAGER_PITCHYAW once the photo's waypoint is reached, before the loiter
+      (given before the waypoint, PX4 SIH reported pitches up to 23 deg off at the
+      photos).
     * The sortie's first photo waypoint holds for a half turn: PX4 drops the TAKEOFF
       yaw once it has climbed (Mission::set_mission_items, "ignore yaw here").
     """
@@ -32,10 +35,12 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
     def add(frame, cmd, p, x, y, z, it):
         out.append(encode.RawItem(len(out), frame, cmd, it.current, it.autocontinue, *p,
                                   x, y, z, it.photo))
+    pending = None
     for it in encode.px4_items(m, s):
         p = [it.param1, it.param2, it.param3, it.param4]
         if it.command == encode.DO_GIMBAL_MANAGER_PITCHYAW:
-            p[2] = p[3] = math.nan
+            pending = (it, [p[0], p[1], math.nan, math.nan])
+            continue  # given at the photo's waypoint (below)
         elif it.command == encode.NAV_TAKEOFF:
             p[3] = s.waypoints[0].yaw_deg
         elif it.command == encode.NAV_DELAY:
@@ -45,6 +50,10 @@ def _px4_flight_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
             p[0] = 180.0 / m.vehicle.yaw_rate_deg_s if first else 0.5
             first = False
             add(it.frame, it.command, p, it.x, it.y, it.z, it)
+            if pending is not None:
+                g, gp = pending
+                add(g.frame, g.command, gp, g.x, g.y, g.z, g)
+                pending = None
             add(it.frame, NAV_LOITER_TIME, [hold, 1.0, 0.0, it.param4], it.x, it.y, it.z, it)
             continue
         add(it.frame, it.command, p, it.x, it.y, it.z, it)
