@@ -10,9 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
+from planner import horizon as hz
 from planner import visibility as vis
+from planner import vislists as vl
 from planner.camera import Camera
 from planner.errors import PlanError
 from planner.terrain import Terrain
@@ -119,6 +122,53 @@ class Scorer:
         fc = counts[:, 1] / total
         return cov, fc, self.fitness_of(cov, fc)
 
+    def horizon(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The horizon map of the terrain points (T, sectors, bands) uint8, its tan
+        table and band edges (m), built on first use (see :func:`score_population_horizon`)."""
+        cached = getattr(self, "_horizon", None)
+        if cached is None:
+            t = self.terrain
+            r = float(self.max_range_m)
+            edges = np.array([0.0, r / 8.0, r / 2.0, r + t.resolution_m])
+            hmap = hz._horizon_map(t.height_m, t.point_cell, t.resolution_m, r, float(self._tol),
+                                   edges, hz.HORIZON_SECTORS)
+            cached = (hmap, hz.horizon_tan_table(), edges)
+            object.__setattr__(self, "_horizon", cached)
+        return cached
+
+    def score_population_horizon(self, population: np.ndarray
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As :meth:`score_population`, with occlusion looked up in a horizon map (per
+        point, sector and distance band) instead of swept per camera: an approximation
+        of the reference kernel, for measuring (benchmarks/score_kernel.py)."""
+        population = np.asarray(population, dtype=np.float64)
+        if population.ndim != 3 or population.shape[-1] != 5:
+            raise PlanError(f"population shape {population.shape}: expected (P, n, 5)")
+        hmap, tan_tab, edges = self.horizon()
+        cams, valid = vis.cameras_from_views(population)
+        t, c = self.terrain, self.camera
+        zmin, zmax = t.z_range_m
+        counts = hz._population_kernel_horizon(
+            cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
+            t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
+            math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
+        total = max(t.n_points, 1)
+        cov, fc = counts[:, 0] / total, counts[:, 1] / total
+        return cov, fc, self.fitness_of(cov, fc)
+
+    def horizon_masks(self, views: np.ndarray) -> np.ndarray:
+        """Per image of ``views`` (n, 5) its own per-point mask (n, T) uint8, occlusion
+        from the horizon map (for comparing pairs with the reference kernel)."""
+        views = _check_views(views)
+        hmap, tan_tab, edges = self.horizon()
+        cams, valid = vis.cameras_from_views(views)
+        t, c = self.terrain, self.camera
+        zmin, zmax = t.z_range_m
+        return hz._image_masks_horizon(
+            cams, valid, self._grid, hmap, tan_tab, edges, t.n_points, t.x0_m, t.y0_m,
+            t.resolution_m, zmin, zmax, math.tan(c.half_fov_width_rad),
+            math.tan(c.half_fov_height_rad), float(self.max_range_m), self._cos2)
+
     def score(self, views: np.ndarray) -> PlanScore:
         """Score one plan ``views`` (n, 5) with per-point detail."""
         views = _check_views(views)
@@ -135,8 +185,105 @@ class Scorer:
     def points_seen_per_image(self, views: np.ndarray) -> np.ndarray:
         """Terrain points each image sees, (n,) int; 0 for absent (NaN) images."""
         views = _check_views(views)
+        return np.concatenate([self._lists_chunk(views[a:a + 64])[2]
+                               for a in range(0, len(views), 64)] or [np.zeros(0, np.int64)])
+
+    def _lists_chunk(self, views: np.ndarray):
+        """The list kernel on a few images: (idx, bits, offsets, length), gaps between
+        the images' lists (each has room for its bound)."""
         cams, valid = vis.cameras_from_views(views)
-        return vis._per_image_kernel(cams, valid, *self._args())
+        bound = vl._list_bounds_kernel(cams, valid, *self._args())
+        offsets = np.zeros(len(cams) + 1, dtype=np.int64)
+        np.cumsum(bound, out=offsets[1:])
+        n_chunks = max(1, min(len(cams), numba.get_num_threads()))
+        idx, bits, length = vl._image_lists_kernel(cams, valid, offsets, n_chunks,
+                                                    *self._args())
+        return idx, bits, length, offsets[:-1]
+
+    def image_lists(self, views: np.ndarray, chunk: int = 64) -> "ImageLists":
+        """Per image of ``views`` (n, 5): the points it sees and their mask bits, the
+        exact kernel's visibility, packed (:class:`ImageLists`); absent (NaN) images have
+        empty lists. Images go in chunks to bound the memory of the list buffers."""
+        views = _check_views(views)
+        parts = []
+        for a in range(0, len(views), chunk):
+            idx, bits, length, offsets = self._lists_chunk(views[a:a + chunk])
+            parts.append(ImageLists(*vl._pack(idx, bits, offsets, length), length))
+        if not parts:
+            return ImageLists(np.empty(0, np.int32), np.empty(0, np.uint8),
+                              np.empty(0, np.int64), np.empty(0, np.int64))
+        return ImageLists.join(parts)
+
+    def plan_state(self, lists: "ImageLists") -> "PlanState":
+        """The incremental state of a plan from its images' lists (:meth:`image_lists`)."""
+        st = PlanState(self, np.zeros((self.terrain.n_points, 5), np.int32),
+                       np.zeros(self.terrain.n_points, np.int32))
+        for i in range(len(lists)):
+            st.add(*lists.get(i))
+        return st
+
+
+@dataclass(frozen=True, eq=False)
+class ImageLists:
+    """Visible points of m images, packed: image i's point indices are
+    ``idx[offset[i]:offset[i] + length[i]]`` (int32, each point once) and their mask
+    bits (seen bit + one angle-bin bit) the same slice of ``bits`` (uint8)."""
+
+    idx: np.ndarray
+    bits: np.ndarray
+    offset: np.ndarray
+    length: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.offset)
+
+    def get(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        o, k = self.offset[i], self.length[i]
+        return self.idx[o:o + k], self.bits[o:o + k]
+
+    @staticmethod
+    def join(parts: list["ImageLists"]) -> "ImageLists":
+        """One packing of several (chunks, or fixed views then a plan)."""
+        if len(parts) == 1:
+            return parts[0]
+        base = np.cumsum([0] + [len(p.idx) for p in parts[:-1]])
+        return ImageLists(np.concatenate([p.idx for p in parts]),
+                          np.concatenate([p.bits for p in parts]),
+                          np.concatenate([p.offset + b for p, b in zip(parts, base)]),
+                          np.concatenate([p.length for p in parts]))
+
+
+@dataclass(eq=False)
+class PlanState:
+    """Per terrain point, images per angle bin and bins reached (T, 5) and images (T,) of
+    one plan, so that adding, removing or swapping an image costs the length of its
+    list, not a plan pass. ``n_seen`` and ``n_functional`` are the plan's point counts."""
+
+    scorer: Scorer
+    bins: np.ndarray
+    seen: np.ndarray
+    n_seen: int = 0
+    n_functional: int = 0
+
+    def add(self, idx: np.ndarray, bits: np.ndarray, sign: int = 1) -> None:
+        ds, df = vl._state_apply(idx, bits, sign, self.bins, self.seen)
+        self.n_seen += ds
+        self.n_functional += df
+
+    def remove(self, idx: np.ndarray, bits: np.ndarray) -> None:
+        self.add(idx, bits, -1)
+
+    @property
+    def coverage(self) -> float:
+        return self.n_seen / max(self.scorer.terrain.n_points, 1)
+
+    @property
+    def functional_coverage(self) -> float:
+        return self.n_functional / max(self.scorer.terrain.n_points, 1)
+
+    @property
+    def fitness(self) -> float:
+        return float(self.scorer.fitness_of(self.coverage, self.functional_coverage))
 
 
 def _check_views(views: np.ndarray) -> np.ndarray:

@@ -7,7 +7,11 @@ gets the cut sum(x_e, e inside S) <= |S| - 1, and it solves again, each time
 warm-started from the best tour known. A tour without subtours is optimal for the full
 model. The first tour comes from the heuristic (nearest neighbour, then 2-opt and Or-opt
 in an iterated local search with double-bridge kicks), so that a time limit always
-leaves a tour, and the bound of the last relaxation gives its gap.
+leaves a tour, and the bound of the last relaxation gives its gap. After the subtour
+cuts, blossom (2-matching) cuts close the half-integral gaps of odd lattices.
+
+Above ``exact_max_nodes`` the tour comes from :func:`planner.tour_search.fast_tour` and
+its bound from :func:`planner.tour_search.one_tree_bound`, both within the time limit.
 """
 
 from __future__ import annotations
@@ -19,69 +23,44 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from planner.errors import PlanError
+from planner.tour_search import (_check, _length, _nearest_neighbour, _rotate,  # noqa: F401
+                                 fast_tour, one_tree_bound, tour_length)
 
 
 @dataclass(frozen=True, eq=False)
 class Tour:
     """A closed tour: ``order`` (n,) visits every node once, starting at the start node.
 
+    ``length_m``: its length (in the matrix's unit: metres for flight tours);
     ``lower_bound`` is a proven bound on the optimum; ``gap`` = (length - bound) / length.
     """
 
     order: np.ndarray
-    length: float
+    length_m: float
     optimal: bool
     lower_bound: float
     seconds: float
     method: str
 
     @property
+    def length(self) -> float:
+        """``length_m`` under its old name, until callers move."""
+        return self.length_m
+
+    @property
     def gap(self) -> float:
-        return 0.0 if self.length <= 0 else max(0.0, (self.length - self.lower_bound) /
-                                                 self.length)
+        return 0.0 if self.length_m <= 0 else max(0.0, (self.length_m - self.lower_bound) /
+                                                   self.length_m)
 
 
 def euclidean_matrix(points: np.ndarray) -> np.ndarray:
     """(n, n) Euclidean distances between points (n, d)."""
+    from scipy.spatial.distance import cdist
     p = np.asarray(points, float)
-    return np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=-1))
-
-
-def flight_time_matrix(points_enu_m: np.ndarray, speed_m_s: float, climb_rate_m_s: float
-                       ) -> np.ndarray:
-    """(n, n) symmetric leg times (s): horizontal and vertical motion at their own rates,
-    the slower one deciding (a multicopter climbs slower than it cruises)."""
-    p = np.asarray(points_enu_m, float)
-    horiz = np.sqrt(((p[:, None, :2] - p[None, :, :2]) ** 2).sum(axis=-1))
-    vert = np.abs(p[:, None, 2] - p[None, :, 2])
-    return np.maximum(horiz / speed_m_s, vert / climb_rate_m_s)
-
-
-def tour_length(dist: np.ndarray, order: np.ndarray) -> float:
-    order = np.asarray(order)
-    return float(dist[order, np.roll(order, -1)].sum())
+    return cdist(p, p)
 
 
 # --- heuristic ---------------------------------------------------------------------
-
-
-@nb.njit(cache=True)
-def _nearest_neighbour(dist, start):
-    n = dist.shape[0]
-    order = np.empty(n, dtype=np.int64)
-    used = np.zeros(n, dtype=np.bool_)
-    order[0] = start
-    used[start] = True
-    for k in range(1, n):
-        last = order[k - 1]
-        best, bj = np.inf, -1
-        for j in range(n):
-            if not used[j] and dist[last, j] < best:
-                best, bj = dist[last, j], j
-        order[k] = bj
-        used[bj] = True
-    return order
 
 
 @nb.njit(cache=True)
@@ -154,15 +133,6 @@ def _or_opt(dist, order):
 
 
 @nb.njit(cache=True)
-def _length(dist, order):
-    n = order.size
-    s = 0.0
-    for k in range(n):
-        s += dist[order[k], order[(k + 1) % n]]
-    return s
-
-
-@nb.njit(cache=True)
 def _local_search(dist, order):
     while True:
         _two_opt(dist, order)
@@ -195,11 +165,6 @@ def _ils(dist, start_tour, kicks, seed):
     return best
 
 
-def _rotate(order: np.ndarray, start: int) -> np.ndarray:
-    k = int(np.nonzero(order == start)[0][0])
-    return np.roll(order, -k)
-
-
 def heuristic_tour(dist: np.ndarray, start: int = 0, kicks: int | None = None, seed: int = 0,
                    time_limit_s: float = 10.0) -> np.ndarray:
     """A good closed tour (n,) from ``start``: nearest neighbour + 2-opt + Or-opt, then an
@@ -221,17 +186,6 @@ def heuristic_tour(dist: np.ndarray, start: int = 0, kicks: int | None = None, s
 
 
 # --- exact ---------------------------------------------------------------------------
-
-
-def _check(dist: np.ndarray) -> np.ndarray:
-    d = np.ascontiguousarray(dist, dtype=np.float64)
-    if d.ndim != 2 or d.shape[0] != d.shape[1]:
-        raise PlanError(f"distance matrix shape {d.shape}: expected (n, n)")
-    if not np.all(np.isfinite(d)) or np.any(d < 0):
-        raise PlanError("distance matrix has negative or non-finite entries")
-    if not np.allclose(d, d.T):
-        raise PlanError("distance matrix is not symmetric")
-    return d
 
 
 def _components(n: int, edges: np.ndarray) -> list[np.ndarray]:
@@ -257,22 +211,13 @@ def _order_from_edges(n: int, edges: np.ndarray, start: int) -> np.ndarray:
 
 
 def _new_highs():
-    """A silent HiGHS instance (HiGHS prints a banner on stdout at its first construction;
-    the planner prints nothing, and ``--json`` output must stay clean)."""
-    import os
-    import sys
+    """A silent HiGHS instance. The core class is used because ``highspy.Highs`` logs
+    HiGHS's banner while it sets up its callbacks, before any option can be set; with
+    ``output_flag`` off first, HiGHS itself prints nothing (the planner prints nothing,
+    and ``--json`` output must stay clean)."""
+    from highspy import _core
 
-    import highspy
-
-    sys.stdout.flush()
-    saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        h = highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
+    h = _core._Highs()
     h.setOptionValue("output_flag", False)
     return h
 
@@ -281,24 +226,38 @@ def solve_tsp(dist: np.ndarray, start: int = 0, time_limit_s: float = 60.0,
               exact_max_nodes: int = 300, integral: bool = False, seed: int = 0) -> Tour:
     """Shortest closed tour through all nodes of the symmetric matrix ``dist`` (n, n).
 
-    Exact (DFJ + lazy subtour cuts, HiGHS) up to ``exact_max_nodes`` within
-    ``time_limit_s``; beyond either, the heuristic tour with the best proven bound.
-    ``integral``: lengths are integers (TSPLIB), so a gap below 1 proves optimality.
+    Exact (DFJ + lazy subtour cuts, HiGHS) up to ``exact_max_nodes``; beyond, the
+    neighbour-list heuristic (:func:`fast_tour`) with a Held-Karp bound. Everything,
+    bounds included, runs within ``time_limit_s`` (beyond it: the best tour and the best
+    bound found, plus at most one 1-tree of overrun). ``integral``: lengths are
+    integers (TSPLIB), so a gap below 1 proves optimality.
     """
-    import highspy
-
     t0 = time.perf_counter()
+    deadline = t0 + time_limit_s
     d = _check(dist)
     n = len(d)
     if n <= 3:
         order = np.roll(np.arange(n), -start)
         length = tour_length(d, order) if n > 1 else 0.0
         return Tour(order, length, True, length, time.perf_counter() - t0, "trivial")
-    best = heuristic_tour(d, start, kicks=2 * n, seed=seed, time_limit_s=0.25 * time_limit_s)
-    best_len = tour_length(d, best)
     if n > exact_max_nodes:
-        return Tour(best, best_len, False, _one_tree_bound(d), time.perf_counter() - t0,
+        best = fast_tour(d, start, 0.7 * time_limit_s, seed)
+        best_len = tour_length(d, best)
+        lower = one_tree_bound(d, best_len, deadline)
+        return Tour(best, best_len, False, min(lower, best_len), time.perf_counter() - t0,
                     "heuristic")
+    best = heuristic_tour(d, start, kicks=2 * n, seed=seed, time_limit_s=0.25 * time_limit_s)
+    return _solve_exact(d, start, best, t0, time_limit_s, integral)
+
+
+def _solve_exact(d: np.ndarray, start: int, best: np.ndarray, t0: float, time_limit_s: float,
+                 integral: bool) -> Tour:
+    """The DFJ binary program warm-started from the tour ``best``, within the limit."""
+    import highspy
+
+    n = len(d)
+    deadline = t0 + time_limit_s
+    best_len = tour_length(d, best)
     iu, ju = np.triu_indices(n, 1)
     m = len(iu)
     edge_id = -np.ones((n, n), dtype=np.int64)
@@ -315,11 +274,13 @@ def solve_tsp(dist: np.ndarray, start: int = 0, time_limit_s: float = 60.0,
     starts = np.arange(0, n * (n - 1), n - 1, dtype=np.int32)
     h.addRows(n, np.full(n, 2.0), np.full(n, 2.0), n * (n - 1), starts,
               np.concatenate(rows).astype(np.int32), np.ones(n * (n - 1)))
-    lower = _lp_cut_phase(h, d, iu, ju, edge_id, m, t0, time_limit_s)
+    lower = _lp_cut_phase(h, d, iu, ju, edge_id, t0 + 0.5 * time_limit_s)
     h.changeColsIntegrality(m, np.arange(m, dtype=np.int32),
                             np.full(m, highspy.HighsVarType.kInteger))
+    # Leave a little time for the 1-tree bound after a MILP that times out.
+    milp_end = deadline - min(0.05 * time_limit_s, 2.0)
     while True:
-        remaining = time_limit_s - (time.perf_counter() - t0)
+        remaining = milp_end - time.perf_counter()
         if remaining <= 0:
             break
         h.setOptionValue("time_limit", float(remaining))
@@ -352,7 +313,7 @@ def solve_tsp(dist: np.ndarray, start: int = 0, time_limit_s: float = 60.0,
         pl = tour_length(d, patched)
         if pl < best_len - 1e-9:
             best, best_len = _rotate(patched, start), pl
-    lower = max(lower, _one_tree_bound(d))
+    lower = max(lower, one_tree_bound(d, best_len, deadline))
     return Tour(best, best_len, best_len - lower <= (1.0 - 1e-6 if integral else 1e-9) * (
         1 if integral else max(1.0, best_len)), min(lower, best_len),
         time.perf_counter() - t0, "milp-timeout")
@@ -366,11 +327,13 @@ def _add_subtour_cut(h, edge_id: np.ndarray, comp: np.ndarray) -> None:
              np.ones(len(ids)))
 
 
-def _lp_cut_phase(h, d, iu, ju, edge_id, m, t0, time_limit_s, max_rounds=200) -> float:
-    """Solve the LP relaxation and add violated subtour cuts until none is left.
+def _lp_cut_phase(h, d, iu, ju, edge_id, deadline_s, max_rounds=200) -> float:
+    """Solve the LP relaxation and add violated subtour cuts until none is left, then
+    blossom cuts (:func:`_add_blossom_cuts`) while they are found.
 
-    Separation is exact: a set S with x(delta(S)) < 2 is found by max-flow from node 0
-    to every other node over the support graph (capacities x_e, scaled to integers).
+    Subtour separation is exact: a set S with x(delta(S)) < 2 is found by max-flow from
+    node 0 to every other node over the support graph (capacities x_e, scaled to
+    integers).
     Returns the LP bound (a valid lower bound on the tour length).
     """
     from scipy.sparse import csr_matrix
@@ -382,9 +345,10 @@ def _lp_cut_phase(h, d, iu, ju, edge_id, m, t0, time_limit_s, max_rounds=200) ->
     bound = 0.0
     scale = 1_000_000
     for _ in range(max_rounds):
-        if time.perf_counter() - t0 > 0.5 * time_limit_s:
+        remaining = deadline_s - time.perf_counter()
+        if remaining <= 0:
             break
-        h.setOptionValue("time_limit", float(max(1.0, time_limit_s - (time.perf_counter() - t0))))
+        h.setOptionValue("time_limit", float(remaining))
         h.run()
         if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
             break
@@ -402,6 +366,8 @@ def _lp_cut_phase(h, d, iu, ju, edge_id, m, t0, time_limit_s, max_rounds=200) ->
             cuts = comps
         else:
             for t in range(1, n):
+                if time.perf_counter() > deadline_s:
+                    break
                 res = maximum_flow(g, 0, t)
                 if res.flow_value >= 2 * scale - n:  # rounding slack
                     continue
@@ -414,13 +380,58 @@ def _lp_cut_phase(h, d, iu, ju, edge_id, m, t0, time_limit_s, max_rounds=200) ->
                 if 1 < len(side) < n and key not in seen_sets:
                     seen_sets.add(key)
                     cuts.append(side)
-        if not cuts:
-            break
         for comp in cuts:
             if len(comp) > n // 2:  # the same cut, written on the smaller side
                 comp = np.setdiff1d(np.arange(n), comp)
             _add_subtour_cut(h, edge_id, comp)
+        if not cuts and not _add_blossom_cuts(h, x, iu, ju, edge_id, n):
+            break
     return bound
+
+
+def _add_blossom_cuts(h, x: np.ndarray, iu: np.ndarray, ju: np.ndarray, edge_id: np.ndarray,
+                      n: int) -> int:
+    """Add the violated 2-matching (blossom) inequalities the Padberg-Hong heuristic finds;
+    returns how many.
+
+    Handles are the connected components of the fractional edges (0 < x < 1); teeth the
+    edges at 1 that leave a handle. With an odd number k >= 3 of disjoint teeth,
+    x(E(H)) + sum x(teeth) <= |H| + (k - 1) / 2 holds for every tour but not for x (whose
+    left side is |H| + k / 2): the cut that closes the half-integral gaps of lattice
+    tours, which subtour cuts cannot.
+    """
+    import highspy
+
+    frac = np.nonzero((x > 1e-6) & (x < 1 - 1e-6))[0]
+    ones = np.nonzero(x >= 1 - 1e-6)[0]
+    if not len(frac):
+        return 0
+    added = 0
+    for handle in _components(n, np.stack([iu[frac], ju[frac]], axis=1)):
+        if len(handle) < 3:
+            continue
+        inside = np.zeros(n, bool)
+        inside[handle] = True
+        while True:  # an outside node on two teeth joins the handle (teeth stay disjoint)
+            a, b = iu[ones], ju[ones]
+            cross = inside[a] != inside[b]
+            outer = np.where(inside[a[cross]], b[cross], a[cross])
+            shared = np.unique(outer[np.bincount(outer, minlength=n)[outer] > 1])
+            if not len(shared):
+                break
+            inside[shared] = True
+        k = int(cross.sum())
+        if k < 3 or k % 2 == 0:
+            continue
+        members = np.nonzero(inside)[0]
+        ids = np.concatenate([edge_id[np.ix_(members, members)][np.triu_indices(len(members), 1)],
+                              ones[cross]])
+        rhs = len(members) + (k - 1) / 2
+        if x[ids].sum() > rhs + 1e-6:
+            h.addRow(-highspy.kHighsInf, float(rhs), len(ids), ids.astype(np.int32),
+                     np.ones(len(ids)))
+            added += 1
+    return added
 
 
 def _patch(comps: list[np.ndarray], d: np.ndarray, start: int) -> np.ndarray:
@@ -436,34 +447,3 @@ def _patch(comps: list[np.ndarray], d: np.ndarray, start: int) -> np.ndarray:
         k = int(np.argmin(d[last, pool]))
         order.append(pool.pop(k))
     return np.array(order, dtype=np.int64)
-
-
-def _one_tree_bound(d: np.ndarray) -> float:
-    """Held-Karp 1-tree bound after a few subgradient steps: a valid lower bound."""
-    from scipy.sparse.csgraph import minimum_spanning_tree
-    n = len(d)
-    pi = np.zeros(n)
-    best = 0.0
-    ub = tour_length(d, heuristic_tour(d, 0, kicks=0))
-    step = 2.0
-    for _ in range(100):
-        w = d + pi[:, None] + pi[None, :]
-        sub = w[1:, 1:].copy()
-        sub[sub == 0] = 1e-12  # csgraph drops zero edges
-        np.fill_diagonal(sub, 0)
-        mst = minimum_spanning_tree(sub).tocoo()
-        deg = np.zeros(n)
-        np.add.at(deg, mst.row + 1, 1)
-        np.add.at(deg, mst.col + 1, 1)
-        two = np.argsort(w[0, 1:])[:2] + 1
-        deg[0] = 2
-        deg[two] += 1
-        value = mst.sum() + w[0, two].sum() - 2 * pi.sum()
-        best = max(best, value)
-        g = deg - 2
-        if not np.any(g):
-            break
-        t = step * (ub - value) / max(float(g @ g), 1e-12)
-        pi += t * g
-        step *= 0.95
-    return float(best)

@@ -203,14 +203,23 @@ def _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2, c
 
 @nb.njit(cache=True, inline="always")
 def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
-    """OR a row's bits into the per-point mask where the cell is a point (and visible)."""
+    """OR a row's bits into the per-point mask where the cell is a point (and visible).
+
+    ``with_count``: 0 mask only; 1 also ``count[p] += 1``; 2 also append each point seen
+    for the first time to the list ``count[1:]`` (``count[0]`` its length), so that a
+    per-image pass can read and reset only the points it touched.
+    """
     for c in range(n):
         b = bits[c]
         if b and keep[c]:
             p = pidx[gj, ia + c]
             if p >= 0:
+                if with_count == 2 and mask[p] == 0:
+                    k = count[0] + 1
+                    count[k] = p
+                    count[0] = k
                 mask[p] |= np.uint8(b)
-                if with_count:
+                if with_count == 1:
                     count[p] += 1
 
 
@@ -389,28 +398,10 @@ def _population_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan
         count = np.zeros(1, dtype=np.uint16)
         scratch = _scratch(grid, hbuf_size)
         _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
-                   occlusion, tol, scratch, mask, count, False)
+                   occlusion, tol, scratch, mask, count, 0)
         s, f = _summarise(mask)
         out[q, 0] = s
         out[q, 1] = f
-    return out
-
-
-@nb.njit(cache=True, parallel=True)
-def _per_image_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-                      cos2, occlusion, tol, hbuf_size):
-    """Number of terrain points each image (n, 12) sees, (n,)."""
-    n = cams.shape[0]
-    out = np.zeros(n, dtype=np.int64)
-    for c in nb.prange(n):
-        if not valid[c]:
-            continue
-        mask = np.zeros(n_points, dtype=np.uint8)
-        count = np.zeros(1, dtype=np.uint16)
-        scratch = _scratch(grid, hbuf_size)
-        _plan_pass(cams[c:c + 1], valid[c:c + 1], grid, x0, y0, res, zmin, zmax, tan_w, tan_h,
-                   rng, cos2, occlusion, tol, scratch, mask, count, False)
-        out[c] = np.count_nonzero(mask)
     return out
 
 
@@ -422,7 +413,7 @@ def _detail_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, 
     count = np.zeros(n_points, dtype=np.uint16)
     scratch = _scratch(grid, hbuf_size)
     _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
-               tol, scratch, mask, count, True)
+               tol, scratch, mask, count, 1)
     return mask, count
 
 

@@ -1,6 +1,8 @@
-"""fly-plan SITL: the built-in MAVLink vehicle and the PX4/ArduPilot launchers."""
+"""fly-plan SITL: the built-in MAVLink vehicle (PX4 or ArduCopter personality) and the
+launchers of the real autopilots. Imports nothing of fly-plan's other packages."""
 
 from sitl.errors import SitlError
-from sitl.vehicle import Faults, SimConfig, SimVehicle, run_sitl
+from sitl.link import Faults
+from sitl.vehicle import SimConfig, SimVehicle, run_sitl
 
 __all__ = ["SitlError", "SimVehicle", "SimConfig", "Faults", "run_sitl"]

@@ -158,6 +158,7 @@ def plan_report(bundle: SiteBundle, computed: dict, timings: dict[str, float]) -
         "autopilot": bundle.config.vehicle.autopilot,
         "plans": {name: _plan_entry(computed, name) for name in PLAN_ORDER},
         "optimizer": {"generations": res.generations, "converged": res.converged,
+                      "stop_reason": res.stop_reason,
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
                       "history_best": [round(x, 6) for x in res.history_best],
                       "history_mean": [round(x, 6) for x in res.history_mean]},

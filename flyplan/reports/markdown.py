@@ -34,7 +34,7 @@ def plan_markdown(report: dict) -> str:
               not om["refused"] else
               f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
               "", f"Optimiser: {opt['generations']} generations, "
-                  f"{'converged (Eq. 8)' if opt['converged'] else 'stopped at the cap'}, "
+                  f"stopped by {opt['stop_reason']}, "
                   f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",
               "", "Robustness of the optimised plan (uniform +-k m and +-k deg):", "",
               "| k | mean reconstructable % | 5 % | 95 % |", "| ---: | ---: | ---: | ---: |"]
