@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import signal
 import socket
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,7 +23,8 @@ from mission.build import Mission
 from mission.errors import MissionError
 from mission.files.atomic import write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
-from mission.flight.fly import fly_mission
+from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOptions,
+                                fly_mission, parse_connect_url, pymavlink_url)
 from mission.flight.mqtt import MqttPublisher, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
 from mission.rescore import captures_to_views, rescore
@@ -28,8 +32,6 @@ from mission.site import SiteBundle, load_site
 from sitl import Faults, SimConfig, SimVehicle
 from sitl.errors import SitlError
 
-CONNECT_SCHEMES = ("udpin://", "udpout://", "tcpout://", "tcpin://", "serial://")
-ARDUPILOT_RECORD_URL = "udpin:127.0.0.1:14550"  # where ArduPilot's GCS stream goes
 SITL_SEED = 1
 LAST_MESSAGES_S = 0.5  # after the mission: the last capture and track lines arrive
 FULL_BATTERY_PERCENT = 100.0
@@ -43,7 +45,11 @@ class FlightOptions:
     over pymavlink: the record listens on ``record_url``, default udpin:127.0.0.1:14550).
     ``render_photos``: render the photo of every capture into ``flight/photos/`` (the
     simulated camera: true pose, recorded pose in the tags). ``sitl_faults``: faults the
-    built-in vehicle injects."""
+    built-in vehicle injects. ``on_interrupt``: what a Ctrl-C / SIGTERM during the flight
+    commands (rtl, hold, land, none); the record is kept, what was flown re-scored, and
+    :class:`~mission.flight.fly.FlightAborted` raised. ``set_params``: let the
+    pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
+    fetch the autopilot's own log after landing (a --connect vehicle) and re-score it."""
 
     connect: str | None = None
     autopilot: str | None = None
@@ -53,6 +59,9 @@ class FlightOptions:
     record_url: str | None = None
     sitl_faults: Faults | None = None
     render_photos: bool = False
+    on_interrupt: str = "rtl"
+    set_params: bool = False
+    download_log: bool = True
 
 
 @dataclass
@@ -77,9 +86,11 @@ def free_udp_port() -> int:
 
 
 def check_connect_url(url: str) -> str:
-    """``url`` when it is a vehicle URL fly-plan can fly, else a one-line error."""
-    if not url.startswith(CONNECT_SCHEMES):
-        raise SitlError(f"--connect {url!r}: use udpin://, udpout://, tcpout:// or serial://")
+    """``url`` when it is a vehicle URL fly-plan can fly (MAVSDK syntax), else one line."""
+    try:
+        parse_connect_url(url)
+    except FlightError as e:
+        raise SitlError(str(e)) from None
     return url
 
 
@@ -111,13 +122,15 @@ def plan_or_reuse(bundle: SiteBundle, out_dir: Path, progress=None,
 
 @dataclass
 class _FlightLink:
-    """Where the flight goes: the MAVSDK/pymavlink URL, the recorder's URL, where MAVSDK
-    forwards the vehicle's stream, and the built-in vehicle (None with --connect)."""
+    """Where the flight goes: the MAVSDK/pymavlink URL, the recorder's URL (pymavlink) and
+    baud, where MAVSDK forwards the vehicle's stream, and the built-in vehicle (None with
+    --connect). ArduPilot is commanded over the recorder's own link (one reader)."""
 
     url: str
     record_url: str
     forward_to: str | None = None
     vehicle: SimVehicle | None = None
+    record_baud: int = 57600
 
 
 def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
@@ -130,7 +143,9 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
                     battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name))
     if opts.sitl_faults is not None:
         cfg.faults = opts.sitl_faults
-    return _FlightLink(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{gcs}", None, SimVehicle(cfg))
+    record = api if autopilot == "ardupilot" else gcs
+    return _FlightLink(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{record}", None,
+                       SimVehicle(cfg))
 
 
 def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
@@ -138,9 +153,11 @@ def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: floa
     """The built-in vehicle, or the links to the vehicle at ``opts.connect``."""
     if opts.connect is None:
         return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir)
-    if opts.record_url is not None or autopilot == "ardupilot":
-        # ArduPilot over pymavlink: the record listens where the ground-station stream goes.
-        return _FlightLink(opts.connect, opts.record_url or ARDUPILOT_RECORD_URL)
+    if autopilot == "ardupilot":
+        dev, baud = pymavlink_url(opts.connect)
+        return _FlightLink(opts.connect, dev, record_baud=baud)
+    if opts.record_url is not None:
+        return _FlightLink(opts.connect, opts.record_url)
     # MAVSDK forwards everything it hears from the vehicle to the recorder's port.
     port = free_udp_port()
     return _FlightLink(opts.connect, f"udpin:127.0.0.1:{port}", f"udpout://127.0.0.1:{port}")
@@ -165,10 +182,21 @@ def _publisher(bundle: SiteBundle, opts: FlightOptions, record: FlightRecord,
 
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
-         hooks: FlightHooks, start_text: str, reused: bool) -> None:
-    """Start the recorder (and the built-in vehicle), fly every sortie, stop them all."""
-    recorder = LinkRecorder(link.record_url, record).start()
+         hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
+         flight_dir: Path) -> tuple[FlightStatus | None, FlightAborted | None]:
+    """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
+    (the last status, the interrupt when there was one)."""
+    try:
+        recorder = LinkRecorder(link.record_url, record, baud=link.record_baud).start()
+    except OSError as e:  # refused TCP, missing serial device, port in use
+        record.event("error", f"cannot open {link.url}: {e}")
+        raise FlightError(f"cannot open {link.url}: {e.strerror or e}") from None
     vehicle = link.vehicle
+    fly_opts = FlyOptions(on_interrupt=opts.on_interrupt, set_params=opts.set_params,
+                          download_log=opts.download_log and opts.connect is not None,
+                          log_dir=flight_dir)
+    restore = _catch_interrupts(recorder)
+    status = aborted = None
     try:
         if vehicle is not None:
             vehicle.start()
@@ -180,13 +208,77 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             record.event("battery", f"battery change before sortie {k}")
             if vehicle is not None:
                 vehicle.battery = FULL_BATTERY_PERCENT  # the pilot swaps the pack
-        fly_mission(mission, link.url, recorder, on_status, battery_change=battery_change,
-                    forward_to=link.forward_to)
+        try:
+            status = fly_mission(mission, link.url, recorder, on_status,
+                                 battery_change=battery_change, forward_to=link.forward_to,
+                                 options=fly_opts)
+        except FlightAborted as e:
+            aborted = e
+            record.event("aborted", str(e), action=e.action)
         time.sleep(LAST_MESSAGES_S)
     finally:
+        restore()
         recorder.stop()
         if vehicle is not None:
             vehicle.stop()
+    return status, aborted
+
+
+def _catch_interrupts(recorder: LinkRecorder) -> Callable[[], None]:
+    """SIGINT/SIGTERM during the flight ask the flyer to stop (it commands the interrupt
+    action and waits for the vehicle's answer); a second one leaves at once: every record
+    file is flushed line by line, so nothing is lost. Returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    hits = []
+
+    def handler(signum, frame):
+        hits.append(signum)
+        if len(hits) > 1:
+            os.write(2, b"fly-plan: interrupted twice: leaving now, the record is kept\n")
+            os._exit(130)
+        os.write(2, b"fly-plan: interrupt: commanding the vehicle (Ctrl-C again to leave "
+                    b"at once)\n")
+        recorder.abort.set()
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore():
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return restore
+
+
+def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
+                          captures: list[dict]) -> dict:
+    """Re-score the autopilot's own log (matched in flight order) and compare it, photo by
+    photo, with the flight record."""
+    from flyplan.actions.rescore import load_poses, usable_poses
+    try:
+        poses = usable_poses(load_poses(path), bundle)
+    except MissionError as e:
+        return {"path": str(path), "error": str(e)}
+    recs = []
+    for k, p in enumerate(poses):
+        rec = p.to_json()
+        rec["image_index"] = k
+        recs.append(rec)
+    res = rescore(bundle, views, recs, match="order")
+    out = {"path": str(path), "photos_taken": res["photos_taken"],
+           "executed": res["executed"], "pose_errors": res.get("pose_errors")}
+    pairs = list(zip(captures, recs))
+    if pairs:
+        d_pos, d_az, d_el = [], [], []
+        for c, r in pairs:
+            e1, n1 = bundle.frame.lonlat2enu(c["lon_deg"], c["lat_deg"])
+            e2, n2 = bundle.frame.lonlat2enu(r["lon_deg"], r["lat_deg"])
+            dz = (c["alt_amsl_m"] or 0.0) - (r["alt_amsl_m"] or 0.0)
+            d_pos.append(float(np.sqrt((e1 - e2) ** 2 + (n1 - n2) ** 2 + dz ** 2)))
+            d_az.append(abs((c["azimuth_deg"] - r["azimuth_deg"] + 180.0) % 360.0 - 180.0))
+            d_el.append(abs(c["elevation_deg"] - r["elevation_deg"]))
+        out["record_vs_log"] = {"matched": len(pairs), "position_m_max": round(max(d_pos), 3),
+                                "azimuth_deg_max": round(max(d_az), 3),
+                                "elevation_deg_max": round(max(d_el), 3)}
+    return out
 
 
 def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
@@ -225,7 +317,8 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
-            opts: FlightOptions, report: dict, t0: float) -> dict:
+            opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
+            aborted: FlightAborted | None = None) -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
     the report's flight section."""
     flight_dir = out / "flight"
@@ -237,6 +330,11 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
         _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
+    if status is not None and status.logs:
+        result["autopilot_log"] = rescore_autopilot_log(bundle, views, status.logs[-1],
+                                                        record.captures)
+    if aborted is not None:
+        result["aborted"] = str(aborted)
     from flyplan.actions.rescore import write_error_model
     write_error_model(result, flight_dir, bundle.config.vehicle.autopilot)  # labels it too
     write_json_atomic(flight_dir / "rescore.json", result)
@@ -270,13 +368,17 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     t0 = time.monotonic()
     publisher, on_status = _publisher(bundle, opts, record, hooks)
     try:
-        _fly(mission, link, record, on_status, hooks,
-             f"flying {bundle.site.name}: {mission.n_photos} photos in "
-             f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused)
+        status, aborted = _fly(mission, link, record, on_status, hooks,
+                               f"flying {bundle.site.name}: {mission.n_photos} photos in "
+                               f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
+                               opts, out / "flight")
     finally:
         if publisher is not None:
             publisher.stop()
         record.close()
     if link.vehicle is not None:
         _write_sitl_truth(link.vehicle, out / "flight")
-    return _finish(bundle, views, record, out, opts, report, t0)
+    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted)
+    if aborted is not None:
+        raise aborted  # after the re-score of what was flown: exit 130
+    return result

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import click
 
@@ -23,12 +25,31 @@ def _print_result(result: dict) -> None:
     click.echo(f"planned : coverage {100 * p['coverage']:.2f} %, reconstructable "
                f"{100 * p['functional_coverage']:.2f} %")
     click.echo(f"executed: coverage {100 * e['coverage']:.2f} %, reconstructable "
-               f"{100 * e['functional_coverage']:.2f} %")
+               f"{100 * e['functional_coverage']:.2f} %  (flight record)")
+    _print_autopilot_log(result.get("autopilot_log"))
     if pe["matched"]:
         click.echo(f"pose error: position median {pe['position_m']['median']:.2f} m "
                    f"(p95 {pe['position_m']['p95']:.2f}), azimuth median "
                    f"{pe['azimuth_deg']['median']:.2f} deg, elevation median "
                    f"{pe['elevation_deg']['median']:.2f} deg")
+
+
+def _print_autopilot_log(log: dict | None) -> None:
+    """The autopilot's own log beside the record: its re-score and the largest gaps."""
+    if not log:
+        return
+    if "executed" not in log:
+        click.echo(f"autopilot log {log['path']}: {log['error']}")
+        return
+    a = log["executed"]
+    click.echo(f"executed: coverage {100 * a['coverage']:.2f} %, reconstructable "
+               f"{100 * a['functional_coverage']:.2f} %  (autopilot log "
+               f"{Path(log['path']).name}: {log['photos_taken']} photos)")
+    d = log.get("record_vs_log")
+    if d:
+        click.echo(f"record vs autopilot log: {d['matched']} photos, position <= "
+                   f"{d['position_m_max']:.2f} m, azimuth <= {d['azimuth_deg_max']:.2f} deg, "
+                   f"elevation <= {d['elevation_deg_max']:.2f} deg")
 
 
 @click.command()
@@ -50,9 +71,19 @@ def _print_result(result: dict) -> None:
 @click.option("--render-photos", is_flag=True,
               help="Render every capture's photo (flight/photos/, GPS EXIF + DJI XMP) with "
                    "the simulated camera, for rescore and simulate --flight.")
+@click.option("--on-interrupt", type=click.Choice(["rtl", "hold", "land", "none"]),
+              default="rtl", show_default=True,
+              help="What Ctrl-C / SIGTERM during the flight commands (a second Ctrl-C "
+                   "leaves at once); exit 130.")
+@click.option("--set-params", is_flag=True,
+              help="Let the pre-flight check set the camera/gimbal parameters it finds "
+                   "wrong (otherwise it refuses, naming them).")
+@click.option("--no-log-download", is_flag=True,
+              help="Do not download the autopilot's own log after landing (--connect).")
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
-        sitl_link_drop_at_s, render_photos, as_json) -> None:
+        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
+        as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
 
@@ -73,8 +104,15 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
         hooks = FlightHooks(on_status=on_status, progress=bar.generations(plan_task))
         result = run_flight(site_file, out_dir, hooks, connect=connect, autopilot=autopilot,
                             speedup=speedup, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
-                            sitl_faults=faults, render_photos=render_photos)
+                            sitl_faults=faults, render_photos=render_photos,
+                            on_interrupt=on_interrupt, set_params=set_params,
+                            download_log=not no_log_download)
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
         _print_result(result)
+    missing = result["photos_planned"] - result["photos_taken"]
+    if missing > 0:
+        click.echo(f"fly-plan: error: {missing} of {result['photos_planned']} planned photos "
+                   f"were not taken", err=True)
+        sys.exit(1)
