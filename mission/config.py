@@ -531,9 +531,18 @@ def _mqtt(top: _Reader):
     if not top.has("mqtt"):
         return None
     from mission.flight.mqtt import MqttConfig
-    m = top.sub("mqtt", ("host", "port", "topic_prefix", "username", "password", "tls"))
-    return MqttConfig(host=m.string("host"), port=m.number("port", 1883, integer=True, lo=1,
-                                                           hi=65535),
+    m = top.sub("mqtt", ("host", "port", "topic_prefix", "username", "password", "tls",
+                         "ca_file", "cert_file", "key_file", "vehicle_id"))
+    files = {k: _site_relative(top.file, m.string(k, None))
+             for k in ("ca_file", "cert_file", "key_file")}
+    tls = m.boolean("tls", False) or any(files.values())
+    return MqttConfig(host=m.string("host"), port=m.number("port", 8883 if tls else 1883,
+                                                           integer=True, lo=1, hi=65535),
                       topic_prefix=m.string("topic_prefix", "fly-plan"),
                       username=m.string("username", None), password=m.string("password", None),
-                      tls=m.boolean("tls", False))
+                      tls=tls, vehicle_id=m.string("vehicle_id", None), **files)
+
+
+def _site_relative(site_file: Path, path: str | None) -> str | None:
+    """A file named in the site file, relative to it (as the DEM is)."""
+    return None if path is None else str(Path(site_file).parent / path)

@@ -171,3 +171,32 @@ def test_tls_file_options_are_checked(tmp_path):
         with pytest.raises(ConfigError, match="--mqtt"):
             mqtt_from_url(bad)
     assert isinstance(ssl.create_default_context(), ssl.SSLContext)
+
+
+def test_main_job_over_tls_delivers_every_capture_and_refuses_bad_credentials(tls_broker,
+                                                                             tmp_path):
+    from tests.helpers import fly_plan, small_demo
+    d, port = tls_broker
+    site = small_demo(tmp_path)
+    bad = fly_plan(site, "--out", tmp_path / "bad", "--mqtt", _url(port, password="nope"),
+                   "--mqtt-ca", d / "ca.crt", "--rerun", "off")
+    assert bad.returncode == 2 and "refused" in bad.stderr and bad.stderr.count("\n") == 1
+    assert not (tmp_path / "bad" / "flight").exists()
+    sub, got = _subscribe(d, port)
+    try:
+        r = fly_plan(site, "--out", tmp_path / "out", "--mqtt", _url(port), "--mqtt-ca",
+                     d / "ca.crt", "--rerun", "off", "--speedup", "40")
+        time.sleep(0.5)
+    finally:
+        sub.loop_stop()
+        sub.disconnect()
+    assert r.returncode == 0, r.stderr[-2000:]
+    caps = (tmp_path / "out" / "flight" / "captures.jsonl").read_text().splitlines()
+    topics = [t for t in got if t.endswith("/capture")]
+    assert len(topics) == 1 and topics[0].startswith(f"fleet/{yaml_name(site)}/")
+    assert len(got[topics[0]]) == len(caps) > 0
+
+
+def yaml_name(site) -> str:
+    import yaml
+    return yaml.safe_load(site.read_text())["name"]

@@ -25,7 +25,7 @@ from mission.files.atomic import write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
 from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOptions,
                                 fly_mission, parse_connect_url, pymavlink_url)
-from mission.flight.mqtt import MqttPublisher, mqtt_from_url
+from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
@@ -49,7 +49,8 @@ class FlightOptions:
     commands (rtl, hold, land, none); the record is kept, what was flown re-scored, and
     :class:`~mission.flight.fly.FlightAborted` raised. ``set_params``: let the
     pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
-    fetch the autopilot's own log after landing (a --connect vehicle) and re-score it."""
+    fetch the autopilot's own log after landing (a --connect vehicle) and re-score it.
+    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS)."""
 
     connect: str | None = None
     autopilot: str | None = None
@@ -62,6 +63,9 @@ class FlightOptions:
     on_interrupt: str = "rtl"
     set_params: bool = False
     download_log: bool = True
+    mqtt_ca_file: str | None = None
+    mqtt_cert_file: str | None = None
+    mqtt_key_file: str | None = None
 
 
 @dataclass
@@ -163,10 +167,21 @@ def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: floa
     return _FlightLink(opts.connect, f"udpin:127.0.0.1:{port}", f"udpout://127.0.0.1:{port}")
 
 
-def _publisher(bundle: SiteBundle, opts: FlightOptions, record: FlightRecord,
+def mqtt_config(bundle: SiteBundle, opts: FlightOptions) -> MqttConfig | None:
+    """The broker to publish to (``--mqtt`` over the site file's), with its TLS files,
+    checked once: a broker that refuses the credentials or the certificate is a one-line
+    error before anything flies; one that cannot be reached only warns later."""
+    cfg = mqtt_from_url(opts.mqtt_url) if opts.mqtt_url else bundle.config.mqtt
+    if cfg is None:
+        return None
+    cfg = cfg.with_files(opts.mqtt_ca_file, opts.mqtt_cert_file, opts.mqtt_key_file)
+    check_broker(cfg)
+    return cfg
+
+
+def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRecord,
                hooks: FlightHooks) -> tuple[MqttPublisher | None, Callable]:
     """The MQTT publisher (or None) and the status callback that also publishes."""
-    mqtt_cfg = mqtt_from_url(opts.mqtt_url) if opts.mqtt_url else bundle.config.mqtt
     if mqtt_cfg is None:
         return None, hooks.on_status
     publisher = MqttPublisher(mqtt_cfg, bundle.site.name,
@@ -355,6 +370,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     t_load = time.perf_counter()
     bundle = _load(site_file, opts.autopilot)
     timings = {"load": round(time.perf_counter() - t_load, 3)}
+    mqtt_cfg = mqtt_config(bundle, opts)
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
     views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
@@ -366,7 +382,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     ap = bundle.config.vehicle.autopilot
     link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
     t0 = time.monotonic()
-    publisher, on_status = _publisher(bundle, opts, record, hooks)
+    publisher, on_status = _publisher(bundle, mqtt_cfg, record, hooks)
     try:
         status, aborted = _fly(mission, link, record, on_status, hooks,
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "

@@ -62,7 +62,15 @@ def _print_autopilot_log(log: dict | None) -> None:
               help="Override the site file's vehicle.autopilot.")
 @click.option("--speedup", type=click.FloatRange(min=0.1, max=200), default=25.0,
               show_default=True, help="Built-in SITL speed-up.")
-@click.option("--mqtt", "mqtt_url", metavar="URL", help="Publish telemetry to mqtt://host:port[/prefix].")
+@click.option("--mqtt", "mqtt_url", metavar="URL",
+              help="Publish telemetry to mqtt://[user:password@]host:port[/prefix] "
+                   "(mqtts:// for TLS, port 8883).")
+@click.option("--mqtt-ca", "mqtt_ca_file", metavar="FILE", type=click.Path(dir_okay=False),
+              help="The MQTT broker's CA certificate (PEM; TLS on). Default: the system's.")
+@click.option("--mqtt-cert", "mqtt_cert_file", metavar="FILE", type=click.Path(dir_okay=False),
+              help="A client certificate for the MQTT broker (PEM, with --mqtt-key).")
+@click.option("--mqtt-key", "mqtt_key_file", metavar="FILE", type=click.Path(dir_okay=False),
+              help="The client certificate's private key (PEM).")
 @click.option("--rerun", "rerun_mode", type=click.Choice(["save", "spawn", "connect", "off"]),
               default="save", show_default=True,
               help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")
@@ -81,7 +89,8 @@ def _print_autopilot_log(log: dict | None) -> None:
 @click.option("--no-log-download", is_flag=True,
               help="Do not download the autopilot's own log after landing (--connect).")
 @json_option("rescore.json")
-def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
+def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
+        mqtt_cert_file, mqtt_key_file, rerun_mode,
         sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
         as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
@@ -104,6 +113,8 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, rerun_mode,
         hooks = FlightHooks(on_status=on_status, progress=bar.generations(plan_task))
         result = run_flight(site_file, out_dir, hooks, connect=connect, autopilot=autopilot,
                             speedup=speedup, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
+                            mqtt_ca_file=mqtt_ca_file, mqtt_cert_file=mqtt_cert_file,
+                            mqtt_key_file=mqtt_key_file,
                             sitl_faults=faults, render_photos=render_photos,
                             on_interrupt=on_interrupt, set_params=set_params,
                             download_log=not no_log_download)
