@@ -197,7 +197,8 @@ class OnboardLog:
     def capture(self, t_boot_s: float, t_unix_s: float, image_index: int, lat: float,
                 lon: float, alt_amsl_m: float, alt_rel_m: float, vehicle_rpy_deg,
                 camera_az_deg: float, camera_el_deg: float) -> None:
-        """One photo: the gimbal at the shutter instant, then the capture record."""
+        """One photo: PX4 the gimbal at the shutter then the capture record; ArduPilot the
+        CAM record then the MNT of that instant (AP_Camera logs both, CAM first)."""
         us = int(t_boot_s * 1e6)
         self._capture_us = us
         roll, pitch, yaw = vehicle_rpy_deg
@@ -206,11 +207,11 @@ class OnboardLog:
                          quaternion_ned(0.0, camera_el_deg, camera_az_deg), 16)
             self.w.write("camera_capture", us, int(t_unix_s * 1e6), lat, lon, alt_amsl_m,
                          alt_rel_m, quaternion_ned(roll, pitch, yaw), image_index, 1)
-        else:
-            self.mount(t_boot_s, camera_el_deg, (camera_az_deg - yaw + 180) % 360 - 180, yaw)
+        else:  # ArduPilot logs the photo's MNT right after its CAM, at the same time
             week, ms = _gps_week_ms(t_unix_s)
             self.w.write("CAM", us, 0, image_index + 1, ms, week, lat, lon, alt_amsl_m,
                          alt_rel_m, alt_amsl_m, roll, pitch, yaw % 360.0)
+            self.mount(t_boot_s, camera_el_deg, (camera_az_deg - yaw + 180) % 360 - 180, yaw)
 
     def close(self) -> None:
         self.w.close()

@@ -436,10 +436,7 @@ def _takeoff(client: Client) -> dict:
 
 def _mode_before(client: Client, mark: int) -> str | None:
     """The mode of the autopilot's last HEARTBEAT before ``mark``."""
-    for m in reversed(client.log[:mark]):
-        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:
-            return mavutil.mode_string_v10(m)
-    return None
+    return _last_before(client, mark, "HEARTBEAT", mavutil.mode_string_v10)
 
 
 def _camera(client: Client) -> dict:
@@ -509,8 +506,24 @@ def _land(client: Client) -> dict:
     ack = client.command(M.MAV_CMD_NAV_LAND, (0, 0, 0, NAN, NAN, NAN, NAN))
     _wait(client, lambda: not client.armed(), 60)
     client.pump(2.0)
-    return {"land": _ack(ack), "landed_states": _landed_states(client, mark),
-            "disarmed": not client.armed()}
+    states = _landed_states(client, mark)
+    while len(states) > 1 and states[0] == _landed_before(client, mark):
+        states.pop(0)  # telemetry sent before the LAND command took effect (a timing race)
+    return {"land": _ack(ack), "landed_states": states, "disarmed": not client.armed()}
+
+
+def _landed_before(client: Client, mark: int) -> str | None:
+    """The landed state of the last EXTENDED_SYS_STATE before ``mark``."""
+    return _last_before(client, mark, "EXTENDED_SYS_STATE", lambda m: mavutil.mavlink.enums[
+        "MAV_LANDED_STATE"][m.landed_state].name)
+
+
+def _last_before(client: Client, mark: int, kind: str, value):
+    """``value(m)`` of the autopilot's last ``kind`` message before ``mark``, or None."""
+    for m in reversed(client.log[:mark]):
+        if m.get_type() == kind and m.get_srcComponent() == 1:
+            return value(m)
+    return None
 
 
 def _kill(client: Client) -> dict:
@@ -563,33 +576,3 @@ def main(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))
-
-
-# --- comparison ----------------------------------------------------------------------
-
-def flatten(tree: dict, prefix: str = "") -> dict[str, object]:
-    """{"a.b.c": value} of a nested answer; keys starting with "_" are notes, not answers."""
-    out: dict[str, object] = {}
-    for key, value in tree.items():
-        if key.startswith("_"):
-            continue
-        path = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(flatten(value, path + "."))
-        else:
-            out[path] = value
-    return out
-
-
-def differences(golden: dict, got: dict, allowed: dict[str, str]) -> list[str]:
-    """One line per field where ``got`` differs from ``golden`` (fields whose path starts
-    with a key of ``allowed`` are skipped: the reason is the value)."""
-    a, b = flatten(golden), flatten(got)
-    lines = []
-    for path in sorted(set(a) | set(b)):
-        if any(path == k or path.startswith(k + ".") for k in allowed):
-            continue
-        if a.get(path, "<absent>") != b.get(path, "<absent>"):
-            lines.append(f"{path}: real {a.get(path, '<absent>')!r}, "
-                         f"built-in {b.get(path, '<absent>')!r}")
-    return lines

@@ -520,6 +520,15 @@ class SimVehicle:
         if self.px4:
             self.broadcast(self.camera.image_captured(shot, self.quaternion(roll, el, az)))
         else:
+            # The mount's attitude at the shutter (what ArduPilot logs as the MNT beside
+            # CAM), then the feedback with the vehicle's: our telemetry runs at a wall-clock
+            # rate, so at a high speed-up the last streamed sample could be seconds of
+            # simulated time old when the shutter fires.
+            g = self.gimbal
+            yaw = az if g.yaw_locked else (az - self.frame.yaw_deg + 180.0) % 360.0 - 180.0
+            self.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
+                0, 0, int(self.t_s * 1000), g.device_flags(), self.quaternion(0.0, el, yaw),
+                0, 0, 0, 0, 0, 0, 1))
             self.broadcast(self.camera.feedback(shot))
 
 

@@ -13,6 +13,7 @@ import json
 import pytest
 
 from sitl import transcript
+from sitl.transcript_compare import differences
 from tests.conftest import REPO
 from tests.helpers import start_vehicle
 
@@ -50,7 +51,7 @@ def test_builtin_vehicle_answers_the_script_as_the_real_autopilot(autopilot):
                               STEPS[autopilot], boot_wait_s=1.0)
     finally:
         v.stop()
-    diff = transcript.differences(golden, got, ALLOWED[autopilot])
+    diff = differences(golden, got, ALLOWED[autopilot])
     assert not diff, "\n".join(diff)
     assert not v.errors
 
@@ -58,8 +59,8 @@ def test_builtin_vehicle_answers_the_script_as_the_real_autopilot(autopilot):
 def test_differences_name_each_field():
     """The comparison is field by field and cannot pass a changed answer."""
     golden = {"a": {"b": 1, "c": [1, 2]}, "_note": 5, "d": "x"}
-    assert transcript.differences(golden, golden, {}) == []
+    assert differences(golden, golden, {}) == []
     got = {"a": {"b": 2, "c": [1, 2]}, "_note": 6}
-    assert transcript.differences(golden, got, {}) == [
+    assert differences(golden, got, {}) == [
         "a.b: real 1, built-in 2", "d: real 'x', built-in '<absent>'"]
-    assert transcript.differences(golden, got, {"a": "why", "d": "why"}) == []
+    assert differences(golden, got, {"a": "why", "d": "why"}) == []

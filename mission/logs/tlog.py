@@ -19,7 +19,8 @@ import numpy as np
 
 from mission.errors import InputFileError
 from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, ExecutedPose,
-                                 PoseLog, Track, finish, make_track, reported_camera_attitude)
+                                 PoseLog, Track, camera_attitude_deg, finish, make_track,
+                                 reported_camera_attitude)
 from mission.flight.record import quaternion_to_euler_deg
 
 SAME_SHUTTER_S = 1.0
@@ -148,9 +149,15 @@ def _feedback(scan: _Scan, att) -> list[ExecutedPose]:
     poses = []
     for ts, m in scan.feedback:
         t = m.time_usec / 1e6 if m.time_usec > 1e15 else ts
-        rpy = (float(m.roll), float(m.pitch), float(m.yaw))
-        (az, el, roll), how = reported_camera_attitude(rpy, att, ts, _gimbal_at(scan, ts),
-                                                       default_is_vehicle=True)
+        # Always the vehicle's attitude (ArduPilot fills it from the AHRS, never the
+        # mount's), composed with the gimbal report nearest the shutter.
+        gimbal = _gimbal_at(scan, ts)
+        if gimbal is not None and math.isfinite(gimbal[0]):
+            (az, el, roll), how = camera_attitude_deg(m.roll, m.pitch, m.yaw, *gimbal), \
+                "vehicle + gimbal"
+        else:
+            (az, el, roll), how = camera_attitude_deg(m.roll, m.pitch, m.yaw), \
+                "vehicle, fixed camera"
         poses.append(ExecutedPose(t, m.lat / 1e7, m.lng / 1e7, float(m.alt_msl),
                                   float(m.alt_rel), az, el, roll,
                                   f"tlog CAMERA_FEEDBACK ({how})", f"image {m.img_idx - 1}"))

@@ -1,0 +1,79 @@
+"""Soak (issue 18): flights in a row over a bad link — 20 % packet loss each way, 200 ms
+latency, one link drop each — every flight completes with every photo recorded or ends in
+one line with its record kept, and nothing leaks (processes, sockets, file handles, threads).
+
+Not in the default run (marker ``soak``): ``python3 -m pytest -m soak tests/test_soak.py -s``
+prints the figures; FLYPLAN_SOAK_FLIGHTS sets the number of flights (default 20).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+
+import psutil
+import pytest
+
+from mission.errors import MissionError
+from sitl import Faults
+from tests.helpers import small_demo
+
+pytestmark = pytest.mark.soak
+
+
+def _resources() -> dict:
+    me = psutil.Process()
+    udp = [c for c in psutil.net_connections("udp") if c.pid == me.pid]
+    return {"children": len(me.children(recursive=True)), "fds": me.num_fds(),
+            "udp_sockets": len(udp), "threads": threading.active_count()}
+
+
+def _valid_jsonl(path) -> int:
+    lines = path.read_text().splitlines() if path.exists() else []
+    for line in lines:
+        json.loads(line)
+    return len(lines)
+
+
+def test_flights_in_a_row_over_a_bad_link(tmp_path):
+    from flyplan.actions.fly import run_flight
+    n_flights = int(os.environ.get("FLYPLAN_SOAK_FLIGHTS", "20"))
+    site = small_demo(tmp_path)
+    run_flight(str(site), str(tmp_path / "warm"), rerun_mode="off")  # plan once, warm caches
+    before = _resources()
+    done, ended, photos, t0 = 0, [], 0, time.monotonic()
+    for k in range(n_flights):
+        out = tmp_path / f"f{k}"
+        # The plan is re-used (same site): copy it so only the flight differs.
+        out.mkdir()
+        for name in ("plan.json", "report.json", "report.md"):
+            (out / name).write_bytes((tmp_path / "warm" / name).read_bytes())
+        faults = Faults(packet_loss=0.2, latency_s=0.2, link_drop_at_s=20.0 + 7.0 * (k % 5),
+                        link_drop_for_s=1.0 + 0.5 * (k % 3))
+        try:
+            r = run_flight(str(site), str(out), rerun_mode="off", speedup=10.0,
+                           sitl_faults=faults)
+        except MissionError as exc:  # allowed: one line, record kept
+            text = str(exc)
+            assert "\n" not in text and text, text
+            ended.append(text)
+        else:
+            planned = r["photos_planned"]
+            assert r["photos_taken"] == planned, r
+            assert _valid_jsonl(out / "flight" / "captures.jsonl") == planned
+            done += 1
+            photos += planned
+        assert _valid_jsonl(out / "flight" / "events.jsonl") > 0
+        _valid_jsonl(out / "flight" / "track.jsonl")
+    time.sleep(1.0)  # let closed sockets and finished threads go
+    after = _resources()
+    print(f"\nsoak: {n_flights} flights in {time.monotonic() - t0:.0f} s; {done} completed "
+          f"({photos} photos, every one recorded), {len(ended)} ended in one line "
+          f"{sorted(set(ended))}; resources before {before}, after {after}")
+    assert after["children"] <= before["children"]
+    assert after["udp_sockets"] <= before["udp_sockets"]
+    assert after["fds"] <= before["fds"] + 2
+    assert after["threads"] <= before["threads"] + 1
+    assert done + len(ended) == n_flights
