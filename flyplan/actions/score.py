@@ -71,7 +71,8 @@ def site_summary(bundle: SiteBundle) -> dict:
     return {
         "name": s.name, "terrain_points": t.n_points, "planning_resolution_m": t.resolution_m,
         "nodata_cells": t.n_nodata_cells, "roi_nodata_cells": t.n_roi_nodata_cells,
-        "grid_agl_m": round(s.grid_agl_m, 3), "max_range_m": round(s.max_range_m, 3),
+        "grid_agl_m": round(s.grid_agl_m, 3), "altitude_mode": s.altitude_mode,
+        "max_range_m": round(s.max_range_m, 3),
         "max_gsd_m": s.survey.max_gsd_m, "occlusion": s.occlusion,
         "weights": {"coverage": s.weights.coverage, "functional": s.weights.functional},
         "origin": {"lat_deg": lat, "lon_deg": lon},

@@ -9,7 +9,8 @@ def plan_markdown(report: dict) -> str:
     opt = report["optimizer"]
     lines = [f"# fly-plan report: {s['name']}", "",
              f"{s['terrain_points']} terrain points at {s['planning_resolution_m']} m; grid "
-             f"{s['grid_agl_m']:.1f} m above the ROI's mean ground; max range "
+             f"{s['grid_agl_m']:.1f} m above "
+             f"{_height_reference(s.get('altitude_mode'))}; max range "
              f"{s['max_range_m']:.1f} m (max GSD {s['max_gsd_m']} m); occlusion "
              f"{'on' if s['occlusion'] else 'off'}; fitness = {s['weights']['coverage']} C + "
              f"{s['weights']['functional']} Fc.", "",
@@ -47,6 +48,12 @@ def plan_markdown(report: dict) -> str:
                                                   for k, v in report["timings_s"].items()) + "."]
     return "\n".join(lines) + "\n"
 
+
+
+def _height_reference(altitude_mode: str | None) -> str:
+    """What the grid's height is measured from, in the site's altitude mode."""
+    return ("the ground under each photo (terrain following)" if altitude_mode == "terrain"
+            else "the ROI's mean ground")
 
 
 def _error_model_lines(report: dict) -> list[str]:

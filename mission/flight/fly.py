@@ -178,7 +178,11 @@ async def _await(coro, timeout_s: float, what: str):
     except Exception as e:  # MAVSDK's errors carry the vehicle's answer
         if isinstance(e, (FlightError, Interrupted)):
             raise
-        raise FlightError(f"{what}: {type(e).__name__}: {e}".replace("\n", " ")) from None
+        # MAVSDK's str() carries the call's parameters (every mission item): keep its result.
+        result, origin = getattr(e, "result", None), getattr(e, "origin", None)
+        text = (f"{getattr(result, 'name', result)} ({origin})" if result is not None
+                else str(e).replace("\n", " "))
+        raise FlightError(f"{what}: {type(e).__name__}: {text[:300]}") from None
 
 
 async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float, fail=None):
