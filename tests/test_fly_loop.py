@@ -165,8 +165,10 @@ def test_a_refused_upload_is_one_line_naming_the_result(tmp_path):
 def _send_photo_messages(port, tmp_path, msgs):
     from pymavlink import mavutil
     rec = _recorder(tmp_path, port)
-    out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
-                                     source_component=1, dialect="ardupilotmega")
+    with pytest.MonkeyPatch.context() as mp:  # MAVLink 2 (the gimbal messages need it)
+        mp.setenv("MAVLINK20", "1")
+        out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                         source_component=1, dialect="ardupilotmega")
     M = mavutil.mavlink
     try:
         out.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0)
