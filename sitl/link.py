@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from sitl import signing
+
 
 @dataclass
 class Faults:
@@ -66,7 +68,7 @@ class Links:
         self._cfg = config  # read its faults at each use: callers may replace them
         self.sysid = sysid
         self.rng = random.Random(f"link:{seed}")
-        self.stats = {"sent": 0, "received": 0}
+        self.stats = {"sent": 0, "received": 0, "rejected_unsigned": 0}
         self._outq: deque = deque()
         self._encoders: dict[tuple[int, int], M.MAVLink] = {}
         self.items: list[Link] = []
@@ -76,7 +78,14 @@ class Links:
             s.setblocking(False)
             mav = M.MAVLink(_Sink(), srcSystem=sysid, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
             mav.robust_parsing = True
+            self._sign(mav, len(self.items))
             self.items.append(Link(s, (host, port), mav))
+
+    def _sign(self, mav: M.MAVLink, link_id: int) -> None:
+        """With SimConfig.signing_key: sign what ``mav`` sends, drop what is not signed."""
+        key = getattr(self._cfg, "signing_key", None)
+        if key is not None:
+            signing.sign(mav, key, link_id)
 
     @property
     def faults(self) -> Faults:
@@ -103,15 +112,19 @@ class Links:
                     break
                 if self._lost(t_s):
                     continue
-                link.peer, link.heard = addr, True
                 try:
-                    msgs = link.mav.parse_buffer(data) or []
+                    msgs = [m for m in link.mav.parse_buffer(data) or []
+                            if m.get_type() != "BAD_DATA"]
                 except M.MAVError:
                     continue
+                self.stats["rejected_unsigned"] = sum(signing.rejected(lk.mav)
+                                                      for lk in self.items)
+                if not msgs and link.mav.signing.secret_key is not None:
+                    continue  # nothing signed in it: the sender is not our peer
+                link.peer, link.heard = addr, True
                 for msg in msgs:
-                    if msg.get_type() != "BAD_DATA":
-                        self.stats["received"] += 1
-                        yield link, msg
+                    self.stats["received"] += 1
+                    yield link, msg
 
     def _encoder(self, link: Link, compid: int) -> M.MAVLink:
         """The encoder of one component on one link (each has its own sequence)."""
@@ -120,6 +133,7 @@ class Links:
         key = (id(link), compid)
         if key not in self._encoders:
             self._encoders[key] = M.MAVLink(_Sink(), srcSystem=self.sysid, srcComponent=compid)
+            self._sign(self._encoders[key], self.items.index(link))
         return self._encoders[key]
 
     def send(self, link: Link | None, msg, compid: int = M.MAV_COMP_ID_AUTOPILOT1) -> None:

@@ -86,6 +86,9 @@ class SimConfig:
     # MISSION_START refused before). The real SIH took one at once in every try here
     # (4 of 4, DO_SET_MODE right after the ACK); issue 14 saw ~0.1 s through MAVSDK.
     mission_take_s: float = PX4_MISSION_TAKE_S
+    # MAVLink 2 signing (sitl.signing): 32 bytes; sent messages are signed, unsigned or
+    # wrongly signed ones received are dropped and counted (stats["rejected_unsigned"]).
+    signing_key: bytes | None = None
 
 
 class SimVehicle:
@@ -99,6 +102,8 @@ class SimVehicle:
             raise SitlError(f"autopilot {cfg.autopilot!r}: use px4 or ardupilot")
         if not cfg.speedup > 0:
             raise SitlError(f"speedup {cfg.speedup!r}: must be > 0")
+        if cfg.signing_key is not None and len(bytes(cfg.signing_key)) != 32:
+            raise SitlError(f"signing_key: {len(bytes(cfg.signing_key))} bytes, needs 32")
         self.px4 = cfg.autopilot == "px4"
         self.home = Home(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         self.step_n = 0

@@ -27,6 +27,7 @@ from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOpt
                                 fly_mission, parse_connect_url, pymavlink_url)
 from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
+from mission.flight.signing import SigningRelay, read_signing_key, sign_link, signing_counts
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
 from sitl import Faults, SimConfig, SimVehicle
@@ -50,7 +51,8 @@ class FlightOptions:
     :class:`~mission.flight.fly.FlightAborted` raised. ``set_params``: let the
     pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
     fetch the autopilot's own log after landing (a --connect vehicle) and re-score it.
-    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS)."""
+    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS).
+    ``signing_key_file``: MAVLink 2 signing (:mod:`mission.flight.signing`)."""
 
     connect: str | None = None
     autopilot: str | None = None
@@ -66,6 +68,7 @@ class FlightOptions:
     mqtt_ca_file: str | None = None
     mqtt_cert_file: str | None = None
     mqtt_key_file: str | None = None
+    signing_key_file: str | None = None
 
 
 @dataclass
@@ -135,16 +138,40 @@ class _FlightLink:
     forward_to: str | None = None
     vehicle: SimVehicle | None = None
     record_baud: int = 57600
+    signing_key: bytes | None = None   # the recorder's link is signed with it
+    relay: SigningRelay | None = None  # MAVSDK's way to a signing vehicle
+
+
+def _signed(link: _FlightLink, autopilot: str, key: bytes | None) -> _FlightLink:
+    """With a signing key: the recorder's own link to the vehicle is signed (ArduPilot is
+    commanded on it); MAVSDK, which cannot sign, reaches the vehicle through a
+    :class:`SigningRelay` on 127.0.0.1, which also feeds the recorder where MAVSDK's
+    forwarding did."""
+    if key is None:
+        return link
+    if autopilot == "ardupilot":
+        return replace(link, signing_key=key)
+    dev, baud = pymavlink_url(link.url)
+    mavsdk_port = free_udp_port()
+    peers, record_url, record_key = [mavsdk_port], link.record_url, key
+    if link.forward_to is not None:
+        rec_port = free_udp_port()
+        peers.append(rec_port)
+        record_url, record_key = f"udpin:127.0.0.1:{rec_port}", None
+    return replace(link, url=f"udpin://127.0.0.1:{mavsdk_port}", record_url=record_url,
+                   forward_to=None, signing_key=record_key,
+                   relay=SigningRelay(dev, baud, key, peers))
 
 
 def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-                     flight_dir: Path) -> _FlightLink:
+                     flight_dir: Path, key: bytes | None = None) -> _FlightLink:
     api, gcs = free_udp_port(), free_udp_port()
     log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
     cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
                     home_lon_deg=home["lon_deg"], home_alt_amsl_m=home["alt_amsl_m"],
                     speedup=opts.speedup, seed=SITL_SEED, api_port=api, gcs_port=gcs,
-                    battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name))
+                    battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name),
+                    signing_key=key)
     if opts.sitl_faults is not None:
         cfg.faults = opts.sitl_faults
     record = api if autopilot == "ardupilot" else gcs
@@ -153,10 +180,17 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
 
 
 def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-          flight_dir: Path) -> _FlightLink:
-    """The built-in vehicle, or the links to the vehicle at ``opts.connect``."""
+          flight_dir: Path, key: bytes | None = None) -> _FlightLink:
+    """The built-in vehicle, or the links to the vehicle at ``opts.connect`` (signed
+    with ``key`` when there is one)."""
+    return _signed(_unsigned_link(home, autopilot, opts, battery_minutes, flight_dir, key),
+                   autopilot, key)
+
+
+def _unsigned_link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
+                   flight_dir: Path, key: bytes | None) -> _FlightLink:
     if opts.connect is None:
-        return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir)
+        return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir, key)
     if autopilot == "ardupilot":
         dev, baud = pymavlink_url(opts.connect)
         return _FlightLink(opts.connect, dev, record_baud=baud)
@@ -206,6 +240,9 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
     except OSError as e:  # refused TCP, missing serial device, port in use
         record.event("error", f"cannot open {link.url}: {e}")
         raise FlightError(f"cannot open {link.url}: {e.strerror or e}") from None
+    sign_link(recorder.conn, link.signing_key)
+    if link.relay is not None:
+        link.relay.start()
     vehicle = link.vehicle
     fly_opts = FlyOptions(on_interrupt=opts.on_interrupt, set_params=opts.set_params,
                           download_log=opts.download_log and opts.connect is not None,
@@ -233,10 +270,21 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         time.sleep(LAST_MESSAGES_S)
     finally:
         restore()
+        _signing_event(record, recorder, link)
         recorder.stop()
+        if link.relay is not None:
+            link.relay.stop()
         if vehicle is not None:
             vehicle.stop()
     return status, aborted
+
+
+def _signing_event(record: FlightRecord, recorder: LinkRecorder, link: _FlightLink) -> None:
+    """What the signed links accepted and rejected, in the event log."""
+    for name, conn in (("record link", recorder.conn if link.signing_key else None),
+                       ("relay", link.relay.conn if link.relay else None)):
+        if conn is not None:
+            record.event("signing", f"{name}: {signing_counts(conn.mav)}")
 
 
 def _catch_interrupts(recorder: LinkRecorder) -> Callable[[], None]:
@@ -367,6 +415,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     hook_fields = {k: options.pop(k) for k in list(options) if k in FlightHooks.__annotations__}
     hooks = hooks or FlightHooks(**hook_fields)
     opts = FlightOptions(**options)
+    key = read_signing_key(opts.signing_key_file) if opts.signing_key_file else None
     t_load = time.perf_counter()
     bundle = _load(site_file, opts.autopilot)
     timings = {"load": round(time.perf_counter() - t_load, 3)}
@@ -380,7 +429,8 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
     record.listeners.extend(hooks.listeners)
     ap = bundle.config.vehicle.autopilot
-    link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
+    link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight",
+                 key)
     t0 = time.monotonic()
     publisher, on_status = _publisher(bundle, mqtt_cfg, record, hooks)
     try:

@@ -86,13 +86,16 @@ def _print_autopilot_log(log: dict | None) -> None:
 @click.option("--set-params", is_flag=True,
               help="Let the pre-flight check set the camera/gimbal parameters it finds "
                    "wrong (otherwise it refuses, naming them).")
+@click.option("--signing-key-file", metavar="FILE",
+              help="Sign MAVLink 2 with this key and refuse unsigned messages: a passphrase "
+                   "line (SHA-256, as QGC/MAVProxy) or hex: and 64 hex digits.")
 @click.option("--no-log-download", is_flag=True,
               help="Do not download the autopilot's own log after landing (--connect).")
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         mqtt_cert_file, mqtt_key_file, rerun_mode,
-        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
-        as_json) -> None:
+        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, signing_key_file,
+        no_log_download, as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
 
@@ -117,7 +120,8 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
                             mqtt_key_file=mqtt_key_file,
                             sitl_faults=faults, render_photos=render_photos,
                             on_interrupt=on_interrupt, set_params=set_params,
-                            download_log=not no_log_download)
+                            download_log=not no_log_download,
+                            signing_key_file=signing_key_file)
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

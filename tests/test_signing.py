@@ -1,0 +1,132 @@
+"""MAVLink 2 signing (--signing-key-file): a ground station without the key (or with
+another) can neither arm the built-in vehicle nor upload to it, and fly-plan, with the
+key, flies the demo on both autopilot paths (ArduPilot over pymavlink; PX4 through
+MAVSDK and the signing relay)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from flyplan.actions.fly import free_udp_port
+from mission.flight.signing import (SigningKeyError, passphrase_to_key, read_signing_key,
+                                    sign_link)
+from sitl import SimConfig, SimVehicle
+from tests.helpers import fly_plan, small_demo
+
+PASSPHRASE = "survey at dawn"
+KEY = passphrase_to_key(PASSPHRASE)
+
+
+def test_a_passphrase_gives_the_key_qgc_and_mavproxy_derive(tmp_path):
+    """SHA-256 of the passphrase, as MAVProxy's ``signing setup`` (and QGC) compute it."""
+    f = tmp_path / "key"
+    f.write_text(PASSPHRASE + "\n")
+    assert read_signing_key(f) == hashlib.sha256(PASSPHRASE.encode()).digest()
+    try:
+        from MAVProxy.modules.mavproxy_signing import SigningModule
+    except ImportError:
+        pass
+    else:
+        assert read_signing_key(f) == SigningModule.passphrase_to_key(None, PASSPHRASE)
+    f.write_text("hex:" + KEY.hex().upper() + "\r\n")
+    assert read_signing_key(f) == KEY
+
+
+@pytest.mark.parametrize("content, says", [
+    (None, "cannot read"), (b"", "0 non-empty lines"), (b"a\nb\n", "2 non-empty lines"),
+    (b"hex:00ff\n", "64 hex digits"), (b"hex:" + b"0" * 64, "all-zero"),
+    (b"\xff\xfe\n", "not UTF-8")])
+def test_a_bad_key_file_is_refused(tmp_path, content, says):
+    f = tmp_path / "key"
+    if content is not None:
+        f.write_bytes(content)
+    with pytest.raises(SigningKeyError, match=says):
+        read_signing_key(f)
+
+
+def test_a_bad_key_file_is_one_line_exit_2_and_nothing_is_written(tmp_path):
+    f = tmp_path / "key"
+    f.write_text("hex:1234\n")
+    out = tmp_path / "out"
+    r = fly_plan(small_demo(tmp_path), "--out", out, "--signing-key-file", f)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--signing-key-file" in lines[0] and "64 hex" in lines[0]
+    assert not out.exists()
+
+
+def _ground(port: int, key: bytes | None, sysid: int):
+    c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
+                                   source_component=190, dialect="ardupilotmega")
+    sign_link(c, key)
+    return c
+
+
+def _try_to_take_over(c, seconds: float = 1.5) -> list[str]:
+    """Heartbeat, ARM and a mission upload's MISSION_COUNT; what the vehicle answered."""
+    answers, t0 = [], time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        c.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # arm
+        c.mav.mission_count_send(1, 1, 3, 0)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            m = c.recv_match(type=["COMMAND_ACK", "MISSION_REQUEST", "MISSION_REQUEST_INT"],
+                             blocking=True, timeout=0.1)
+            if m is not None:
+                answers.append(m.get_type())
+    return answers
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
+    api, gcs = free_udp_port(), free_udp_port()
+    v = SimVehicle(SimConfig(autopilot=autopilot, api_port=api, gcs_port=gcs, speedup=10,
+                             signing_key=KEY)).start()
+    try:
+        for key, sysid in ((None, 201), (passphrase_to_key("a guess"), 202)):
+            c = _ground(gcs, key, sysid)
+            try:
+                assert _try_to_take_over(c) == []
+            finally:
+                c.close()
+            assert not v.armed and v.missions[0] == []
+            assert v.links.items[1].peer[1] == gcs  # its replies did not move to them
+        refused = v.stats["rejected_unsigned"]
+        assert refused >= 10 and v.stats["received"] == 0
+        ours = _ground(gcs, KEY, 203)  # the same exchange, signed: answered (and armed)
+        try:
+            answers = _try_to_take_over(ours)
+        finally:
+            ours.close()
+        assert "COMMAND_ACK" in answers and {"MISSION_REQUEST", "MISSION_REQUEST_INT"} & set(answers)
+        assert v.stats["rejected_unsigned"] == refused
+    finally:
+        v.stop()
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_with_the_key_fly_plan_flies_the_demo(tmp_path, autopilot):
+    """Signed both ways: every photo, nothing of ours rejected by the vehicle, every
+    message of the vehicle's signed and checked."""
+    from flyplan.actions.fly import run_flight
+    f = tmp_path / "key"
+    f.write_text(PASSPHRASE + "\n")
+    seen = {}
+    site = small_demo(tmp_path, vehicle={"autopilot": autopilot})
+    result = run_flight(str(site), str(tmp_path / "out"), speedup=40.0, rerun_mode="off",
+                        signing_key_file=str(f),
+                        vehicle_hook=lambda v: seen.setdefault("v", v))
+    v = seen["v"]
+    assert result["photos_taken"] == result["photos_planned"] == len(v.captures) > 0
+    assert v.stats["rejected_unsigned"] == 0 and v.stats["received"] > 0
+    events = [json.loads(x) for x in (tmp_path / "out" / "flight" / "events.jsonl")
+              .read_text().splitlines()]
+    signing = [e["text"] for e in events if e["kind"] == "signing"]
+    assert signing and all("'bad': 0" in t and "'rejected': 0" in t for t in signing)
+    assert all("'good': 0" not in t for t in signing)
