@@ -57,3 +57,85 @@ def sign(mav: M.MAVLink, key: bytes, link_id: int) -> M.MAVLink:
 def rejected(mav: M.MAVLink) -> int:
     """How many messages ``mav``'s parser dropped for their signature (or its absence)."""
     return mav.signing.reject_count if mav.signing.secret_key is not None else 0
+
+
+# --- a key for a real ArduPilot (tests, bench set-up) ------------------------------------
+def setup_vehicle(url: str, key: bytes, timeout_s: float = 20.0) -> None:
+    """Give an ArduPilot ``key`` with SETUP_SIGNING over ``url`` (pymavlink syntax; its
+    USB / SERIAL0 link, which ArduPilot always accepts unsigned), and wait until the
+    vehicle signs its heartbeats. Refused while armed (ArduPilot: "Won't setup signing
+    when armed")."""
+    import os
+    from pymavlink import mavutil
+    os.environ["MAVLINK20"] = "1"
+    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190,
+                                      dialect="ardupilotmega")
+    try:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout_s)
+        if hb is None:
+            raise TimeoutError(f"no heartbeat on {url} within {timeout_s:g} s")
+        conn.mav.setup_signing_send(hb.get_srcSystem(), 0, list(check_key(key)),
+                                    timestamp_now())
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+            if m is not None and m.get_header().incompat_flags & M.MAVLINK_IFLAG_SIGNED:
+                return
+        raise TimeoutError(f"the vehicle on {url} does not sign after SETUP_SIGNING")
+    finally:
+        conn.close()
+
+
+def probe_unsigned(url: str, seconds: float = 3.0) -> list[str]:
+    """An unsigned ground station on ``url`` tries to arm and to start a mission upload;
+    the answers it got (COMMAND_ACK, MISSION_REQUEST...): none when signing holds."""
+    from pymavlink import mavutil
+    conn = mavutil.mavlink_connection(url, source_system=254, source_component=190,
+                                      dialect="ardupilotmega")
+    answers = []
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+            conn.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                       0, 0, 0, 0, 0, 0)
+            conn.mav.mission_count_send(1, 1, 3, 0)
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                m = conn.recv_match(type=["COMMAND_ACK", "MISSION_REQUEST",
+                                          "MISSION_REQUEST_INT", "MISSION_ACK"],
+                                    blocking=True, timeout=0.1)
+                if m is not None:
+                    answers.append(m.get_type())
+    finally:
+        conn.close()
+    return answers
+
+
+def _main(argv=None) -> int:
+    """``python -m sitl.signing setup URL HEXKEY`` | ``probe URL``: see above."""
+    import argparse
+    import json
+    ap = argparse.ArgumentParser(prog="python -m sitl.signing")
+    sub = ap.add_subparsers(dest="what", required=True)
+    s = sub.add_parser("setup")
+    s.add_argument("url")
+    s.add_argument("key_hex")
+    p = sub.add_parser("probe")
+    p.add_argument("url")
+    p.add_argument("--out", help="write the answers here (JSON)")
+    a = ap.parse_args(argv)
+    if a.what == "setup":
+        setup_vehicle(a.url, bytes.fromhex(a.key_hex))
+        return 0
+    answers = probe_unsigned(a.url)
+    if a.out:
+        with open(a.out, "w") as f:
+            json.dump(answers, f)
+    print(f"unsigned ground station on {a.url}: answers {answers}")
+    return 0 if not answers else 1
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(_main())

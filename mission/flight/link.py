@@ -96,12 +96,19 @@ class _Link:
                       f"the vehicle to report mode {name}", self.lt)
 
     def intervals(self) -> None:
-        """Ask for the stream the record needs (runtime only: no parameter is changed)."""
-        rates = {33: 10, 30: 10, 42: 2, 245: 2, 1: 1, 158: 10, 285: 10, 24: 1, 253: 0}
+        """Ask for the stream the record needs (runtime only: no parameter is changed),
+        on a serial link at rates that fit the line (:mod:`mission.flight.streams`)."""
+        from mission.flight.streams import link_rates, serial_baud, stream_bytes_s
+        rates = link_rates(self.rec.conn)
         for msg_id, hz in rates.items():
-            if hz:
-                self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                           0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+            self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                       0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
+        baud = serial_baud(self.rec.conn)
+        if baud is not None:
+            need = stream_bytes_s(rates, self.mav.signing.sign_outgoing)
+            self.rec.record.event("link", f"serial at {baud} baud: streams of at most "
+                                  f"{need:.0f} B/s requested ({baud / 10:.0f} B/s line)",
+                                  rates_hz={str(k): v for k, v in rates.items()})
 
     def param(self, name: str, tries: int = 2, timeout_s: float = 1.0) -> float | None:
         """A parameter's value, or None when the vehicle does not answer."""
@@ -190,6 +197,18 @@ class _Link:
                 time.sleep(1.0)
         self.rec.wait(lambda st: st.armed, 10, "the vehicle to report armed", self.lt)
 
+    def _too_slow_for_log(self, size: int) -> bool:
+        """On a serial radio a log of megabytes takes many minutes, and ArduPilot sends it
+        as fast as it can (the radio drops most of it): leave it on the vehicle, say so."""
+        from mission.flight.streams import serial_baud
+        baud = serial_baud(self.rec.conn)
+        if baud is None or _log_time_s(size, baud) <= SERIAL_LOG_MAX_S:
+            return False
+        self.rec.record.event("log", f"log of {size} bytes not downloaded over the serial link "
+                              f"(about {_log_time_s(size, baud) / 60:.0f} min at {baud} baud): "
+                              f"fetch it over USB or Wi-Fi and re-score it (fly-plan rescore)")
+        return True
+
     def download_log(self, folder: Path, timeout_s: float = 300.0) -> Path | None:
         """The newest DataFlash log (LOG_REQUEST_LIST / LOG_REQUEST_DATA) into ``folder``."""
         self.rec.flush(("LOG_ENTRY", "LOG_DATA"))
@@ -209,6 +228,8 @@ class _Link:
             return None
         entry = entries[max(entries)]
         size = entry.size
+        if self._too_slow_for_log(size):
+            return None
         data = bytearray(size)
         have = [False] * ((size + 89) // 90)
         got = [0]
@@ -247,6 +268,15 @@ class _Link:
         path.write_bytes(bytes(data))
         self.rec.record.event("log", f"downloaded log {entry.id} ({size} bytes) to {path.name}")
         return path
+
+
+SERIAL_LOG_MAX_S = 60.0  # longer than this over a radio: the log is left on the vehicle
+
+
+def _log_time_s(size_bytes: int, baud: int) -> float:
+    """Seconds a log takes over a serial line at ``baud``: half the line (the telemetry
+    goes on) and LOG_DATA's 90 bytes of log in 97 + 12 bytes of message."""
+    return size_bytes * (109 / 90) / (0.5 * baud / 10.0)
 
 
 def _param_number(pv, autopilot: int | None) -> float:
