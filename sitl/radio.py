@@ -43,7 +43,7 @@ class _Pipe:
     def __init__(self, rate_B_s: float, buffer_bytes: int):
         self.rate, self.cap = rate_B_s, buffer_bytes
         self.q: deque[bytes] = deque()
-        self.queued = self.passed = self.dropped = self.peak = 0
+        self.queued = self.passed = self.dropped = self.peak = self.unread = 0
         self.lock = threading.Lock()
         self.credit = 0.0
         self.t_last = time.monotonic()
@@ -141,6 +141,7 @@ class SerialRadio:
                 "up_B_s": round(self.up.passed / vehicle_s, 1),
                 "down_bytes": self.down.passed, "up_bytes": self.up.passed,
                 "down_dropped": self.down.dropped, "up_dropped": self.up.dropped,
+                "down_unread": self.down.unread,
                 "down_peak_buffer": self.down.peak, "up_peak_buffer": self.up.peak}
 
     def _from_vehicle(self) -> None:
@@ -183,8 +184,8 @@ class SerialRadio:
             if out:
                 try:
                     os.write(self.master, out)
-                except OSError:  # the ground end is not reading: lost
-                    self.down.dropped += len(out)
+                except OSError:  # the ground end is not reading (not open yet): lost
+                    self.down.unread += len(out)
             out = self.up.take()
             if out:
                 self._to_vehicle(out)

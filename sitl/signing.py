@@ -86,14 +86,18 @@ def setup_vehicle(url: str, key: bytes, timeout_s: float = 20.0) -> None:
         conn.close()
 
 
-def probe_unsigned(url: str, seconds: float = 3.0) -> list[str]:
-    """An unsigned ground station on ``url`` tries to arm and to start a mission upload;
-    the answers it got (COMMAND_ACK, MISSION_REQUEST...): none when signing holds."""
+def probe_unsigned(url: str, seconds: float = 3.0) -> dict:
+    """An unsigned ground station on ``url`` listens for the vehicle's heartbeat, then
+    tries to arm and to start a mission upload: {"heartbeat_signed": bool or None (none
+    heard), "answers": [COMMAND_ACK, MISSION_REQUEST...]} - no answer when signing holds."""
     from pymavlink import mavutil
     conn = mavutil.mavlink_connection(url, source_system=254, source_component=190,
                                       dialect="ardupilotmega")
-    answers = []
+    answers, signed = [], None
     try:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+        if hb is not None:
+            signed = bool(hb.get_header().incompat_flags & M.MAVLINK_IFLAG_SIGNED)
         t0 = time.monotonic()
         while time.monotonic() - t0 < seconds:
             conn.mav.heartbeat_send(6, 8, 0, 0, 0)
@@ -109,7 +113,7 @@ def probe_unsigned(url: str, seconds: float = 3.0) -> list[str]:
                     answers.append(m.get_type())
     finally:
         conn.close()
-    return answers
+    return {"heartbeat_signed": signed, "answers": answers}
 
 
 def _main(argv=None) -> int:
@@ -128,12 +132,12 @@ def _main(argv=None) -> int:
     if a.what == "setup":
         setup_vehicle(a.url, bytes.fromhex(a.key_hex))
         return 0
-    answers = probe_unsigned(a.url)
+    got = probe_unsigned(a.url)
     if a.out:
         with open(a.out, "w") as f:
-            json.dump(answers, f)
-    print(f"unsigned ground station on {a.url}: answers {answers}")
-    return 0 if not answers else 1
+            json.dump(got, f)
+    print(f"unsigned ground station on {a.url}: {got}")
+    return 0 if not got["answers"] else 1
 
 
 if __name__ == "__main__":

@@ -37,3 +37,17 @@ def rough_terrain():
 @pytest.fixture(scope="session")
 def canon():
     return preset("canon_a4000")
+
+
+@pytest.fixture(scope="session")
+def planned_demo(tmp_path_factory):
+    """The small demo site (tests.helpers.small_demo), planned once: (site file, plan
+    folder). Copy the folder (shutil.copytree) to fly it: the flight re-uses the plan
+    (any autopilot: run_flight's ``autopilot=`` does not change the plan's fingerprint)."""
+    from flyplan.actions.fly import plan_or_reuse
+    from mission.site import load_site
+    from tests.helpers import small_demo
+    tmp = tmp_path_factory.mktemp("planned_demo")
+    site = small_demo(tmp)
+    plan_or_reuse(load_site(site), tmp / "out")
+    return site, tmp / "out"

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import time
 
 import pytest
@@ -110,23 +111,26 @@ def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
         v.stop()
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_with_the_key_fly_plan_flies_the_demo(tmp_path, autopilot):
-    """Signed both ways: every photo, nothing of ours rejected by the vehicle, every
-    message of the vehicle's signed and checked."""
+def test_with_the_key_fly_plan_flies_the_demo_through_mavsdk(tmp_path, planned_demo):
+    """PX4 path: MAVSDK (which cannot sign) through the signing relay, the recorder on the
+    vehicle's ground-station port signed itself: every photo, nothing of ours rejected by
+    the vehicle, every message of the vehicle's signed and checked. (The ArduPilot path,
+    pymavlink signed, flies in tests/test_links.py over a serial line.)"""
     from flyplan.actions.fly import run_flight
     f = tmp_path / "key"
     f.write_text(PASSPHRASE + "\n")
     seen = {}
-    site = small_demo(tmp_path, vehicle={"autopilot": autopilot})
-    result = run_flight(str(site), str(tmp_path / "out"), speedup=40.0, rerun_mode="off",
-                        signing_key_file=str(f),
+    site, plan = planned_demo
+    out = tmp_path / "out"
+    shutil.copytree(plan, out)
+    result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off",
+                        autopilot="px4", signing_key_file=str(f),
                         vehicle_hook=lambda v: seen.setdefault("v", v))
     v = seen["v"]
     assert result["photos_taken"] == result["photos_planned"] == len(v.captures) > 0
     assert v.stats["rejected_unsigned"] == 0 and v.stats["received"] > 0
-    events = [json.loads(x) for x in (tmp_path / "out" / "flight" / "events.jsonl")
-              .read_text().splitlines()]
-    signing = [e["text"] for e in events if e["kind"] == "signing"]
-    assert signing and all("'bad': 0" in t and "'rejected': 0" in t for t in signing)
-    assert all("'good': 0" not in t for t in signing)
+    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
+    signing = {e["text"].split(":")[0]: e["text"] for e in events if e["kind"] == "signing"}
+    assert set(signing) == {"record link", "relay"}
+    assert all("'bad': 0" in t and "'rejected': 0" in t and "'good': 0" not in t
+               for t in signing.values())

@@ -37,16 +37,23 @@ FULL_BATTERY_PERCENT = 100.0
               help="The GPS position jumps at this simulated time (s).")
 @click.option("--low-battery", is_flag=True, help="Start at 16 %: the vehicle returns.")
 @click.option("--reject-upload", is_flag=True, help="Refuse mission uploads.")
+@click.option("--signing-key-file", metavar="FILE",
+              help="Sign MAVLink 2 and drop unsigned messages (the key file of fly-plan fly).")
 @click.option("--real", is_flag=True, help="Launch real PX4 SIH / ArduCopter SITL instead.")
 def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_loss, latency_s,
-         link_drop_at_s, gps_glitch_at_s, low_battery, reject_upload, real) -> None:
+         link_drop_at_s, gps_glitch_at_s, low_battery, reject_upload, signing_key_file,
+         real) -> None:
     """Run a simulated vehicle that MAVSDK, MAVProxy and QGroundControl can fly."""
     if real:
         _run_real(autopilot, home or PX4_DEFAULT_HOME, speedup, duration)
         return
     from sitl import Faults, SimConfig, run_sitl
 
-    cfg = SimConfig(autopilot=autopilot, speedup=speedup, seed=seed, api_port=api_port,
+    key = None
+    if signing_key_file:
+        from mission.flight.signing import read_signing_key
+        key = read_signing_key(signing_key_file)
+    cfg = SimConfig(signing_key=key, autopilot=autopilot, speedup=speedup, seed=seed, api_port=api_port,
                     gcs_port=gcs_port, faults=Faults(
                         packet_loss=packet_loss, latency_s=latency_s,
                         link_drop_at_s=link_drop_at_s, gps_glitch_at_s=gps_glitch_at_s,
@@ -57,11 +64,12 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
         cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m = home
     click.echo(f"built-in {autopilot} SITL: sysid 1, sending to udp 127.0.0.1:{api_port} "
                f"(MAVSDK: udpin://0.0.0.0:{api_port}) and 127.0.0.1:{gcs_port} (ground "
-               f"station), speed-up {speedup:g}; Ctrl-C stops it")
+               f"station), speed-up {speedup:g}{', signed' if key else ''}; Ctrl-C stops it")
     t0 = time.monotonic()
     v = run_sitl(cfg, duration)
     click.echo(f"stopped after {time.monotonic() - t0:.1f} s: {v.stats['sent']} messages sent, "
-               f"{v.stats['received']} received, {len(v.captures)} photos")
+               f"{v.stats['received']} received, {v.stats['rejected_unsigned']} rejected "
+               f"(unsigned or wrongly signed), {len(v.captures)} photos")
 
 
 def _run_real(autopilot: str, home: tuple[float, float, float], speedup: float,

@@ -40,11 +40,11 @@ def fit_rates(budget_B_s: float | None, signed: bool) -> dict[int, float]:
     if budget_B_s is None:
         return rates
     while stream_bytes_s(rates, signed) > budget_B_s:
-        over = [i for i in rates if rates[i] / 2 >= FLOOR_HZ[i]]
+        over = [i for i in rates if rates[i] > FLOOR_HZ[i]]
         if not over:
             break  # a line too slow even for the floors: the floors, and the vehicle's say
         worst = max(over, key=lambda i: rates[i] * frame_bytes(i, signed))
-        rates[worst] /= 2
+        rates[worst] = max(rates[worst] / 2, FLOOR_HZ[worst])
     return rates
 
 
