@@ -84,6 +84,22 @@ def _try_to_take_over(c, seconds: float = 1.5) -> list[str]:
     return answers
 
 
+def _intrude(vehicle_addr) -> None:
+    """An unsigned ARM from another port, straight to the vehicle's socket (unsigned, a
+    datagram moves the vehicle's replies to its sender)."""
+    import socket
+    from pymavlink.dialects.v20 import ardupilotmega as M
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        buf = M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+            M.MAVLink(None, srcSystem=204, srcComponent=190))
+        for _ in range(3):
+            s.sendto(buf, vehicle_addr)
+            time.sleep(0.1)
+    finally:
+        s.close()
+
+
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
     api, gcs = free_udp_port(), free_udp_port()
@@ -97,7 +113,8 @@ def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
             finally:
                 c.close()
             assert not v.armed and v.missions[0] == []
-            assert v.links.items[1].peer[1] == gcs  # its replies did not move to them
+        _intrude(v.links.items[1].sock.getsockname())
+        assert v.links.items[1].peer == ("127.0.0.1", gcs)  # its replies stayed with us
         refused = v.stats["rejected_unsigned"]
         assert refused >= 10 and v.stats["received"] == 0
         ours = _ground(gcs, KEY, 203)  # the same exchange, signed: answered (and armed)
