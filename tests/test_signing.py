@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import time
 
 import pytest
@@ -128,26 +127,36 @@ def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
         v.stop()
 
 
-def test_with_the_key_fly_plan_flies_the_demo_through_mavsdk(tmp_path, planned_demo):
-    """PX4 path: MAVSDK (which cannot sign) through the signing relay, the recorder on the
-    vehicle's ground-station port signed itself: every photo, nothing of ours rejected by
-    the vehicle, every message of the vehicle's signed and checked. (The ArduPilot path,
-    pymavlink signed, flies in tests/test_links.py over a serial line.)"""
-    from flyplan.actions.fly import run_flight
-    f = tmp_path / "key"
-    f.write_text(PASSPHRASE + "\n")
-    seen = {}
-    site, plan = planned_demo
-    out = tmp_path / "out"
-    shutil.copytree(plan, out)
-    result = run_flight(str(site), str(out), speedup=40.0, rerun_mode="off",
-                        autopilot="px4", signing_key_file=str(f),
-                        vehicle_hook=lambda v: seen.setdefault("v", v))
-    v = seen["v"]
-    assert result["photos_taken"] == result["photos_planned"] == len(v.captures) > 0
+@pytest.mark.parametrize("autopilot", ["px4"])  # ArduPilot: tests/test_links.py (serial)
+def test_with_the_key_fly_plan_flies(tmp_path, autopilot):
+    """fly-plan's own flight step (links from --signing-key-file, as the main job makes
+    them) on the built-in vehicle, a short mission: PX4 through MAVSDK and the signing
+    relay, the recorder on the ground-station port signed itself (ArduPilot: the
+    recorder's signed pymavlink link). Every photo, nothing of ours rejected, every
+    message of the vehicle's signed and checked. (The demo flies signed over a serial line
+    in tests/test_links.py, ArduPilot in the default run, PX4 under -m soak.)"""
+    from flyplan.actions.fly import FlightHooks, FlightOptions, _fly, _link
+    from mission.flight.record import FlightRecord
+    from tests.helpers import HOME_ALT, HOME_LAT, HOME_LON, small_mission
+    m, _, frame = small_mission(autopilot, 4)
+    # 10x: the built-in PX4 asks again for a mission item 250 ms of simulated time after
+    # asking (as PX4 does); at 40x that is 6 ms, less than a busy machine may take to
+    # relay an item, and MAVSDK gives up on the repeats ("retries exceeded").
+    opts = FlightOptions(speedup=10.0, download_log=False)
+    home = {"lat_deg": HOME_LAT, "lon_deg": HOME_LON, "alt_amsl_m": HOME_ALT}
+    link = _link(home, autopilot, opts, 20.0, tmp_path, KEY)
+    assert (link.relay is not None) == (autopilot == "px4")
+    record = FlightRecord(tmp_path, frame, HOME_ALT)
+    try:
+        status, aborted = _fly(m, link, record, lambda s: None, FlightHooks(), "signed",
+                               False, opts, tmp_path)
+    finally:
+        record.close()
+    v = link.vehicle
+    assert aborted is None and status.photos == m.n_photos == len(v.captures) == 4
     assert v.stats["rejected_unsigned"] == 0 and v.stats["received"] > 0
-    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
+    events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
     signing = {e["text"].split(":")[0]: e["text"] for e in events if e["kind"] == "signing"}
-    assert set(signing) == {"record link", "relay"}
+    assert set(signing) == ({"record link", "relay"} if autopilot == "px4" else {"record link"})
     assert all("'bad': 0" in t and "'rejected': 0" in t and "'good': 0" not in t
                for t in signing.values())
