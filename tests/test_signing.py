@@ -121,7 +121,8 @@ def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
             answers = _try_to_take_over(ours)
         finally:
             ours.close()
-        assert "COMMAND_ACK" in answers and {"MISSION_REQUEST", "MISSION_REQUEST_INT"} & set(answers)
+        assert "COMMAND_ACK" in answers
+        assert {"MISSION_REQUEST", "MISSION_REQUEST_INT"} & set(answers)
         assert v.stats["rejected_unsigned"] == refused
     finally:
         v.stop()

@@ -53,8 +53,8 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
     if signing_key_file:
         from mission.flight.signing import read_signing_key
         key = read_signing_key(signing_key_file)
-    cfg = SimConfig(signing_key=key, autopilot=autopilot, speedup=speedup, seed=seed, api_port=api_port,
-                    gcs_port=gcs_port, faults=Faults(
+    cfg = SimConfig(signing_key=key, autopilot=autopilot, speedup=speedup, seed=seed,
+                    api_port=api_port, gcs_port=gcs_port, faults=Faults(
                         packet_loss=packet_loss, latency_s=latency_s,
                         link_drop_at_s=link_drop_at_s, gps_glitch_at_s=gps_glitch_at_s,
                         battery_start_percent=LOW_BATTERY_PERCENT if low_battery
