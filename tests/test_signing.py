@@ -13,8 +13,8 @@ import pytest
 from pymavlink import mavutil
 
 from flyplan.actions.fly import free_udp_port
-from mission.flight.signing import (SigningKeyError, passphrase_to_key, read_signing_key,
-                                    sign_link)
+from mission.flight.signing import (SigningKeyError, mismatch_hint, passphrase_to_key,
+                                    read_signing_key, sign_link)
 from sitl import SimConfig, SimVehicle
 from tests.helpers import fly_plan, small_demo
 
@@ -161,3 +161,27 @@ def test_with_the_key_fly_plan_flies(tmp_path, autopilot):
     assert set(signing) == ({"record link", "relay"} if autopilot == "px4" else {"record link"})
     assert all("'bad': 0" in t and "'rejected': 0" in t and "'good': 0" not in t
                for t in signing.values())
+
+
+def test_a_vehicle_with_another_key_is_named_as_the_reason():
+    """A flight that hears no vehicle because every message failed the signature says so;
+    with the vehicle's key there is nothing to say."""
+    theirs = passphrase_to_key("the vehicle's key")
+    api, gcs = free_udp_port(), free_udp_port()
+    v = SimVehicle(SimConfig(api_port=api, gcs_port=gcs, speedup=5, signing_key=theirs)).start()
+    try:
+        for key, heard in ((KEY, False), (theirs, True)):
+            c = _ground(gcs, key, 205)
+            try:
+                hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=1.5)
+                time.sleep(0.3)
+                hint = mismatch_hint([c])
+            finally:
+                c.close()
+            assert (hb is not None) == heard
+            if heard:
+                assert hint is None
+            else:
+                assert "signed with another key" in hint and "--signing-key-file" in hint
+    finally:
+        v.stop()

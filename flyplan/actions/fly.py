@@ -27,7 +27,8 @@ from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOpt
                                 fly_mission, parse_connect_url, pymavlink_url)
 from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
-from mission.flight.signing import SigningRelay, read_signing_key, sign_link, signing_counts
+from mission.flight.signing import (SigningRelay, mismatch_hint, read_signing_key, sign_link,
+                                    signing_counts)
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
 from sitl import Faults, SimConfig, SimVehicle
@@ -267,6 +268,12 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         except FlightAborted as e:
             aborted = e
             record.event("aborted", str(e), action=e.action)
+        except FlightError as e:
+            hint = mismatch_hint([recorder.conn if link.signing_key else None,
+                                  link.relay.conn if link.relay else None])
+            if hint is None:
+                raise
+            raise FlightError(f"{e}; {hint}") from None
         time.sleep(LAST_MESSAGES_S)
     finally:
         restore()

@@ -128,6 +128,17 @@ def signing_counts(mav) -> dict:
             "unsigned_accepted": s.unsigned_count, "rejected": s.reject_count}
 
 
+def mismatch_hint(conns) -> str | None:
+    """Why a signed flight heard no vehicle, when that is why: what the signed pymavlink
+    connections ``conns`` (None ignored) dropped, with not one good signature."""
+    sigs = [c.mav.signing for c in conns if c is not None and c.mav.signing.secret_key]
+    dropped = sum(s.reject_count for s in sigs)
+    if not sigs or not dropped or any(s.goodsig_count for s in sigs):
+        return None
+    return (f"{dropped} messages from the vehicle were unsigned or signed with another key "
+            f"and were dropped: is the vehicle's key the one in --signing-key-file?")
+
+
 class SigningRelay:
     """Relay between local unsigned MAVLink peers (MAVSDK, the recorder) and a vehicle
     link that is signed both ways.
