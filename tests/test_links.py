@@ -63,6 +63,44 @@ def test_a_pty_at_57600_baud_passes_bytes_at_the_line_speed():
         radio.stop()
 
 
+def test_serial_flight_of_a_short_mission_signed(tmp_path):
+    """The main job's flight step (links as --connect serial://DEV:57600 and
+    --signing-key-file make them), ArduPilot path over the pty, signed both ways, a short
+    mission (the demo: the next test, -m soak): every photo, nothing of ours rejected,
+    streams requested to fit the line, nothing lost on it."""
+    from flyplan.actions.fly import FlightHooks, FlightOptions, _fly, _link
+    from mission.flight.record import FlightRecord
+    from tests.helpers import HOME_ALT, HOME_LAT, HOME_LON, small_mission
+    m, _, frame = small_mission("ardupilot", 4)
+    api = free_udp_port()
+    radio = SerialRadio(udp_port=api).start()
+    v = start_vehicle(autopilot="ardupilot", speedup=20.0, api_port=api,
+                      signing_key=passphrase_to_key(PASSPHRASE))
+    opts = FlightOptions(connect=radio.url, download_log=False)
+    home = {"lat_deg": HOME_LAT, "lon_deg": HOME_LON, "alt_amsl_m": HOME_ALT}
+    record = FlightRecord(tmp_path, frame, HOME_ALT)
+    try:
+        link = _link(home, "ardupilot", opts, 20.0, tmp_path, passphrase_to_key(PASSPHRASE))
+        status, aborted = _fly(m, link, record, lambda s: None, FlightHooks(), "serial",
+                               False, opts, tmp_path)
+    finally:
+        record.close()
+        v.stop()
+        radio.stop()
+    st = radio.stats()
+    print(f"built-in vehicle over the pty, short mission: {st}")
+    assert aborted is None and status.photos == len(v.captures) == m.n_photos == 4
+    assert v.stats["rejected_unsigned"] == 0 and v.stats["received"] > 0
+    assert st["down_dropped"] == st["up_dropped"] == 0
+    assert 0 < st["down_B_s"] < 0.75 * LINE_B_S and st["up_B_s"] < 0.25 * LINE_B_S
+    events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
+    link_events = [e for e in events if e["kind"] == "link"]
+    assert link_events and "serial at 57600 baud" in link_events[0]["text"]
+    signing = [e["text"] for e in events if e["kind"] == "signing"]
+    assert signing and "'rejected': 0" in signing[0] and "'good': 0" not in signing[0]
+
+
+@pytest.mark.soak  # about 30 s (the demo planned, then flown over the pty)
 def test_serial_flight_to_the_builtin_vehicle_signed(tmp_path, planned_demo):
     """ArduPilot path (pymavlink) over the pty, signed both ways: every photo; the
     vehicle rejected nothing of ours; the stream fitted the line with nothing lost."""
