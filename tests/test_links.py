@@ -1,7 +1,8 @@
 """Serial links: fly-plan over a pseudo-terminal at 57600 baud (a SiK radio's line),
 bridged by :class:`sitl.radio.SerialRadio` to the built-in vehicle and to REAL ArduCopter
-SITL, with MAVLink 2 signing on; the stream fits the line (nothing dropped) and the
-measured bytes per second are in the flight's events."""
+SITL, with MAVLink 2 signing on; the stream fits the line (nothing dropped). The radio
+measures the bytes each way (printed with -s); fly-plan's own count is in the flight's
+events ("link")."""
 
 from __future__ import annotations
 
@@ -96,6 +97,11 @@ def test_serial_flight_of_a_short_mission_signed(tmp_path):
     events = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
     link_events = [e for e in events if e["kind"] == "link"]
     assert link_events and "serial at 57600 baud" in link_events[0]["text"]
+    carried = link_events[-1]  # what fly-plan itself counted on the line
+    assert carried["text"].startswith("record link:")
+    # (the radio runs on a moment after fly-plan has closed the port)
+    assert 0.9 * st["down_bytes"] <= carried["bytes_received"] <= st["down_bytes"]
+    assert 0.9 * st["up_bytes"] <= carried["bytes_sent"] <= st["up_bytes"]
     signing = [e["text"] for e in events if e["kind"] == "signing"]
     assert signing and "'rejected': 0" in signing[0] and "'good': 0" not in signing[0]
 

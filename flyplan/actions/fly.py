@@ -277,7 +277,7 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         time.sleep(LAST_MESSAGES_S)
     finally:
         restore()
-        _signing_event(record, recorder, link)
+        _link_events(record, recorder, link)
         recorder.stop()
         if link.relay is not None:
             link.relay.stop()
@@ -286,11 +286,20 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
     return status, aborted
 
 
-def _signing_event(record: FlightRecord, recorder: LinkRecorder, link: _FlightLink) -> None:
-    """What the signed links accepted and rejected, in the event log."""
-    for name, conn in (("record link", recorder.conn if link.signing_key else None),
-                       ("relay", link.relay.conn if link.relay else None)):
-        if conn is not None:
+def _link_events(record: FlightRecord, recorder: LinkRecorder, link: _FlightLink) -> None:
+    """What our pymavlink links to the vehicle carried (bytes a second each way, e.g. to
+    see a stream fits a radio) and, when signed, what they accepted and rejected."""
+    wall_s = max(time.monotonic() - recorder.started_at, 1e-3)
+    for name, conn, sent in (("record link", recorder.conn, None),
+                             ("relay", link.relay.conn if link.relay else None,
+                              link.relay.counts["bytes_to_vehicle"] if link.relay else 0)):
+        if conn is None:
+            continue
+        got = conn.mav.total_bytes_received
+        sent = conn.mav.total_bytes_sent if sent is None else sent
+        record.event("link", f"{name}: {got / wall_s:.0f} B/s received, {sent / wall_s:.0f} "
+                     f"B/s sent over {wall_s:.0f} s", bytes_received=got, bytes_sent=sent)
+        if conn.mav.signing.secret_key is not None:
             record.event("signing", f"{name}: {signing_counts(conn.mav)}")
 
 

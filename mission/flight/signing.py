@@ -164,7 +164,7 @@ class SigningRelay:
         self._parser = M.MAVLink(None)      # parses the peers' messages
         self._parser.robust_parsing = True
         self._stop = threading.Event()
-        self.counts = {"to_vehicle": 0, "from_vehicle": 0}
+        self.counts = {"to_vehicle": 0, "from_vehicle": 0, "bytes_to_vehicle": 0}
         self._threads = [threading.Thread(target=f, daemon=True, name=f"fly-plan-{n}")
                          for f, n in ((self._down, "relay-down"), (self._up, "relay-up"))]
 
@@ -223,7 +223,9 @@ class SigningRelay:
                 if msg.get_type() == "BAD_DATA":
                     continue
                 try:
-                    self.conn.write(self._repack(msg, self.conn.mav))
+                    buf = self._repack(msg, self.conn.mav)
+                    self.conn.write(buf)
                     self.counts["to_vehicle"] += 1
+                    self.counts["bytes_to_vehicle"] += len(buf)
                 except OSError:
                     pass
