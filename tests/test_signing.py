@@ -67,7 +67,7 @@ def _ground(port: int, key: bytes | None, sysid: int):
     return c
 
 
-def _try_to_take_over(c, seconds: float = 1.5) -> list[str]:
+def _try_to_take_over(c, seconds: float = 1.0) -> list[str]:
     """Heartbeat, ARM and a mission upload's MISSION_COUNT; what the vehicle answered."""
     answers, t0 = [], time.monotonic()
     while time.monotonic() - t0 < seconds:
