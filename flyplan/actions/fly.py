@@ -239,6 +239,8 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
     try:
         recorder = LinkRecorder(link.record_url, record, baud=link.record_baud).start()
     except OSError as e:  # refused TCP, missing serial device, port in use
+        if link.relay is not None:
+            link.relay.stop()
         record.event("error", f"cannot open {link.url}: {e}")
         raise FlightError(f"cannot open {link.url}: {e.strerror or e}") from None
     sign_link(recorder.conn, link.signing_key)

@@ -154,8 +154,13 @@ class SigningRelay:
         from pymavlink import mavutil
         from pymavlink.dialects.v20 import ardupilotmega as M
         self.M = M
-        self.conn = mavutil.mavlink_connection(vehicle, baud=baud, source_system=255,
-                                               source_component=190, dialect="ardupilotmega")
+        try:
+            self.conn = mavutil.mavlink_connection(vehicle, baud=baud, source_system=255,
+                                                   source_component=190,
+                                                   dialect="ardupilotmega")
+        except OSError as e:  # refused TCP, missing serial device, port in use
+            from mission.flight.link import FlightError
+            raise FlightError(f"cannot open {vehicle}: {e.strerror or e}") from None
         sign_link(self.conn, key)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -176,7 +181,8 @@ class SigningRelay:
     def stop(self) -> None:
         self._stop.set()
         for t in self._threads:
-            t.join(timeout=2)
+            if t.is_alive():
+                t.join(timeout=2)
         self.sock.close()
         self.conn.close()
 
