@@ -106,16 +106,26 @@ def test_without_the_key_a_ground_station_can_neither_arm_nor_upload(autopilot):
                              signing_key=KEY)).start()
     try:
         for key, sysid in ((None, 201), (passphrase_to_key("a guess"), 202)):
+            before = v.stats["rejected_unsigned"]
             c = _ground(gcs, key, sysid)
             try:
                 assert _try_to_take_over(c) == []
             finally:
                 c.close()
             assert not v.armed and v.missions[0] == []
+            assert v.stats["rejected_unsigned"] >= before + 6  # heard, and dropped
         _intrude(v.links.items[1].sock.getsockname())
         assert v.links.items[1].peer == ("127.0.0.1", gcs)  # its replies stayed with us
         refused = v.stats["rejected_unsigned"]
         assert refused >= 10 and v.stats["received"] == 0
+        radio = _ground(gcs, None, 51)  # a SiK radio's own report: accepted unsigned
+        try:
+            radio.recv_match(type="HEARTBEAT", blocking=True, timeout=3)  # learn the peer
+            radio.mav.radio_status_send(200, 190, 50, 100, 80, 0, 0)
+            time.sleep(0.5)
+        finally:
+            radio.close()
+        assert v.stats["received"] == 1 and v.stats["rejected_unsigned"] == refused
         ours = _ground(gcs, KEY, 203)  # the same exchange, signed: answered (and armed)
         try:
             answers = _try_to_take_over(ours)
