@@ -32,6 +32,8 @@ class Faults:
     gps_glitch_m: float = 25.0
     gps_glitch_for_s: float = 5.0
     battery_start_percent: float = 100.0  # low battery: start low, return at 15 %
+    gps_fix_type: int = 3             # GPS_RAW_INT.fix_type (3: 3D; 1: no fix)
+    gps_satellites: int = 14
     reject_mission_upload: bool = False
 
     def link_down(self, t_s: float) -> bool:
@@ -126,7 +128,9 @@ class Links:
         """Queue ``msg`` for one link (``None``: every link), from component ``compid``."""
         due = time.monotonic() + self.faults.latency_s
         for lk in (self.items if link is None else [link]):
-            self._outq.append((due, lk, msg.pack(self._encoder(lk, compid))))
+            enc = self._encoder(lk, compid)
+            self._outq.append((due, lk, msg.pack(enc)))
+            enc.seq = (enc.seq + 1) % 256  # (pack alone does not count: MAVLink.send does)
 
     def flush(self, t_s: float) -> None:
         """Send what is due (latency), dropping what the faults lose."""

@@ -74,7 +74,21 @@ def mode_name(px4: bool, custom: int) -> str | None:
     return {v: k for k, v in PX4_MAIN.items()}.get(main)
 
 
+# What a vehicle set up for a survey has (the pre-flight checklist, mission.flight.checklist,
+# reads them): link-loss and low-battery failsafes to return, a geofence that acts.
+PX4_SAFETY = {"NAV_DLL_ACT": 2.0, "COM_LOW_BAT_ACT": 3.0, "GF_ACTION": 3.0,
+              "GF_MAX_HOR_DIST": 1000.0, "GF_MAX_VER_DIST": 150.0}
+AP_SAFETY = {"FS_GCS_ENABLE": 1.0, "BATT_FS_LOW_ACT": 2.0, "FENCE_ENABLE": 1.0,
+             "FENCE_TYPE": 3.0, "FENCE_ACTION": 1.0, "FENCE_RADIUS": 1000.0,
+             "FENCE_ALT_MAX": 150.0}
+
+
 def default_params(px4: bool, takeoff_alt_m: float, rtl_alt_m: float) -> dict[str, float]:
+    return {**_default_params(px4, takeoff_alt_m, rtl_alt_m),
+            **(PX4_SAFETY if px4 else AP_SAFETY)}
+
+
+def _default_params(px4: bool, takeoff_alt_m: float, rtl_alt_m: float) -> dict[str, float]:
     if px4:
         return {"MIS_TAKEOFF_ALT": takeoff_alt_m, "RTL_RETURN_ALT": rtl_alt_m,
                 "MPC_XY_CRUISE": 5.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0,

@@ -126,8 +126,8 @@ class Telemetry:
         lat, lon, alt = v.home.to_lla(e, n, u)
         vel = v.frame.vel_enu_m_s
         v.broadcast(M.MAVLink_gps_raw_int_message(
-            int(v.t_s * 1e6), M.GPS_FIX_TYPE_3D_FIX, int(lat * 1e7), int(lon * 1e7),
-            int(alt * 1000), 80, 120, int(math.hypot(vel[0], vel[1]) * 100), 0, 14,
+            int(v.t_s * 1e6), f.gps_fix_type, int(lat * 1e7), int(lon * 1e7),
+            int(alt * 1000), 80, 120, int(math.hypot(vel[0], vel[1]) * 100), 0, f.gps_satellites,
             int(alt * 1000)))
 
     def slow(self) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from flyplan import __version__
 from flyplan.actions.plan import default_out_dir, home_lla, make_mission, plan_site
+from flyplan.actions.sorties import home_path_terrain_max_amsl_m, resume_state
 from flyplan.reports.markdown import rescore_markdown
 from mission.build import Mission
 from mission.errors import MissionError
@@ -66,18 +67,25 @@ class FlightOptions:
     mqtt_ca_file: str | None = None
     mqtt_cert_file: str | None = None
     mqtt_key_file: str | None = None
+    overrides: tuple[str, ...] = ()
+    resume: bool = False
+    rerun_url: str | None = None
 
 
 @dataclass
 class FlightHooks:
     """Callbacks: ``on_status(FlightStatus)`` while flying, ``progress(gen, best, mean)``
     while optimising, ``listeners`` of the flight record, and ``vehicle_hook(vehicle)``,
-    which sees the built-in vehicle once started (tests use it to inject faults)."""
+    which sees the built-in vehicle once started (tests use it to inject faults).
+    ``operator``: the pilot at the console (:class:`flyplan.cli.operator.Operator`:
+    checklist shown, confirmation before arming, battery swaps, keys in flight); None
+    flies unattended."""
 
     on_status: Callable = lambda s: None
     progress: Callable[[int, float, float], None] | None = None
     listeners: list = field(default_factory=list)
     vehicle_hook: Callable | None = None
+    operator: object | None = None
 
 
 def free_udp_port() -> int:
@@ -141,6 +149,11 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
                      flight_dir: Path) -> _FlightLink:
     api, gcs = free_udp_port(), free_udp_port()
     log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
+    k = 2
+    while opts.resume and (flight_dir / log_name).exists():  # each run its own log
+        log_name = f"onboard_{k}{log_name[-4:]}" if k == 2 else \
+            log_name.replace(f"_{k - 1}.", f"_{k}.")
+        k += 1
     cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
                     home_lon_deg=home["lon_deg"], home_alt_amsl_m=home["alt_amsl_m"],
                     speedup=opts.speedup, seed=SITL_SEED, api_port=api, gcs_port=gcs,
@@ -198,7 +211,8 @@ def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRe
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
-         flight_dir: Path) -> tuple[FlightStatus | None, FlightAborted | None]:
+         flight_dir: Path, terrain_max_m: float | None = None
+         ) -> tuple[FlightStatus | None, FlightAborted | None]:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
     (the last status, the interrupt when there was one)."""
     try:
@@ -207,9 +221,14 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         record.event("error", f"cannot open {link.url}: {e}")
         raise FlightError(f"cannot open {link.url}: {e.strerror or e}") from None
     vehicle = link.vehicle
+    operator = hooks.operator
     fly_opts = FlyOptions(on_interrupt=opts.on_interrupt, set_params=opts.set_params,
                           download_log=opts.download_log and opts.connect is not None,
-                          log_dir=flight_dir)
+                          log_dir=flight_dir, overrides=tuple(opts.overrides),
+                          home_path_terrain_max_amsl_m=terrain_max_m,
+                          on_checklist=lambda checks: _show_checklist(checks, flight_dir,
+                                                                      operator),
+                          before_arm=getattr(operator, "confirm_arming", None))
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:
@@ -218,11 +237,15 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             if hooks.vehicle_hook is not None:
                 hooks.vehicle_hook(vehicle)
         record.event("start", start_text, plan_reused=reused)
+        if operator is not None:
+            operator.attach(recorder, mission, autopilot=mission.vehicle.autopilot)
 
         def battery_change(k: int) -> None:
             record.event("battery", f"battery change before sortie {k}")
+            if operator is not None:
+                operator.battery_swap(k)  # the pilot swaps the pack and says so
             if vehicle is not None:
-                vehicle.battery = FULL_BATTERY_PERCENT  # the pilot swaps the pack
+                vehicle.battery = FULL_BATTERY_PERCENT  # the simulated swap
         try:
             status = fly_mission(mission, link.url, recorder, on_status,
                                  battery_change=battery_change, forward_to=link.forward_to,
@@ -232,11 +255,21 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             record.event("aborted", str(e), action=e.action)
         time.sleep(LAST_MESSAGES_S)
     finally:
+        if operator is not None:
+            operator.detach()
         restore()
         recorder.stop()
         if vehicle is not None:
             vehicle.stop()
     return status, aborted
+
+
+def _show_checklist(checks, flight_dir: Path, operator) -> None:
+    """Save the checklist as printed (flight/checklist.txt) and show it to the pilot."""
+    from mission.flight.checklist import table_text
+    write_text_atomic(flight_dir / "checklist.txt", table_text(checks))
+    if operator is not None:
+        operator.show_checklist(checks)
 
 
 def _catch_interrupts(recorder: LinkRecorder) -> Callable[[], None]:
@@ -296,10 +329,15 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
     return out
 
 
-def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
-    """Where the built-in vehicle really was at each photo (for simulate --flight)."""
-    write_text_atomic(flight_dir / "sitl_truth.jsonl", "".join(
-        json.dumps({"image_index": c["image_index"], "true_lat_deg": c["true_lat_deg"],
+def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path, offset: int = 0,
+                      append: bool = False) -> None:
+    """Where the built-in vehicle really was at each photo (for simulate --flight); a
+    resumed run adds its photos, numbered as the record numbers them."""
+    path = flight_dir / "sitl_truth.jsonl"
+    old = path.read_text() if append and path.is_file() else ""
+    write_text_atomic(path, old + "".join(
+        json.dumps({"image_index": c["image_index"] + offset,
+                    "true_lat_deg": c["true_lat_deg"],
                     "true_lon_deg": c["true_lon_deg"],
                     "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
         for c in vehicle.captures))
@@ -373,12 +411,21 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     mqtt_cfg = mqtt_config(bundle, opts)
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
-    views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
-    mission = make_mission(bundle, views)
+    if opts.resume:  # the earlier run's plan; only the photos not yet taken are flown
+        views, report, done = resume_state(out, bundle.frame)
+        reused = True
+        mission = make_mission(bundle, views[done:])
+    else:
+        views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
+        mission = make_mission(bundle, views)
     report["home"] = home_lla(bundle)
     write_json_atomic(out / "report.json", report)
-    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
+    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m,
+                          append=opts.resume)
     record.listeners.extend(hooks.listeners)
+    if opts.resume:
+        record.event("resume", f"resuming at photo {len(record.captures) + 1} of "
+                     f"{len(views)}", photos_taken=len(record.captures))
     ap = bundle.config.vehicle.autopilot
     link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
     t0 = time.monotonic()
@@ -387,14 +434,19 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
         status, aborted = _fly(mission, link, record, on_status, hooks,
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
-                               opts, out / "flight")
+                               opts, out / "flight",
+                               home_path_terrain_max_amsl_m(bundle, mission))
     finally:
         if publisher is not None:
             publisher.stop()
         record.close()
     if link.vehicle is not None:
-        _write_sitl_truth(link.vehicle, out / "flight")
+        _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
     result = _finish(bundle, views, record, out, opts, report, t0, status, aborted)
-    if aborted is not None:
-        raise aborted  # after the re-score of what was flown: exit 130
+    if aborted is not None:  # after the re-score of what was flown: exit 130
+        left = len(views) - len(record.captures)
+        if left > 0:
+            raise FlightAborted(f"{aborted}; {left} photo(s) left: fly-plan fly "
+                                f"{site_file} --resume {out}", aborted.action)
+        raise aborted
     return result

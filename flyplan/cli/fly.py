@@ -9,7 +9,9 @@ from pathlib import Path
 import click
 
 from flyplan.cli.options import json_option, site_argument
+from flyplan.cli.operator import Operator
 from flyplan.cli.progress import ConsoleProgress
+from mission.flight.checklist import CHECKS
 
 
 def _status_text(s) -> str:
@@ -88,16 +90,35 @@ def _print_autopilot_log(log: dict | None) -> None:
                    "wrong (otherwise it refuses, naming them).")
 @click.option("--no-log-download", is_flag=True,
               help="Do not download the autopilot's own log after landing (--connect).")
+@click.option("--override", "overrides", multiple=True, type=click.Choice(CHECKS),
+              metavar="CHECK", help="Fly although this pre-flight check failed "
+              f"(repeatable): {', '.join(CHECKS)}.")
+@click.option("--yes", "assume_yes", is_flag=True,
+              help="Scripted run: no confirmation before arming, no wait at a battery swap.")
+@click.option("--resume", "resume_dir", metavar="DIR", type=click.Path(file_okay=False),
+              help="Go on with the run in DIR (its --out): its plan and record are reused; "
+                   "the photos not taken yet are flown and appended.")
+@click.option("--rerun-url", metavar="URL",
+              help="The viewer to stream to with --rerun connect (default "
+                   "rerun+http://127.0.0.1:9876/proxy).")
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         mqtt_cert_file, mqtt_key_file, rerun_mode,
         sitl_link_drop_at_s, render_photos, on_interrupt, set_params, no_log_download,
-        as_json) -> None:
+        overrides, assume_yes, resume_dir, rerun_url, as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
 
     if connect:
         check_connect_url(connect)
+    interactive = sys.stdin.isatty()
+    if connect and not interactive and not assume_yes:
+        raise click.UsageError("--connect flies a real vehicle and the pilot confirms "
+                               "before arming, but stdin is not a terminal: pass --yes "
+                               "for a scripted run")
+    if resume_dir and out_dir and Path(out_dir).resolve() != Path(resume_dir).resolve():
+        raise click.UsageError(f"--resume {resume_dir} goes on in that folder; drop --out "
+                               f"{out_dir}")
     faults = None
     if sitl_link_drop_at_s is not None:
         from sitl import Faults
@@ -105,14 +126,22 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
     with ConsoleProgress(as_json) as bar:
         plan_task = bar.task("optimising")
         fly_task = bar.task("flying", visible=False)
+        operator = Operator(interactive, confirm=bool(connect) and not assume_yes,
+                            swap_prompt=interactive and not assume_yes,
+                            console=bar.bar.console if bar.shown else None,
+                            photo_lines=not bar.shown and not as_json)
 
         def on_status(s):
+            operator.on_status(s)
             bar.update(plan_task, visible=False)
             bar.update(fly_task, visible=True, total=max(s.total, 1), completed=s.current,
                        info=_status_text(s))
-        hooks = FlightHooks(on_status=on_status, progress=bar.generations(plan_task))
-        result = run_flight(site_file, out_dir, hooks, connect=connect, autopilot=autopilot,
-                            speedup=speedup, mqtt_url=mqtt_url, rerun_mode=rerun_mode,
+        hooks = FlightHooks(on_status=on_status, progress=bar.generations(plan_task),
+                            operator=operator)
+        result = run_flight(site_file, resume_dir or out_dir, hooks, connect=connect,
+                            autopilot=autopilot, overrides=overrides,
+                            resume=bool(resume_dir), rerun_url=rerun_url, speedup=speedup,
+                            mqtt_url=mqtt_url, rerun_mode=rerun_mode,
                             mqtt_ca_file=mqtt_ca_file, mqtt_cert_file=mqtt_cert_file,
                             mqtt_key_file=mqtt_key_file,
                             sitl_faults=faults, render_photos=render_photos,

@@ -14,6 +14,7 @@ class ConsoleProgress:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
         show = not as_json and sys.stderr.isatty()
+        self.shown = show  # False: a plain terminal (or --json) gets plain lines instead
         self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
                             TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
                             console=Console(stderr=True), transient=transient,

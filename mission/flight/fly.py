@@ -32,12 +32,13 @@ from typing import Callable
 from mission import encode
 from mission.errors import MissionError
 from mission.build import Mission, Sortie
+from mission.flight.checklist import ChecklistError as PreflightError
+from mission.flight.checklist import check_new_battery, preflight
 from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
 from mission.flight.px4_items import _px4_items
 from mission.flight.record import Interrupted, LinkRecorder
 from mission.frames import lonlat_to_local_offset_m
 
-HOME_TOLERANCE_M = 50.0
 ON_INTERRUPT = ("rtl", "hold", "land", "none")
 
 # PX4 custom modes (px4_custom_mode.h): main mode in bits 16-23, AUTO sub mode in 24-31.
@@ -49,10 +50,6 @@ PX4_AUTO_LAND = (4 << 16) | (6 << 24)
 AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 3, 4, 5, 6, 9
 MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1, 2, 5
 LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
-
-
-class PreflightError(FlightError):
-    """A vehicle parameter means the plan's photos would not happen; nothing was uploaded."""
 
 
 class FlightAborted(MissionError, RuntimeError):
@@ -89,6 +86,12 @@ class FlyOptions:
     set_params: bool = False
     download_log: bool = True
     log_dir: Path | None = None
+    # the pre-flight checklist (mission.flight.checklist): what it may let through, the
+    # highest ground on the way home (DEM), and who shows it
+    overrides: tuple[str, ...] = ()
+    home_path_terrain_max_amsl_m: float | None = None
+    on_checklist: Callable | None = None
+    before_arm: Callable | None = None  # (sortie, status): the pilot's go, or Interrupted
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
@@ -102,40 +105,17 @@ def _flight_timeout_s(s: Sortie) -> float:
     return 2.0 * s.flight_time_s + 120.0
 
 
-def _check_home_distance(m: Mission, lat: float, lon: float) -> None:
-    d = _distance_m(m.home_lat_deg, m.home_lon_deg, lat, lon)
-    if d > HOME_TOLERANCE_M:
-        raise FlightError(
-            f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d:.0f} m from the site's home "
-            f"({m.home_lat_deg:.6f}, {m.home_lon_deg:.6f}); the limit is "
-            f"{HOME_TOLERANCE_M:g} m: nothing was uploaded")
-
-
-def _pitch_range(m: Mission) -> tuple[float, float]:
-    p = [w.gimbal_pitch_deg for s in m.sorties for w in s.waypoints if w.photo >= 0]
-    return (min(p), max(p)) if p else (0.0, 0.0)
-
-
-def _need(problems: list[tuple[str, object, object]], set_params: bool) -> None:
-    """Refuse (or, with --set-params, say what was set) in one line."""
-    if not problems:
-        return
-    parts = "; ".join(f"{name} is {have}, needs {want}" for name, have, want in problems)
-    if set_params:
-        raise PreflightError(f"parameters set ({parts}): restart the vehicle so that "
-                             f"they take effect and fly again; nothing was uploaded")
-    raise PreflightError(f"the vehicle would take no usable photo: {parts} (set it, or "
-                         f"pass --set-params); nothing was uploaded")
-
-
 def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: int,
                  n_photos: int, start_photos: int, timeout_s: float, lt: float) -> None:
     """Follow the mission until the vehicle has landed and disarmed after its last item."""
-    t0 = time.monotonic()
+    t0 = last = time.monotonic()
     flew = False
     while True:
         st = rec.state
         rec.check(lt, "the mission to complete")
+        if st.custom_mode in (PX4_AUTO_LOITER, AP_LOITER) and status.phase == "mission":
+            t0 += time.monotonic() - last  # the pilot's pause does not count
+        last = time.monotonic()
         status.current = st.mission_seq or 0
         status.photos = rec.photos
         status.battery_percent = rec.battery_percent
@@ -145,6 +125,11 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         if flew and not st.armed:
             at_end = (st.mission_state == MISSION_STATE_COMPLETE
                       or (st.mission_seq or 0) >= n_items - 1)
+            if not at_end and getattr(rec, "operator_action", None):
+                raise FlightAborted(f"the pilot commanded {rec.operator_action.upper()} in "
+                                    f"sortie {status.sortie}/{status.sorties}: landed with "
+                                    f"{rec.photos - start_photos} of {n_photos} photos",
+                                    rec.operator_action)
             if not at_end:
                 raise FlightError(f"the vehicle landed and disarmed at mission item "
                                   f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
@@ -189,38 +174,8 @@ async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float,
     return await asyncio.to_thread(rec.wait, pred, timeout_s, what, lt, fail)
 
 
-def _px4_preflight(m: Mission, link: "_Link", set_params: bool) -> None:
-    """TRIG_MODE / TRIG_INTERFACE / MNT_MODE_IN / MNT_MIN_PITCH decide whether photos happen."""
-    if m.n_photos == 0:
-        return
-    want = {"TRIG_MODE": (lambda v: v in (1, 2, 3, 4), 1, "1 (trigger on command)"),
-            "TRIG_INTERFACE": (lambda v: v == 3, 3, "3 (MAVLink camera)"),
-            "MNT_MODE_IN": (lambda v: v in (3, 4), 4, "4 (MAVLink gimbal v2)")}
-    problems = []
-    for name, (ok, value, text) in want.items():
-        have = link.param(name)
-        if have is None:
-            link.rec.record.event("params", f"{name}: no answer, not checked")
-            if name == "TRIG_MODE":
-                return  # a vehicle that serves no parameters: nothing can be checked
-            continue
-        if not ok(int(have)):
-            problems.append((name, int(have), text))
-            if set_params:
-                link.set_param(name, value, integer=True)
-    lo, _ = _pitch_range(m)
-    min_pitch = link.param("MNT_MIN_PITCH")
-    if min_pitch is not None and min_pitch > lo + 0.5:
-        if set_params:
-            link.set_param("MNT_MIN_PITCH", float(math.floor(lo)))
-        else:
-            problems.append(("MNT_MIN_PITCH", min_pitch, f"<= {lo:.1f} (the plan's "
-                                                         "steepest photo)"))
-    _need(problems, set_params)
-
-
 async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRecorder,
-                      status: FlightStatus, on_status, lt: float) -> None:
+                      status: FlightStatus, on_status, lt: float, before_arm=None) -> None:
     items = _px4_items(m, sortie)
     n = len(items)
     if rec.state.custom_mode == PX4_AUTO_MISSION:
@@ -249,6 +204,8 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
                 f"{n}, item 0)", lt)
     status.phase, status.total = "arming", n
     on_status(status)
+    if before_arm is not None:
+        await asyncio.to_thread(before_arm, k, status)
     await _await(act.arm(), 20, "arming")
     await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
     for attempt in range(3):
@@ -315,12 +272,14 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     raw, act, tel = MissionRawAsync(system), ActionAsync(system), TelemetryAsync(system)
     logs = LogFilesAsync(system)
     try:
-        await _check_home(m, tel)
-        await asyncio.to_thread(_px4_preflight, m, _Link(rec, lt), opts.set_params)
+        home = await _px4_home(tel)
+        health = await _px4_health(tel, rec)
+        await asyncio.to_thread(preflight, m, _Link(rec, lt), True, opts, home, health)
         try:
             for k, sortie in enumerate(m.sorties, start=1):
-                _begin_sortie(k, status, on_status, battery_change)
-                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt)
+                _begin_sortie(k, status, on_status, battery_change, m, rec, opts)
+                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt,
+                                  opts.before_arm)
         except Interrupted:
             rec.abort.clear()
             await _px4_interrupt(opts.on_interrupt, act, rec, lt)
@@ -381,21 +340,41 @@ async def _first_valid_home(tel):
             return h
 
 
-async def _check_home(m: Mission, tel) -> None:
+async def _px4_home(tel) -> tuple[float, float] | None:
+    """The home MAVSDK reports (None after 30 s without one: the checklist says so)."""
     try:
         home = await asyncio.wait_for(_first_valid_home(tel), 30)
     except asyncio.TimeoutError:
-        raise FlightError("the vehicle reported no home position within 30 s: nothing was "
-                          "uploaded") from None
-    _check_home_distance(m, home.latitude_deg, home.longitude_deg)
+        return None
+    return home.latitude_deg, home.longitude_deg
 
 
-def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change) -> None:
-    """Announce sortie k; before every sortie but the first, the battery is changed."""
+async def _px4_health(tel, rec: LinkRecorder) -> dict | None:
+    """MAVSDK's health flags (calibrations, local/global/home position: from SYS_STATUS),
+    read once a SYS_STATUS has come (before, MAVSDK holds its defaults, all false)."""
+    t0 = time.monotonic()
+    while "SYS_STATUS" not in rec.latest and time.monotonic() - t0 < 5.0:
+        await asyncio.sleep(0.1)
+    await asyncio.sleep(0.3)
+    try:
+        h = await asyncio.wait_for(tel.health(), 5)
+    except Exception:  # a MAVSDK without it, or no answer: SYS_STATUS still decides
+        return None
+    return {k: bool(v) for k, v in vars(h).items() if k.startswith("is_")}
+
+
+def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change, m: Mission,
+                  rec: LinkRecorder, opts: FlyOptions) -> None:
+    """Announce sortie k; before every sortie but the first, the battery is changed (the
+    pilot says so) and the new one must hold the sortie and the reserve."""
     status.sortie, status.phase = k, "upload"
     on_status(status)
     if k > 1 and battery_change is not None:
+        status.phase = "battery swap"
+        on_status(status)
         battery_change(k)
+        check_new_battery(rec, m, k, opts)
+        status.phase = "upload"
 
 
 def _aborted_text(action: str, status: FlightStatus) -> str:
@@ -406,43 +385,16 @@ def _aborted_text(action: str, status: FlightStatus) -> str:
 
 
 # --- ArduPilot (pymavlink) ----------------------------------------------------------------
-def _ap_preflight(m: Mission, ap: _Link, set_params: bool) -> None:
-    """CAM1_TYPE / MNT1_TYPE and the gimbal's pitch limits against the plan's photos."""
-    if m.n_photos == 0:
-        return
-    problems = []
-    cam = ap.param("CAM1_TYPE")
-    if cam is not None and cam == 0:
-        problems.append(("CAM1_TYPE", int(cam), "a camera type (1 servo, 2 relay, ...)"))
-    lo, hi = _pitch_range(m)
-    mnt = ap.param("MNT1_TYPE")
-    if mnt is not None and mnt == 0 and (lo < -0.5 or hi > 0.5):
-        problems.append(("MNT1_TYPE", int(mnt), "a gimbal type (1 servo, ...)"))
-    if mnt:
-        pmin, pmax = ap.param("MNT1_PITCH_MIN"), ap.param("MNT1_PITCH_MAX")
-        for name, have, bad, want in (("MNT1_PITCH_MIN", pmin, pmin is not None and pmin > lo + 0.5,
-                                       math.floor(lo)),
-                                      ("MNT1_PITCH_MAX", pmax, pmax is not None and pmax < hi - 0.5,
-                                       math.ceil(hi))):
-            if bad and set_params:
-                ap.set_param(name, want)  # read live by AP_Mount: no restart needed
-            elif bad:
-                problems.append((name, have, f"{'<=' if 'MIN' in name else '>='} {want} "
-                                             "(the plan's photos)"))
-    if set_params:
-        for name, _, _ in problems:
-            ap.set_param(name, 1)
-    _need(problems, set_params)
-
-
 def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
-               status: FlightStatus, on_status) -> None:
+               status: FlightStatus, on_status, before_arm=None) -> None:
     M, lt = ap.M, ap.lt
     items = encode.ardupilot_items(m, sortie)
     ap.upload(items)
     rec.record.event("upload", f"sortie {k}: {len(items)} items")
     status.phase, status.total = "arming", len(items)
     on_status(status)
+    if before_arm is not None:
+        before_arm(k, status)
     # A default ArduCopter refuses to arm in AUTO (AUTO_OPTIONS bit 0): arm in GUIDED,
     # take off, then AUTO, as a pilot would.
     ap.set_mode(AP_GUIDED, "GUIDED")
@@ -484,13 +436,16 @@ def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     except FlightError:
         raise FlightError(f"no autopilot answered on {url} within 15 s") from None
     ap.intervals()
-    hp = ap.home()
-    _check_home_distance(m, hp.latitude / 1e7, hp.longitude / 1e7)
-    _ap_preflight(m, ap, opts.set_params)
+    try:
+        hp = ap.home()
+        home = (hp.latitude / 1e7, hp.longitude / 1e7)
+    except FlightError:
+        home = None  # no fix, no home: the checklist says so
+    preflight(m, ap, False, opts, home, None)
     try:
         for k, sortie in enumerate(m.sorties, start=1):
-            _begin_sortie(k, status, on_status, battery_change)
-            _ap_sortie(m, k, sortie, ap, rec, status, on_status)
+            _begin_sortie(k, status, on_status, battery_change, m, rec, opts)
+            _ap_sortie(m, k, sortie, ap, rec, status, on_status, opts.before_arm)
     except Interrupted:
         rec.abort.clear()
         _ap_interrupt(opts.on_interrupt, ap)

@@ -50,16 +50,25 @@ def quaternion_to_euler_deg(q) -> tuple[float, float, float]:
 class FlightRecord:
     """Append-only JSONL files plus the tlog, flushed after every write."""
 
-    def __init__(self, folder: Path, frame: LocalFrame, home_alt_amsl_m: float):
+    def __init__(self, folder: Path, frame: LocalFrame, home_alt_amsl_m: float,
+                 append: bool = False):
+        """``append``: go on with the record in ``folder`` (a resumed run): its captures
+        are kept, and the new ones numbered after them (a restarted camera counts from 0
+        again)."""
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.frame = frame
         self.home_alt_amsl_m = home_alt_amsl_m
-        self._files = {name: open(self.folder / f"{name}.jsonl", "w", encoding="utf-8")
+        caps = self.folder / "captures.jsonl"
+        self.captures: list[dict] = read_captures(caps) if append and caps.is_file() else []
+        self.index_offset = 1 + max((c["image_index"] for c in self.captures), default=-1)
+        mode = "a" if append else "w"
+        if append and self.captures:  # a line cut short by a crash would join the next one
+            caps.write_text("".join(json.dumps(c) + "\n" for c in self.captures))
+        self._files = {name: open(self.folder / f"{name}.jsonl", mode, encoding="utf-8")
                        for name in ("captures", "track", "events")}
-        self._tlog = open(self.folder / "mavlink.tlog", "wb")
+        self._tlog = open(self.folder / "mavlink.tlog", mode + "b")
         self._lock = threading.Lock()
-        self.captures: list[dict] = []
         self.listeners: list = []  # callables(kind, record): MQTT, Rerun, console
 
     def _write(self, name: str, rec: dict) -> None:
@@ -80,7 +89,8 @@ class FlightRecord:
                 azimuth_deg: float, elevation_deg: float, roll_deg: float, source: str,
                 t_unix_s: float, planned_index: int | None = None) -> dict:
         e, n = self.frame.lonlat2enu(lon_deg, lat_deg)
-        rec = {"image_index": int(image_index), "planned_index": planned_index,
+        rec = {"image_index": int(image_index) + self.index_offset,
+               "planned_index": planned_index,
                "time_utc": _utc(t_unix_s), "lat_deg": lat_deg, "lon_deg": lon_deg,
                "alt_amsl_m": round(alt_amsl_m, 3),
                "alt_rel_m": round(alt_amsl_m - self.home_alt_amsl_m, 3),
@@ -154,7 +164,10 @@ class LinkRecorder:
     """
 
     PROTOCOL = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "COMMAND_ACK",
-                "PARAM_VALUE", "LOG_ENTRY", "LOG_DATA", "HOME_POSITION")
+                "PARAM_VALUE", "LOG_ENTRY", "LOG_DATA", "HOME_POSITION", "MISSION_COUNT")
+    # The last of each kept for the pre-flight checklist and the operator's console.
+    LATEST = ("GPS_RAW_INT", "SYS_STATUS", "EKF_STATUS_REPORT", "WIND", "WIND_COV",
+              "RADIO_STATUS", "BATTERY_STATUS")
 
     def __init__(self, url: str | None, record: FlightRecord, conn=None, baud: int = 57600):
         from pymavlink import mavutil
@@ -178,6 +191,8 @@ class LinkRecorder:
         self.log_sink = None  # callable(LOG_DATA) while a log is downloaded
         self.photos = 0
         self.battery_percent = None
+        self.latest: dict = {}  # message type -> its last message (LATEST)
+        self.heartbeat_times: list[float] = []  # monotonic times of the last autopilot beats
         self.started_at = time.monotonic()
         self.abort = threading.Event()  # set by the signal handler: waits raise Interrupted
 
@@ -194,6 +209,20 @@ class LinkRecorder:
     @property
     def silence_s(self) -> float:
         return time.monotonic() - self.last_rx
+
+    @property
+    def heartbeat_hz(self) -> float | None:
+        """The autopilot's heartbeat rate over its last beats (None before two)."""
+        t = self.heartbeat_times
+        if len(t) < 2 or t[-1] <= t[0]:
+            return None
+        return (len(t) - 1) / (t[-1] - t[0])
+
+    @property
+    def received_fraction(self) -> float | None:
+        """Share of the vehicle's packets that arrived (from MAVLink sequence numbers)."""
+        got, lost = getattr(self.conn, "mav_count", 0), getattr(self.conn, "mav_loss", 0)
+        return got / (got + lost) if got + lost else None
 
     # --- waiting for the vehicle -------------------------------------------------------
     def check(self, link_timeout_s: float, what: str) -> None:
@@ -297,6 +326,8 @@ class LinkRecorder:
         elif t in self.PROTOCOL:
             self._inbox.append(msg)
             del self._inbox[:-500]
+        if t in self.LATEST:
+            self.latest[t] = msg
         if t == "CAMERA_IMAGE_CAPTURED":
             # PX4: q is the camera's attitude (camera_feedback composes the gimbal).
             if self._shutter(msg.image_index):
@@ -337,6 +368,8 @@ class LinkRecorder:
             if msg.get_srcComponent() != 1 and st.custom_mode is not None:
                 return  # a camera's or gimbal's heartbeat says nothing of the vehicle
             st.heartbeats += 1
+            self.heartbeat_times.append(time.monotonic())
+            del self.heartbeat_times[:-20]
             st.armed, st.custom_mode = bool(msg.base_mode & 128), msg.custom_mode
             mode = (msg.base_mode & 128, msg.custom_mode)
             if mode != self._mode:
