@@ -353,12 +353,15 @@ def run_checklist(link: _Link, px4: bool, inputs: Inputs, home: tuple[float, flo
     return checks
 
 
-def _await_stream(rec, lt: float, timeout_s: float = 5.0) -> None:
-    """Wait (briefly) until the vehicle has sent two heartbeats, its GPS and its status."""
+def _await_stream(rec, lt: float, timeout_s: float = 5.0, span_s: float = 2.0) -> None:
+    """Wait (briefly) until the vehicle's heartbeats span ``span_s`` (a rate, not a burst
+    of state changes) and it has sent its GPS and its status."""
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
         rec.check(lt, "the vehicle's status")
-        if len(rec.heartbeat_times) >= 2 and {"GPS_RAW_INT", "SYS_STATUS"} <= rec.latest.keys():
+        t = rec.heartbeat_times
+        if len(t) >= 2 and t[-1] - t[0] >= span_s and \
+                {"GPS_RAW_INT", "SYS_STATUS"} <= rec.latest.keys():
             return
         time.sleep(0.1)
 

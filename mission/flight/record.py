@@ -368,8 +368,9 @@ class LinkRecorder:
             if msg.get_srcComponent() != 1 and st.custom_mode is not None:
                 return  # a camera's or gimbal's heartbeat says nothing of the vehicle
             st.heartbeats += 1
-            self.heartbeat_times.append(time.monotonic())
-            del self.heartbeat_times[:-20]
+            if msg.get_srcComponent() == 1:  # the autopilot's own, not a camera's
+                self.heartbeat_times.append(time.monotonic())
+                del self.heartbeat_times[:-20]
             st.armed, st.custom_mode = bool(msg.base_mode & 128), msg.custom_mode
             mode = (msg.base_mode & 128, msg.custom_mode)
             if mode != self._mode:
