@@ -14,8 +14,6 @@ import queue
 import select
 import sys
 import threading
-import time
-
 from mission.flight.record import Interrupted
 
 QUIT_KEYS = ("q", "\x04")  # q, Ctrl-D
@@ -35,6 +33,7 @@ class Operator:
         self.rec = self.mission = None
         self.px4 = True
         self.keys: queue.Queue[str] = queue.Queue()
+        self.answers: queue.Queue[str] = queue.Queue()
         self.prompting = False
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -114,15 +113,16 @@ class Operator:
                 self.keys.put(ch)
 
     def _dispatch(self) -> None:
+        """The one consumer of the keys: answers while a question is asked, else commands."""
         while not self._stop.is_set():
-            if self.prompting:
-                time.sleep(0.05)
-                continue
             try:
                 key = self.keys.get(timeout=0.1)
             except queue.Empty:
                 continue
-            self._key(key.lower())
+            if self.prompting:
+                self.answers.put(key)
+            else:
+                self._key(key.lower())
 
     def _key(self, key: str) -> None:
         from mission.flight.link import FlightError, _Link
@@ -161,7 +161,7 @@ class Operator:
                 if self.rec is not None and self.rec.abort.is_set():
                     raise Interrupted("the pilot's answer")
                 try:
-                    key = self.keys.get(timeout=0.1).lower()
+                    key = self.answers.get(timeout=0.1).lower()
                 except queue.Empty:
                     continue
                 if key in ("\n", "\r", "y"):
