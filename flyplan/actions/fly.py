@@ -344,21 +344,29 @@ def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path, offset: int = 0,
 
 
 def _rerun(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, flight_dir: Path,
-           mode: str) -> None:
+           live=None) -> None:
+    """flight.rrd, and the whole flight to the live viewer (``live``) when there is one."""
     from mission.flight.rerun_log import log_flight
     sc = bundle.site.scorer()
     ev = captures_to_views(record.captures, bundle)
     track = [json.loads(line) for line in (flight_dir / "track.jsonl").read_text()
              .splitlines() if line.strip()]
-    log_flight(flight_dir / "flight.rrd", bundle.site, views, sc.score(views),
-               ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
-    if mode in ("spawn", "connect"):
-        import rerun as rr
-        if mode == "spawn":
-            rr.spawn(connect=False)
-        rec = rr.RecordingStream("fly-plan")
-        rec.connect_grpc()
-        rec.log_file_from_path(flight_dir / "flight.rrd")
+    args = (views, sc.score(views), ev if len(ev) else None,
+            sc.score(ev) if len(ev) else None, track)
+    log_flight(flight_dir / "flight.rrd", bundle.site, *args)
+    if live is not None:
+        live.finish(*args)
+
+
+def _live_view(bundle: SiteBundle, views: np.ndarray, opts: FlightOptions, record):
+    """The live viewer for --rerun spawn|connect, fed by the flight record; None else."""
+    if opts.rerun_mode not in ("spawn", "connect"):
+        return None
+    from mission.flight.rerun_log import LiveView
+    live = LiveView(opts.rerun_mode, opts.rerun_url, bundle.site, views)
+    record.listeners.append(live.listener)
+    record.event("rerun", f"live view: {opts.rerun_mode} {live.url}")
+    return live
 
 
 def _load(site_file: str, autopilot: str | None) -> SiteBundle:
@@ -371,7 +379,7 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
             opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
-            aborted: FlightAborted | None = None) -> dict:
+            aborted: FlightAborted | None = None, live=None) -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
     the report's flight section."""
     flight_dir = out / "flight"
@@ -380,7 +388,7 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
         render_flight_photos(bundle, flight_dir)
     result = rescore(bundle, views, record.captures)
     if opts.rerun_mode != "off":
-        _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
+        _rerun(bundle, views, record, flight_dir, live)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
     if status is not None and status.logs:
@@ -429,6 +437,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     ap = bundle.config.vehicle.autopilot
     link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
     t0 = time.monotonic()
+    live = _live_view(bundle, views, opts, record)
     publisher, on_status = _publisher(bundle, mqtt_cfg, record, hooks)
     try:
         status, aborted = _fly(mission, link, record, on_status, hooks,
@@ -442,7 +451,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
         record.close()
     if link.vehicle is not None:
         _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
-    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted)
+    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live)
     if aborted is not None:  # after the re-score of what was flown: exit 130
         left = len(views) - len(record.captures)
         if left > 0:

@@ -99,8 +99,8 @@ def _print_autopilot_log(log: dict | None) -> None:
               help="Go on with the run in DIR (its --out): its plan and record are reused; "
                    "the photos not taken yet are flown and appended.")
 @click.option("--rerun-url", metavar="URL",
-              help="The viewer to stream to with --rerun connect (default "
-                   "rerun+http://127.0.0.1:9876/proxy).")
+              help="The viewer --rerun connect streams to, or whose port --rerun spawn "
+                   "starts one on (default rerun+http://127.0.0.1:9876/proxy).")
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         mqtt_cert_file, mqtt_key_file, rerun_mode,

@@ -70,6 +70,16 @@ def log_flight(path, site, planned_views: np.ndarray, planned_score,
 
     rec = rr.RecordingStream("fly-plan", recording_id=f"{site.name}")
     rec.save(str(path))
+    log_all(rec, site, planned_views, planned_score, executed_views, executed_score, track)
+    rec.flush()
+    rec.disconnect()
+
+
+def log_all(rec, site, planned_views: np.ndarray, planned_score,
+            executed_views: np.ndarray | None, executed_score, track: list[dict]) -> None:
+    """Everything above into the recording stream ``rec`` (a file, or a viewer)."""
+    import rerun as rr
+
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     t = site.terrain
     step = mesh_step(t.height_m.size)
@@ -99,5 +109,65 @@ def log_flight(path, site, planned_views: np.ndarray, planned_score,
             rec.log("world/flight/vehicle", rr.Points3D([p], radii=0.5, colors=[[0, 120, 255]]))
         rec.log("world/flight/track", rr.LineStrips3D([pts], colors=[[0, 120, 255]]),
                 static=True)
-    rec.flush()
-    rec.disconnect()
+
+
+DEFAULT_PORT = 9876  # the Rerun viewer's own default
+
+
+def viewer_url(url: str | None) -> tuple[str, int]:
+    """(gRPC URL, port) of the viewer: ``url`` (rerun+http://HOST:PORT/proxy) or the local
+    default."""
+    if not url:
+        return f"rerun+http://127.0.0.1:{DEFAULT_PORT}/proxy", DEFAULT_PORT
+    tail = url.split("://", 1)[-1].split("/", 1)[0]
+    port = tail.rpartition(":")[2]
+    return url, int(port) if port.isdigit() else DEFAULT_PORT
+
+
+class LiveView:
+    """The operator's live view: the plan at once, then the vehicle and each photo as the
+    flight record receives them, streamed to a Rerun viewer (``spawn``: started here,
+    unless one already listens on the port; ``connect``: one at ``url``); after landing,
+    the whole flight as in flight.rrd."""
+
+    def __init__(self, mode: str, url: str | None, site, planned_views: np.ndarray):
+        import rerun as rr
+        self.url, port = viewer_url(url)
+        if mode == "spawn":
+            rr.spawn(port=port, connect=False, hide_welcome_screen=True)
+        self.rec = rr.RecordingStream("fly-plan", recording_id=f"{site.name}-live")
+        self.rec.connect_grpc(self.url)
+        self.site, self.t0 = site, None
+        self.photos = 0
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for k, view in enumerate(planned_views):
+            self.rec.log(f"world/plan/camera_{k}", _camera_transform(view), static=True)
+        tour = np.vstack([site.home_enu_m[None], planned_views[:, :3], site.home_enu_m[None]])
+        self.rec.log("world/plan/tour", rr.LineStrips3D([tour], colors=[[255, 220, 0]]),
+                     static=True)
+
+    def listener(self, kind: str, rec: dict) -> None:
+        """A flight-record listener (called from the recorder's thread)."""
+        import time
+        import rerun as rr
+        if kind not in ("track", "captures"):
+            return
+        now = time.monotonic()
+        self.t0 = self.t0 if self.t0 is not None else now
+        self.rec.set_time("flight_time", duration=now - self.t0)
+        if kind == "track":
+            self.rec.log("world/flight/vehicle", rr.Points3D(
+                [[rec["east_m"], rec["north_m"], rec["alt_amsl_m"]]], radii=0.5,
+                colors=[[0, 120, 255]]))
+        else:
+            view = np.array([rec["east_m"], rec["north_m"], rec["up_m"], rec["azimuth_deg"],
+                             rec["elevation_deg"]])
+            self.rec.log(f"world/flight/live_camera_{self.photos}", _camera_transform(view))
+            self.photos += 1
+
+    def finish(self, planned_views, planned_score, executed_views, executed_score,
+               track) -> None:
+        log_all(self.rec, self.site, planned_views, planned_score, executed_views,
+                executed_score, track)
+        self.rec.flush()
+        self.rec.disconnect()
