@@ -39,6 +39,7 @@ HEARTBEAT_MIN_HZ = 0.5
 GPS_MIN_FIX, GPS_MIN_SATELLITES = 3, 6   # GPS_FIX_TYPE_3D_FIX
 HOME_TOLERANCE_M = 50.0
 WIND_MAX_M_S = 10.0                        # a small multicopter's photo-survey limit
+HEALTH_WAIT_S = 30.0                       # for an EKF still converging after boot
 RTL_CLEARANCE_M = 5.0                      # (at least) above the highest ground on the way home
 PX4_DLL_OK = {2: "return", 3: "land"}
 PX4_LOW_BAT_OK = {1: "return", 2: "land", 3: "return, then land"}
@@ -152,12 +153,14 @@ def health_check(rec, mavsdk_health: dict | None) -> Check:
     """SYS_STATUS sensors (present, enabled, unhealthy), ArduPilot's EKF report, MAVSDK's
     health (PX4)."""
     s = rec.latest.get("SYS_STATUS")
-    bad = []
+    bad, later = [], ""
     if s is not None:
         sick = s.onboard_control_sensors_present & s.onboard_control_sensors_enabled & \
             ~s.onboard_control_sensors_health
-        if sick:
-            bad.append(f"unhealthy: {_sensor_names(sick)}")
+        if sick & PREARM_BIT:  # not a sensor: a vehicle just booted passes them later, and
+            later = "; pre-arm checks not passed yet (arming waits for them)"  # arm() waits
+        if sick & ~PREARM_BIT:
+            bad.append(f"unhealthy: {_sensor_names(sick & ~PREARM_BIT)}")
     ekf = rec.latest.get("EKF_STATUS_REPORT")
     if ekf is not None:
         flags = int(ekf.flags)
@@ -172,8 +175,8 @@ def health_check(rec, mavsdk_health: dict | None) -> Check:
     if s is None and ekf is None:
         return Check("health", False, "no SYS_STATUS" + note, "every enabled sensor healthy")
     seen = " and ".join(x for x, y in (("SYS_STATUS", s), ("EKF_STATUS_REPORT", ekf)) if y)
-    return Check("health", not bad, ("; ".join(bad) if bad else f"healthy ({seen})") + note,
-                 "every enabled sensor healthy")
+    return Check("health", not bad, ("; ".join(bad) if bad else f"healthy ({seen})") + later
+                 + note, "every enabled sensor healthy")
 
 
 def wind_check(rec) -> Check:
@@ -332,25 +335,56 @@ def run_checklist(link: _Link, px4: bool, inputs: Inputs, home: tuple[float, flo
     camera or gimbal). Raises :class:`ChecklistError` naming the parameters that
     ``set_params`` has just set and that need a restart."""
     m, rec = inputs.mission, link.rec
+    # EKF_STATUS_REPORT and WIND (ArduPilot), WIND_COV (PX4) need not be streamed: asked
+    # once here, they arrive while the parameters are read.
+    ask = lambda: _request(link, (231,) if px4 else (193, 168))  # noqa: E731
+    ask()
     _await_stream(rec, link.lt)
-    checks = [link_check(rec, link.lt), gps_check(rec), home_check(m, home),
-              battery_check(rec, inputs.battery_needed_percent),
-              health_check(rec, inputs.mavsdk_health)]
-    done = []
+    payload, done = [], []
     if m.n_photos:
         cam, gim, done = (px4_payload_checks if px4 else ap_payload_checks)(
             m, link, inputs.set_params)
-        checks += [cam, gim]
-    checks.append(fence_check(link, px4))
+        payload = [cam, gim]
     name = "RTL_RETURN_ALT" if px4 else "RTL_ALT"
     rtl = link.param(name)
     rtl_m = None if rtl is None else (rtl if px4 else rtl / 100.0)
-    checks += [rtl_check(m, name, rtl_m, inputs.home_path_terrain_max_amsl_m),
-               failsafe_check(link, px4), wind_check(rec)]
+    later = [fence_check(link, px4),
+             rtl_check(m, name, rtl_m, inputs.home_path_terrain_max_amsl_m),
+             failsafe_check(link, px4)]
+    # (after the parameters: by then the EKF report asked for above has come)
+    health = _settled_health(rec, inputs.mavsdk_health, link.lt, ask)
+    checks = [link_check(rec, link.lt), gps_check(rec), home_check(m, home),
+              battery_check(rec, inputs.battery_needed_percent), health,
+              *payload, *later, wind_check(rec)]
     if done:
         raise ChecklistError(f"parameters set ({'; '.join(done)}): restart the vehicle so "
                              f"that they take effect and fly again; nothing was uploaded")
     return checks
+
+
+def _request(link: _Link, msg_ids) -> None:
+    """MAV_CMD_REQUEST_MESSAGE for each, without waiting for the answers."""
+    for msg_id in msg_ids:
+        link.mav.command_long_send(*link.target, link.M.MAV_CMD_REQUEST_MESSAGE, 0, msg_id,
+                                   0, 0, 0, 0, 0, 0)
+
+
+def _settled_health(rec, mavsdk_health, lt: float, ask, timeout_s: float = HEALTH_WAIT_S
+                    ) -> Check:
+    """The health line once it passes, or as it is after ``timeout_s``: a vehicle just
+    booted has an EKF still converging (ArduPilot: constant position mode until its GPS
+    is used), as a pilot waits for 'ready' in a ground station (``ask``: ask again for
+    the reports)."""
+    t0 = last = time.monotonic()
+    while True:
+        c = health_check(rec, mavsdk_health)
+        if c.ok or time.monotonic() - t0 > timeout_s:
+            return c
+        rec.check(lt, "the vehicle's health")
+        if time.monotonic() - last > 1.0:
+            ask()
+            last = time.monotonic()
+        time.sleep(0.2)
 
 
 def _await_stream(rec, lt: float, timeout_s: float = 5.0, span_s: float = 2.0) -> None:
