@@ -134,3 +134,21 @@ def test_wind_the_vehicle_reports_is_a_line(tmp_path):
         rec.stop()
         out.close()
         time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_a_sortie_cut_by_a_low_battery_goes_on_after_the_swap(planned, tmp_path):
+    """The vehicle returns on low battery mid-sortie: after the (simulated) swap the photos
+    not taken are flown, each once (the battery check let through to start that low)."""
+    site, out = _copy(planned, tmp_path)
+    result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
+                        sitl_faults=Faults(battery_start_percent=19.0),
+                        overrides=("battery",))
+    assert result["photos_taken"] == result["photos_planned"]
+    assert all(p["position_error_m"] < 3.0 for p in result["photos"])
+    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
+    cut = [e for e in events if e.get("cut")]
+    assert len(cut) == 1 and "photo(s) left" in cut[0]["text"]
+    assert any(e["kind"] == "statustext" and "Low battery" in e["text"] for e in events)
+    level = [e for e in events if e["kind"] == "battery_level"]
+    assert len(level) == 1 and level[0]["battery_percent"] >= 95

@@ -56,7 +56,7 @@ def test_nothing_on_the_port_ends_in_one_line_within_30_s(tmp_path):
     for url in (f"tcpout://127.0.0.1:{free_udp_port()}", f"udpin://127.0.0.1:{free_udp_port()}"):
         t0 = time.monotonic()
         r = subprocess.run([sys.executable, "-m", "flyplan", str(site), "--out", str(out),
-                            "--connect", url, "--rerun", "off"], capture_output=True,
+                            "--connect", url, "--rerun", "off", "--yes"], capture_output=True,
                            text=True, cwd=REPO, timeout=60)
         assert time.monotonic() - t0 < 30
         err = [x for x in r.stderr.splitlines() if x.startswith("fly-plan: error")]

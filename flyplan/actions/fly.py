@@ -211,7 +211,7 @@ def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRe
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
-         flight_dir: Path, terrain_max_m: float | None = None
+         flight_dir: Path, terrain_max_m: float | None = None, remaining=None
          ) -> tuple[FlightStatus | None, FlightAborted | None]:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
     (the last status, the interrupt when there was one)."""
@@ -228,7 +228,8 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
                           home_path_terrain_max_amsl_m=terrain_max_m,
                           on_checklist=lambda checks: _show_checklist(checks, flight_dir,
                                                                       operator),
-                          before_arm=getattr(operator, "confirm_arming", None))
+                          before_arm=getattr(operator, "confirm_arming", None),
+                          remaining=remaining)
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:
@@ -444,7 +445,8 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
                                opts, out / "flight",
-                               home_path_terrain_max_amsl_m(bundle, mission))
+                               home_path_terrain_max_amsl_m(bundle, mission),
+                               lambda taken: make_mission(bundle, views[taken:]))
     finally:
         if publisher is not None:
             publisher.stop()

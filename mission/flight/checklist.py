@@ -447,10 +447,12 @@ def preflight(m: Mission, link: _Link, px4: bool, opts, home, mavsdk_health) -> 
     return checks
 
 
-def check_new_battery(rec, m: Mission, k: int, opts, timeout_s: float = 5.0) -> None:
+def check_new_battery(rec, sortie, vehicle, k: int, overrides, timeout_s: float = 5.0
+                      ) -> None:
     """After a swap: the battery the vehicle now reports must hold sortie ``k`` and the
     reserve (a fresh SYS_STATUS within ``timeout_s``), unless ``battery`` is overridden."""
-    need = battery_needed_percent(m, k)
+    need = min(100.0, 100.0 * (sortie.flight_time_s / (60.0 * vehicle.battery_minutes)
+                               + vehicle.reserve_fraction))
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
         rec.check(3.0, "the new battery's level")
@@ -460,7 +462,7 @@ def check_new_battery(rec, m: Mission, k: int, opts, timeout_s: float = 5.0) -> 
     pct = rec.battery_percent
     rec.record.event("battery_level", f"battery before sortie {k}: {pct} % (needs {need:.0f} %)",
                      battery_percent=pct)
-    if (pct is None or pct < need) and "battery" not in opts.overrides:
+    if (pct is None or pct < need) and "battery" not in overrides:
         raise ChecklistError(f"battery check before sortie {k}: {pct} % after the swap, "
                              f"needs >= {need:.0f} % (the sortie and the reserve); swap it "
                              f"or pass --override battery: nothing was uploaded")

@@ -52,6 +52,10 @@ MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1,
 LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
 
 
+class SortieCut(FlightError):
+    """The vehicle landed before the end of its sortie (a failsafe, such as low battery)."""
+
+
 class FlightAborted(MissionError, RuntimeError):
     """The user interrupted the flight; the vehicle was told ``action`` and acknowledged."""
 
@@ -92,6 +96,9 @@ class FlyOptions:
     home_path_terrain_max_amsl_m: float | None = None
     on_checklist: Callable | None = None
     before_arm: Callable | None = None  # (sortie, status): the pilot's go, or Interrupted
+    # (photos recorded) -> the Mission of the photos not yet taken: a sortie cut short is
+    # flown on from there after a battery swap (None: a cut sortie is an error)
+    remaining: Callable | None = None
 
 
 def _distance_m(lat1, lon1, lat2, lon2) -> float:
@@ -131,7 +138,7 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                                     f"{rec.photos - start_photos} of {n_photos} photos",
                                     rec.operator_action)
             if not at_end:
-                raise FlightError(f"the vehicle landed and disarmed at mission item "
+                raise SortieCut(f"the vehicle landed and disarmed at mission item "
                                   f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
                                   f" of {n_photos} photos)")
             return
@@ -276,10 +283,17 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         health = await _px4_health(tel, rec)
         await asyncio.to_thread(preflight, m, _Link(rec, lt), True, opts, home, health)
         try:
-            for k, sortie in enumerate(m.sorties, start=1):
-                _begin_sortie(k, status, on_status, battery_change, m, rec, opts)
-                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt,
-                                  opts.before_arm)
+            k, cur, queue = 0, m, list(m.sorties)
+            while queue:
+                k, sortie = k + 1, queue.pop(0)
+                _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts,
+                              cur.vehicle)
+                try:
+                    await _px4_sortie(cur, k, sortie, raw, act, rec, status, on_status, lt,
+                                      opts.before_arm)
+                except SortieCut as e:
+                    cur = await asyncio.to_thread(_after_cut, e, k, opts, rec, status)
+                    queue = list(cur.sorties)
         except Interrupted:
             rec.abort.clear()
             await _px4_interrupt(opts.on_interrupt, act, rec, lt)
@@ -363,8 +377,22 @@ async def _px4_health(tel, rec: LinkRecorder) -> dict | None:
     return {k: bool(v) for k, v in vars(h).items() if k.startswith("is_")}
 
 
-def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change, m: Mission,
-                  rec: LinkRecorder, opts: FlyOptions) -> None:
+def _after_cut(e: SortieCut, k: int, opts: FlyOptions, rec: LinkRecorder,
+               status: FlightStatus) -> Mission:
+    """Sortie ``k`` ended early: the mission of the photos not taken (from the record),
+    flown from the next sortie on; without ``opts.remaining``, the error."""
+    if opts.remaining is None:
+        raise e
+    time.sleep(1.0)  # the last photo events can trail the disarm
+    rest = opts.remaining(len(rec.record.captures))
+    rec.record.event("sortie", f"sortie {k} cut short ({e}): {rest.n_photos} photo(s) "
+                     f"left, in {len(rest.sorties)} sortie(s)", cut=True)
+    status.sorties = k + len(rest.sorties)
+    return rest
+
+
+def _begin_sortie(k: int, sortie: Sortie, status: FlightStatus, on_status, battery_change,
+                  rec: LinkRecorder, opts: FlyOptions, vehicle) -> None:
     """Announce sortie k; before every sortie but the first, the battery is changed (the
     pilot says so) and the new one must hold the sortie and the reserve."""
     status.sortie, status.phase = k, "upload"
@@ -373,7 +401,7 @@ def _begin_sortie(k: int, status: FlightStatus, on_status, battery_change, m: Mi
         status.phase = "battery swap"
         on_status(status)
         battery_change(k)
-        check_new_battery(rec, m, k, opts)
+        check_new_battery(rec, sortie, vehicle, k, opts.overrides)
         status.phase = "upload"
 
 
@@ -443,9 +471,16 @@ def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         home = None  # no fix, no home: the checklist says so
     preflight(m, ap, False, opts, home, None)
     try:
-        for k, sortie in enumerate(m.sorties, start=1):
-            _begin_sortie(k, status, on_status, battery_change, m, rec, opts)
-            _ap_sortie(m, k, sortie, ap, rec, status, on_status, opts.before_arm)
+        k, cur, queue = 0, m, list(m.sorties)
+        while queue:
+            k, sortie = k + 1, queue.pop(0)
+            _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts,
+                          cur.vehicle)
+            try:
+                _ap_sortie(cur, k, sortie, ap, rec, status, on_status, opts.before_arm)
+            except SortieCut as e:
+                cur = _after_cut(e, k, opts, rec, status)
+                queue = list(cur.sorties)
     except Interrupted:
         rec.abort.clear()
         _ap_interrupt(opts.on_interrupt, ap)
