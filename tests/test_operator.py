@@ -16,7 +16,6 @@ import pytest
 from flyplan.actions.fly import plan_or_reuse
 from tests.helpers import REPO, fly_plan, small_demo, wait_for
 
-pytestmark = pytest.mark.slow  # each flies the demo (twice) in the built-in SITL
 
 
 class Pilot:
@@ -78,6 +77,7 @@ def _each_photo_once(out, site):
     return doc
 
 
+@pytest.mark.slow  # flies the demo twice
 def test_keys_pause_resume_rtl_then_resume_after_a_restart(tmp_path):
     site, out = _planned(tmp_path, battery_minutes=20)
     pilot = Pilot(site, "--out", out, "--rerun", "off", "--speedup", "15")
@@ -109,6 +109,7 @@ def test_keys_pause_resume_rtl_then_resume_after_a_restart(tmp_path):
     assert any(e["kind"] == "resume" and e["photos_taken"] == taken for e in events)
 
 
+@pytest.mark.slow  # flies three sorties
 def test_sorties_with_a_battery_swap_and_a_restart_take_every_photo_once(tmp_path):
     """Three sorties: the pilot swaps the pack after the first (Enter), stops at the next
     swap (q), and fly-plan, started again with --resume, flies the rest."""
@@ -131,3 +132,27 @@ def test_sorties_with_a_battery_swap_and_a_restart_take_every_photo_once(tmp_pat
     assert r.returncode == 0, r.stderr[-2000:]
     _each_photo_once(out, site)
     shutil.rmtree(out / "rescore-all")
+
+
+def test_a_real_vehicle_is_armed_only_once_the_pilot_says_yes(tmp_path):
+    """--connect on a terminal: the plan, sortie, time and battery, then the question; a
+    'no' leaves the vehicle disarmed on the ground (exit 130, the rest resumable)."""
+    import yaml
+    from tests.helpers import start_vehicle
+    site, out = _planned(tmp_path, battery_minutes=20)
+    lon, lat = yaml.safe_load(site.read_text())["roi"]["polygon_lonlat_deg"][0]
+    v = start_vehicle(home_lat_deg=lat, home_lon_deg=lon, home_alt_amsl_m=1460.0,
+                      speedup=20.0)
+    try:
+        pilot = Pilot(site, "--out", out, "--rerun", "off", "--connect",
+                      f"udpin://0.0.0.0:{v.cfg.api_port}")
+        q = pilot.said("ready to arm: sortie 1/1", 90)
+        assert "18 photos" in q and " min " in q and "battery 100 %" in q, q
+        assert len(v.missions[0]) > 0 and not v.armed  # uploaded, not armed
+        pilot.key("n")
+        assert pilot.finish() == 130
+        assert not v.armed and v.landed
+    finally:
+        v.stop()
+    err = [x for x in pilot.lines if x.startswith("fly-plan: error")]
+    assert len(err) == 1 and "on the ground, disarmed" in err[0] and "--resume" in err[0]

@@ -51,7 +51,10 @@ class FlightOptions:
     :class:`~mission.flight.fly.FlightAborted` raised. ``set_params``: let the
     pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
     fetch the autopilot's own log after landing (a --connect vehicle) and re-score it.
-    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS)."""
+    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS).
+    ``overrides``: pre-flight checks (:mod:`mission.flight.checklist`) that may fail;
+    ``resume``: go on with the run in the output folder (its plan and record) from the
+    first photo not taken; ``rerun_url``: the viewer of ``rerun_mode`` spawn/connect."""
 
     connect: str | None = None
     autopilot: str | None = None

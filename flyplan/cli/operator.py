@@ -171,16 +171,16 @@ class Operator:
         finally:
             self.prompting = False
 
-    def confirm_arming(self, k: int, status) -> None:
-        """Before arming sortie ``k``: the plan, the sortie, its time, the battery; the
-        pilot's yes, or :class:`Interrupted` (nothing armed)."""
+    def confirm_arming(self, k: int, s, status) -> None:
+        """Before arming sortie ``k`` (``s``): the plan, the sortie, its time, the battery;
+        the pilot's yes, or :class:`Interrupted` (nothing armed)."""
         if not self.confirm:
             return
         m = self.mission
-        s = m.sorties[k - 1]
         battery = self.rec.battery_percent if self.rec is not None else None
-        text = (f"ready to arm: sortie {k}/{len(m.sorties)}, {s.n_photos} photos of "
-                f"{m.n_photos}, about {s.flight_time_s / 60:.1f} min "
+        text = (f"ready to arm: sortie {k}/{status.sorties}, {s.n_photos} photos (the plan: "
+                f"{m.n_photos} in {len(m.sorties)} sortie(s)), about "
+                f"{s.flight_time_s / 60:.1f} min "
                 f"({s.distance_m:.0f} m), battery {battery if battery is not None else '?'} %"
                 f", {m.vehicle.autopilot}. Arm and fly? [Enter/y: yes, n: no]")
         if not self._ask(text):

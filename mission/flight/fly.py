@@ -95,7 +95,7 @@ class FlyOptions:
     overrides: tuple[str, ...] = ()
     home_path_terrain_max_amsl_m: float | None = None
     on_checklist: Callable | None = None
-    before_arm: Callable | None = None  # (sortie, status): the pilot's go, or Interrupted
+    before_arm: Callable | None = None  # (k, sortie, status): the pilot's go, or Interrupted
     # (photos recorded) -> the Mission of the photos not yet taken: a sortie cut short is
     # flown on from there after a battery swap (None: a cut sortie is an error)
     remaining: Callable | None = None
@@ -212,7 +212,7 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     status.phase, status.total = "arming", n
     on_status(status)
     if before_arm is not None:
-        await asyncio.to_thread(before_arm, k, status)
+        await asyncio.to_thread(before_arm, k, sortie, status)
     await _await(act.arm(), 20, "arming")
     await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
     for attempt in range(3):
@@ -297,7 +297,8 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         except Interrupted:
             rec.abort.clear()
             await _px4_interrupt(opts.on_interrupt, act, rec, lt)
-            raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+            raise FlightAborted(_aborted_text(opts.on_interrupt, status, rec),
+                                opts.on_interrupt)
         if opts.download_log and opts.log_dir is not None:
             status.phase = "log download"
             on_status(status)
@@ -405,9 +406,11 @@ def _begin_sortie(k: int, sortie: Sortie, status: FlightStatus, on_status, batte
         status.phase = "upload"
 
 
-def _aborted_text(action: str, status: FlightStatus) -> str:
+def _aborted_text(action: str, status: FlightStatus, rec: LinkRecorder) -> str:
     told = {"rtl": "returning to launch", "hold": "holding", "land": "landing",
             "none": "left as it was"}[action]
+    if not rec.state.armed:  # stopped on the ground (declined, or at a battery swap)
+        told = "on the ground, disarmed"
     return (f"interrupted during {status.phase} (sortie {status.sortie}/{status.sorties}, "
             f"{status.photos} photos): the vehicle is {told}")
 
@@ -422,7 +425,7 @@ def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
     status.phase, status.total = "arming", len(items)
     on_status(status)
     if before_arm is not None:
-        before_arm(k, status)
+        before_arm(k, sortie, status)
     # A default ArduCopter refuses to arm in AUTO (AUTO_OPTIONS bit 0): arm in GUIDED,
     # take off, then AUTO, as a pilot would.
     ap.set_mode(AP_GUIDED, "GUIDED")
@@ -484,7 +487,7 @@ def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     except Interrupted:
         rec.abort.clear()
         _ap_interrupt(opts.on_interrupt, ap)
-        raise FlightAborted(_aborted_text(opts.on_interrupt, status), opts.on_interrupt)
+        raise FlightAborted(_aborted_text(opts.on_interrupt, status, rec), opts.on_interrupt)
     if opts.download_log and opts.log_dir is not None:
         status.phase = "log download"
         on_status(status)
