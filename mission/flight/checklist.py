@@ -84,6 +84,7 @@ class Inputs:
     battery_needed_percent: float | None = None
     mavsdk_health: dict | None = None
     set_params: bool = False
+    overrides: tuple[str, ...] = ()
 
 
 def battery_needed_percent(m: Mission, sortie: int | None = None) -> float:
@@ -209,7 +210,7 @@ def rtl_check(m: Mission, param: str, rtl_rel_m: float | None,
 
 
 def _action(link: _Link, name: str, ok: dict[int, str]) -> tuple[bool, str]:
-    v = link.param(name)
+    v = _param(link, name)
     if v is None:
         return False, f"{name}: no answer"
     return int(v) in ok, f"{name} {int(v)} ({ok.get(int(v), 'not RTL/land')})"
@@ -237,17 +238,27 @@ def fence_check(link: _Link, px4: bool) -> Check:
     items = _fence_items(link)
     stored = f", {items} fence item(s)" if items is not None else ""
     if px4:
-        act, hor, ver = (link.param(n) for n in ("GF_ACTION", "GF_MAX_HOR_DIST",
+        act, hor, ver = (_param(link, n) for n in ("GF_ACTION", "GF_MAX_HOR_DIST",
                                                  "GF_MAX_VER_DIST"))
         has = (hor or 0) > 0 or (ver or 0) > 0 or (items or 0) > 0
         ok = act is not None and int(act) in PX4_GF_OK and has
         return Check("fence", ok, f"GF_ACTION {_num(act)}, GF_MAX_HOR_DIST {_num(hor)} m, "
                      f"GF_MAX_VER_DIST {_num(ver)} m{stored}",
                      "GF_ACTION hold/return/land and a fence")
-    en, typ, act = (link.param(n) for n in ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION"))
+    en, typ, act = (_param(link, n) for n in ("FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION"))
     ok = en == 1 and (typ or 0) > 0 and act is not None and int(act) != 0
     return Check("fence", ok, f"FENCE_ENABLE {_num(en)}, FENCE_TYPE {_num(typ)}, "
                  f"FENCE_ACTION {_num(act)}{stored}", "enabled, an action other than report")
+
+
+def _param(link: _Link, name: str) -> float | None:
+    """A parameter, asked up to 4 times (a busy or lossy link drops some answers); once a
+    vehicle has left one unanswered, 2 tries each (it may serve none)."""
+    tries = 2 if getattr(link, "_unanswered", False) else 4
+    v = link.param(name, tries=tries, timeout_s=1.5)
+    if v is None:
+        link._unanswered = True
+    return v
 
 
 def _num(v) -> str:
@@ -268,14 +279,14 @@ def px4_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check
             "MNT_MODE_IN": (lambda v: v in (3, 4), 4, "4 (MAVLink gimbal v2)")}
     have, problems, done = {}, {}, []
     for name, (ok, value, text) in want.items():
-        have[name] = link.param(name)
+        have[name] = _param(link, name)
         if have[name] is not None and not ok(int(have[name])):
             problems[name] = f"{name} is {int(have[name])}, needs {text}"
             if set_params:
                 link.set_param(name, value, integer=True)
                 done.append(problems[name])
     lo, _ = _pitch_range(m)
-    mp = link.param("MNT_MIN_PITCH")
+    mp = _param(link, "MNT_MIN_PITCH")
     if mp is not None and mp > lo + 0.5:
         problems["MNT_MIN_PITCH"] = (f"MNT_MIN_PITCH is {mp:g}, needs <= {lo:.1f} (the "
                                      f"plan's steepest photo)")
@@ -293,7 +304,7 @@ def ap_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check,
     """(camera, gimbal, parameters set that need a restart) of CAM1_TYPE / MNT1_TYPE and the
     gimbal's pitch limits (read live by AP_Mount: set without a restart)."""
     lo, hi = _pitch_range(m)
-    have = {n: link.param(n) for n in ("CAM1_TYPE", "MNT1_TYPE", "MNT1_PITCH_MIN",
+    have = {n: _param(link, n) for n in ("CAM1_TYPE", "MNT1_TYPE", "MNT1_PITCH_MIN",
                                        "MNT1_PITCH_MAX")}
     problems, done = {}, []
     if have["CAM1_TYPE"] == 0:
@@ -346,13 +357,16 @@ def run_checklist(link: _Link, px4: bool, inputs: Inputs, home: tuple[float, flo
             m, link, inputs.set_params)
         payload = [cam, gim]
     name = "RTL_RETURN_ALT" if px4 else "RTL_ALT"
-    rtl = link.param(name)
+    rtl = _param(link, name)
     rtl_m = None if rtl is None else (rtl if px4 else rtl / 100.0)
     later = [fence_check(link, px4),
              rtl_check(m, name, rtl_m, inputs.home_path_terrain_max_amsl_m),
              failsafe_check(link, px4)]
-    # (after the parameters: by then the EKF report asked for above has come)
-    health = _settled_health(rec, inputs.mavsdk_health, link.lt, ask)
+    # (after the parameters: by then the EKF report asked for above has come; no wait
+    # for it to settle when the flight is refused anyway)
+    refused = any(not c.ok and c.name not in inputs.overrides for c in payload + later)
+    health = _settled_health(rec, inputs.mavsdk_health, link.lt, ask,
+                             0.0 if refused else HEALTH_WAIT_S)
     checks = [link_check(rec, link.lt), gps_check(rec), home_check(m, home),
               battery_check(rec, inputs.battery_needed_percent), health,
               *payload, *later, wind_check(rec)]
@@ -437,7 +451,7 @@ def preflight(m: Mission, link: _Link, px4: bool, opts, home, mavsdk_health) -> 
     (``opts.on_checklist``), and refuse in one line when a check failed that
     ``opts.overrides`` does not name."""
     inputs = Inputs(m, opts.home_path_terrain_max_amsl_m, battery_needed_percent(m),
-                    mavsdk_health, opts.set_params)
+                    mavsdk_health, opts.set_params, tuple(opts.overrides))
     checks = apply_overrides(run_checklist(link, px4, inputs, home), opts.overrides)
     link.rec.record.event("checklist", "; ".join(f"{c.name} {c.status}: {c.value}"
                                                  for c in checks), checks=to_json(checks))
