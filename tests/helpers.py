@@ -179,3 +179,50 @@ def ring_views(n: int = 8, radius_m: float = 9.0, height_m: float = 118.0,
     az = (np.degrees(a) + 180.0) % 360.0
     return np.column_stack([x, y, np.full(n, height_m), az, np.full(n, elevation_deg)])
 
+
+
+# --- a Rerun viewer, headless ----------------------------------------------------------
+class HeadlessViewer:
+    """``rerun --port P --save FILE`` (the viewer of rerun-sdk without a window): takes SDK
+    connections as a viewer does and writes what it receives to FILE."""
+
+    def __init__(self, tmp_path: Path):
+        import shutil
+        import socket
+        self.rerun = shutil.which("rerun")
+        if self.rerun is None:
+            pytest.skip("the rerun viewer (rerun-sdk) is not installed")
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        self.port = s.getsockname()[1]
+        s.close()
+        self.path = Path(tmp_path) / "received.rrd"
+        self.proc = subprocess.Popen([self.rerun, "--port", str(self.port), "--save",
+                                      str(self.path)], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+        wait_for(self._listening, 20, "the rerun server")
+        self.url = f"rerun+http://127.0.0.1:{self.port}/proxy"
+
+    def _listening(self) -> bool:
+        import socket
+        try:
+            socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
+            return True
+        except OSError:
+            return False
+
+    def received(self) -> set[str]:
+        """Stop the viewer; the entity paths of everything it received."""
+        import re
+        import signal
+        time.sleep(0.5)
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(timeout=10)
+        r = subprocess.run([self.rerun, "rrd", "print", str(self.path)], capture_output=True,
+                           text=True, timeout=60)
+        return set(re.findall(r"world/[a-z_/0-9]+", r.stdout))
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=5)

@@ -68,17 +68,6 @@ def test_the_checklist_refuses_in_one_line_naming_check_and_value(planned, tmp_p
     assert not any(e["kind"] == "upload" for e in events)
 
 
-def test_override_lets_a_failed_check_through_and_the_table_says_so(planned, tmp_path):
-    site, out = _copy(planned, tmp_path)
-    result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
-                        sitl_faults=Faults(gps_fix_type=1, gps_satellites=3),
-                        overrides=("gps",))
-    assert result["photos_taken"] == result["photos_planned"] > 0
-    table = (out / "flight" / "checklist.txt").read_text().splitlines()
-    assert [x.split()[0] for x in table].count("pass") == len(table) - 1
-    assert any(x.startswith("OVERRIDDEN gps") and "fix type 1" in x for x in table)
-
-
 def test_cli_refuses_a_low_battery_in_one_line_and_passes_the_rest(planned, tmp_path):
     """--connect --yes (no terminal): every other check of a default vehicle passes."""
     site, out = _copy(planned, tmp_path)
@@ -136,10 +125,11 @@ def test_wind_the_vehicle_reports_is_a_line(tmp_path):
         time.sleep(0.05)
 
 
-@pytest.mark.slow
-def test_a_sortie_cut_by_a_low_battery_goes_on_after_the_swap(planned, tmp_path):
-    """The vehicle returns on low battery mid-sortie: after the (simulated) swap the photos
-    not taken are flown, each once (the battery check let through to start that low)."""
+def test_override_lets_a_low_battery_fly_and_a_cut_sortie_goes_on_after_the_swap(
+        planned, tmp_path):
+    """--override battery: the flight starts at 19 % (the table says OVERRIDDEN); the vehicle
+    returns on low battery mid-sortie, and after the (simulated) swap the photos not taken
+    are flown, each once."""
     site, out = _copy(planned, tmp_path)
     result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
                         sitl_faults=Faults(battery_start_percent=19.0),
@@ -152,3 +142,6 @@ def test_a_sortie_cut_by_a_low_battery_goes_on_after_the_swap(planned, tmp_path)
     assert any(e["kind"] == "statustext" and "Low battery" in e["text"] for e in events)
     level = [e for e in events if e["kind"] == "battery_level"]
     assert len(level) == 1 and level[0]["battery_percent"] >= 95
+    table = (out / "flight" / "checklist.txt").read_text().splitlines()
+    assert [x.split()[0] for x in table].count("pass") == len(table) - 1
+    assert any(x.startswith("OVERRIDDEN battery") and "19 %" in x for x in table)

@@ -1,11 +1,14 @@
-"""Issue 19, the operator: keys in flight through a terminal (a pty), sorties with a
-battery swap, and a restart (``--resume DIR``) that flies every photo exactly once."""
+"""Issue 19, the operator: the pilot's confirmation, keys in flight through a terminal (a
+pty), sorties with a battery swap, a restart (``--resume DIR``) that flies every photo
+exactly once, and the live view (--rerun connect) of the resumed half.
+
+One field run carries most of it (the default test run's budget: two fly-plan runs of a
+three-sortie demo)."""
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -14,8 +17,7 @@ import time
 import pytest
 
 from flyplan.actions.fly import plan_or_reuse
-from tests.helpers import REPO, fly_plan, small_demo, wait_for
-
+from tests.helpers import REPO, HeadlessViewer, fly_plan, small_demo, wait_for
 
 
 class Pilot:
@@ -49,19 +51,38 @@ class Pilot:
         return rc
 
 
-def _planned(tmp_path, **vehicle):
+@pytest.fixture(scope="module")
+
+
+def planned(tmp_path_factory):
+    """The demo with a 2.5-minute battery (three sorties: 8, 8 and 2 photos), planned once."""
     from mission.site import load_site
-    site = small_demo(tmp_path, vehicle={"autopilot": "px4", "cruise_speed_m_s": 5,
-                                         **vehicle})
-    out = tmp_path / "out"
+    tmp = tmp_path_factory.mktemp("operator")
+    site = small_demo(tmp, vehicle={"autopilot": "px4", "cruise_speed_m_s": 5,
+                                    "battery_minutes": 2.5})
+    out = tmp / "planned"
     out.mkdir()
     plan_or_reuse(load_site(site), out)
+    return site, out
+
+
+def _copy(planned, tmp_path):
+    import shutil
+    site, src = planned
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("plan.json", "report.json"):
+        shutil.copy(src / name, out / name)
     return site, out
 
 
 def _photos(out):
     return [json.loads(x) for x in (out / "flight" / "captures.jsonl").read_text()
             .splitlines()]
+
+
+def _events(out):
+    return [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
 
 
 def _each_photo_once(out, site):
@@ -77,77 +98,70 @@ def _each_photo_once(out, site):
     return doc
 
 
-@pytest.mark.slow  # flies the demo twice
-def test_keys_pause_resume_rtl_then_resume_after_a_restart(tmp_path):
-    site, out = _planned(tmp_path, battery_minutes=20)
-    pilot = Pilot(site, "--out", out, "--rerun", "off", "--speedup", "15")
+def test_a_field_run_keys_battery_swap_restart_and_live_view(planned, tmp_path):
+    """Sortie 1: p (hold) and r (resume), each confirmed by the reported mode; the swap
+    (Enter), its new battery checked; sortie 2: h (RTL) ends the run (exit 130, the rest
+    resumable). fly-plan again with --resume DIR and --rerun connect: the photos not taken
+    are flown (a swap between its sorties too), streamed live, and every photo of the plan
+    is taken exactly once."""
+    site, out = _copy(planned, tmp_path)
+    report = json.loads((out / "report.json").read_text())
+    n = report["plans"]["optimized"]["n_images"]
+    assert report["plans"]["optimized"]["mission"]["sorties"] == 3
+    pilot = Pilot(site, "--out", out, "--rerun", "off", "--speedup", "20")
     pilot.said("keys: p pause")
     wait_for(lambda: len(_photos(out)) >= 2, 90, "two photos")
     pilot.key("p")
     assert "AUTO.LOITER" in pilot.said("p: hold - the vehicle reports mode")
     held = len(_photos(out))
-    time.sleep(1.5)
+    time.sleep(1.0)
     assert len(_photos(out)) <= held + 1  # held (a photo already due may still come)
     pilot.key("r")
     assert "AUTO.MISSION" in pilot.said("r: resume - the vehicle reports mode")
-    n = len(_photos(out))
-    wait_for(lambda: len(_photos(out)) >= n + 2, 90, "two more photos")
+    pilot.said("sortie 1 landed: battery swapped? press Enter", 120)
+    first = len(_photos(out))
+    pilot.key("\n")
+    wait_for(lambda: len(_photos(out)) >= first + 2, 90, "two photos of sortie 2")
     pilot.key("h")
     assert "AUTO.RTL" in pilot.said("h: rtl - the vehicle reports mode")
     assert pilot.finish() == 130, pilot.lines[-5:]
     err = [x for x in pilot.lines if x.startswith("fly-plan: error")]
     assert len(err) == 1 and "the pilot commanded RTL" in err[0] and "--resume" in err[0]
     taken = len(_photos(out))
-    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
+    assert first < taken < n
+    events = _events(out)
     assert [e["action"] for e in events if e["kind"] == "key"] == ["hold", "resume", "rtl"]
-    # fly-plan again, on from the first photo not taken (no terminal: no questions)
-    r = fly_plan("fly", site, "--resume", out, "--rerun", "off", "--speedup", "40", "--json")
-    assert r.returncode == 0, r.stderr[-2000:]
-    doc = _each_photo_once(out, site)
-    assert doc["photos_taken"] > taken
-    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
-    assert any(e["kind"] == "resume" and e["photos_taken"] == taken for e in events)
-
-
-@pytest.mark.slow  # flies three sorties
-def test_sorties_with_a_battery_swap_and_a_restart_take_every_photo_once(tmp_path):
-    """Three sorties: the pilot swaps the pack after the first (Enter), stops at the next
-    swap (q), and fly-plan, started again with --resume, flies the rest."""
-    site, out = _planned(tmp_path, battery_minutes=2.5)
-    report = json.loads((out / "report.json").read_text())
-    assert report["plans"]["optimized"]["mission"]["sorties"] == 3
-    pilot = Pilot(site, "--out", out, "--rerun", "off", "--speedup", "40")
-    pilot.said("sortie 1 landed: battery swapped? press Enter", 120)
-    first = len(_photos(out))
-    pilot.key("\n")
-    pilot.said("sortie 2 landed: battery swapped?", 120)
-    second = len(_photos(out))
-    pilot.key("q")
-    assert pilot.finish() == 130, pilot.lines[-5:]
-    assert 0 < first < second < report["plans"]["optimized"]["n_images"]
-    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
     level = [e for e in events if e["kind"] == "battery_level"]
     assert len(level) == 1 and level[0]["battery_percent"] >= 95  # the new pack, checked
-    r = fly_plan("fly", site, "--resume", out, "--rerun", "off", "--speedup", "40", "--json")
+    # fly-plan again (no terminal: no questions), on from the first photo not taken
+    viewer = HeadlessViewer(tmp_path)
+    try:
+        r = fly_plan("fly", site, "--resume", out, "--rerun", "connect", "--rerun-url",
+                     viewer.url, "--speedup", "40", "--json")
+        got = viewer.received()
+    finally:
+        viewer.stop()
     assert r.returncode == 0, r.stderr[-2000:]
     _each_photo_once(out, site)
-    shutil.rmtree(out / "rescore-all")
+    assert any(e["kind"] == "resume" and e["photos_taken"] == taken for e in _events(out))
+    assert {f"world/flight/live_camera_{k}" for k in range(n - taken)} <= got  # live
+    assert {"world/terrain", "world/terrain_executed", "world/flight/track"} <= got
 
 
-def test_a_real_vehicle_is_armed_only_once_the_pilot_says_yes(tmp_path):
+def test_a_real_vehicle_is_armed_only_once_the_pilot_says_yes(planned, tmp_path):
     """--connect on a terminal: the plan, sortie, time and battery, then the question; a
     'no' leaves the vehicle disarmed on the ground (exit 130, the rest resumable)."""
     import yaml
     from tests.helpers import start_vehicle
-    site, out = _planned(tmp_path, battery_minutes=20)
+    site, out = _copy(planned, tmp_path)
     lon, lat = yaml.safe_load(site.read_text())["roi"]["polygon_lonlat_deg"][0]
     v = start_vehicle(home_lat_deg=lat, home_lon_deg=lon, home_alt_amsl_m=1460.0,
                       speedup=20.0)
     try:
         pilot = Pilot(site, "--out", out, "--rerun", "off", "--connect",
                       f"udpin://0.0.0.0:{v.cfg.api_port}")
-        q = pilot.said("ready to arm: sortie 1/1", 90)
-        assert "18 photos" in q and " min " in q and "battery 100 %" in q, q
+        q = pilot.said("ready to arm: sortie 1/3", 90)
+        assert "8 photos" in q and " min " in q and "battery 100 %" in q, q
         assert len(v.missions[0]) > 0 and not v.armed  # uploaded, not armed
         pilot.key("n")
         assert pilot.finish() == 130
