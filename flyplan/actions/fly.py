@@ -18,6 +18,7 @@ import numpy as np
 
 from flyplan import __version__
 from flyplan.actions.plan import default_out_dir, home_lla, make_mission, plan_site
+from flyplan.actions.sorties import home_path_terrain_max_amsl_m, resume_state
 from flyplan.reports.markdown import rescore_markdown
 from mission.build import Mission
 from mission.errors import MissionError
@@ -53,7 +54,10 @@ class FlightOptions:
     pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
     fetch the autopilot's own log after landing (a --connect vehicle) and re-score it.
     ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS).
-    ``signing_key_file``: MAVLink 2 signing (:mod:`mission.flight.signing`)."""
+    ``signing_key_file``: MAVLink 2 signing (:mod:`mission.flight.signing`).
+    ``overrides``: pre-flight checks (:mod:`mission.flight.checklist`) that may fail;
+    ``resume``: go on with the run in the output folder (its plan and record) from the
+    first photo not taken; ``rerun_url``: the viewer of ``rerun_mode`` spawn/connect."""
 
     connect: str | None = None
     autopilot: str | None = None
@@ -70,18 +74,25 @@ class FlightOptions:
     mqtt_cert_file: str | None = None
     mqtt_key_file: str | None = None
     signing_key_file: str | None = None
+    overrides: tuple[str, ...] = ()
+    resume: bool = False
+    rerun_url: str | None = None
 
 
 @dataclass
 class FlightHooks:
     """Callbacks: ``on_status(FlightStatus)`` while flying, ``progress(gen, best, mean)``
     while optimising, ``listeners`` of the flight record, and ``vehicle_hook(vehicle)``,
-    which sees the built-in vehicle once started (tests use it to inject faults)."""
+    which sees the built-in vehicle once started (tests use it to inject faults).
+    ``operator``: the pilot at the console (:class:`flyplan.cli.operator.Operator`:
+    checklist shown, confirmation before arming, battery swaps, keys in flight); None
+    flies unattended."""
 
     on_status: Callable = lambda s: None
     progress: Callable[[int, float, float], None] | None = None
     listeners: list = field(default_factory=list)
     vehicle_hook: Callable | None = None
+    operator: object | None = None
 
 
 def free_udp_port() -> int:
@@ -168,6 +179,11 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
                      flight_dir: Path, key: bytes | None = None) -> _FlightLink:
     api, gcs = free_udp_port(), free_udp_port()
     log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
+    k = 2
+    while opts.resume and (flight_dir / log_name).exists():  # each run its own log
+        log_name = f"onboard_{k}{log_name[-4:]}" if k == 2 else \
+            log_name.replace(f"_{k - 1}.", f"_{k}.")
+        k += 1
     cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
                     home_lon_deg=home["lon_deg"], home_alt_amsl_m=home["alt_amsl_m"],
                     speedup=opts.speedup, seed=SITL_SEED, api_port=api, gcs_port=gcs,
@@ -233,7 +249,8 @@ def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRe
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
-         flight_dir: Path) -> tuple[FlightStatus | None, FlightAborted | None]:
+         flight_dir: Path, terrain_max_m: float | None = None, remaining=None
+         ) -> tuple[FlightStatus | None, FlightAborted | None]:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
     (the last status, the interrupt when there was one)."""
     try:
@@ -247,9 +264,15 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
     if link.relay is not None:
         link.relay.start()
     vehicle = link.vehicle
+    operator = hooks.operator
     fly_opts = FlyOptions(on_interrupt=opts.on_interrupt, set_params=opts.set_params,
                           download_log=opts.download_log and opts.connect is not None,
-                          log_dir=flight_dir)
+                          log_dir=flight_dir, overrides=tuple(opts.overrides),
+                          home_path_terrain_max_amsl_m=terrain_max_m,
+                          on_checklist=lambda checks: _show_checklist(checks, flight_dir,
+                                                                      operator),
+                          before_arm=getattr(operator, "confirm_arming", None),
+                          remaining=remaining)
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:
@@ -258,11 +281,15 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             if hooks.vehicle_hook is not None:
                 hooks.vehicle_hook(vehicle)
         record.event("start", start_text, plan_reused=reused)
+        if operator is not None:
+            operator.attach(recorder, mission, autopilot=mission.vehicle.autopilot)
 
         def battery_change(k: int) -> None:
             record.event("battery", f"battery change before sortie {k}")
+            if operator is not None:
+                operator.battery_swap(k)  # the pilot swaps the pack and says so
             if vehicle is not None:
-                vehicle.battery = FULL_BATTERY_PERCENT  # the pilot swaps the pack
+                vehicle.battery = FULL_BATTERY_PERCENT  # the simulated swap
         try:
             status = fly_mission(mission, link.url, recorder, on_status,
                                  battery_change=battery_change, forward_to=link.forward_to,
@@ -278,6 +305,8 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             raise FlightError(f"{e}; {hint}") from None
         time.sleep(LAST_MESSAGES_S)
     finally:
+        if operator is not None:
+            operator.detach()
         restore()
         _link_events(record, recorder, link)
         recorder.stop()
@@ -286,6 +315,14 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         if vehicle is not None:
             vehicle.stop()
     return status, aborted
+
+
+def _show_checklist(checks, flight_dir: Path, operator) -> None:
+    """Save the checklist as printed (flight/checklist.txt) and show it to the pilot."""
+    from mission.flight.checklist import table_text
+    write_text_atomic(flight_dir / "checklist.txt", table_text(checks))
+    if operator is not None:
+        operator.show_checklist(checks)
 
 
 def _link_events(record: FlightRecord, recorder: LinkRecorder, link: _FlightLink) -> None:
@@ -362,31 +399,44 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
     return out
 
 
-def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
-    """Where the built-in vehicle really was at each photo (for simulate --flight)."""
-    write_text_atomic(flight_dir / "sitl_truth.jsonl", "".join(
-        json.dumps({"image_index": c["image_index"], "true_lat_deg": c["true_lat_deg"],
+def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path, offset: int = 0,
+                      append: bool = False) -> None:
+    """Where the built-in vehicle really was at each photo (for simulate --flight); a
+    resumed run adds its photos, numbered as the record numbers them."""
+    path = flight_dir / "sitl_truth.jsonl"
+    old = path.read_text() if append and path.is_file() else ""
+    write_text_atomic(path, old + "".join(
+        json.dumps({"image_index": c["image_index"] + offset,
+                    "true_lat_deg": c["true_lat_deg"],
                     "true_lon_deg": c["true_lon_deg"],
                     "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
         for c in vehicle.captures))
 
 
 def _rerun(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, flight_dir: Path,
-           mode: str) -> None:
+           live=None) -> None:
+    """flight.rrd, and the whole flight to the live viewer (``live``) when there is one."""
     from mission.flight.rerun_log import log_flight
     sc = bundle.site.scorer()
     ev = captures_to_views(record.captures, bundle)
     track = [json.loads(line) for line in (flight_dir / "track.jsonl").read_text()
              .splitlines() if line.strip()]
-    log_flight(flight_dir / "flight.rrd", bundle.site, views, sc.score(views),
-               ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
-    if mode in ("spawn", "connect"):
-        import rerun as rr
-        if mode == "spawn":
-            rr.spawn(connect=False)
-        rec = rr.RecordingStream("fly-plan")
-        rec.connect_grpc()
-        rec.log_file_from_path(flight_dir / "flight.rrd")
+    args = (views, sc.score(views), ev if len(ev) else None,
+            sc.score(ev) if len(ev) else None, track)
+    log_flight(flight_dir / "flight.rrd", bundle.site, *args)
+    if live is not None:
+        live.finish(*args)
+
+
+def _live_view(bundle: SiteBundle, views: np.ndarray, opts: FlightOptions, record):
+    """The live viewer for --rerun spawn|connect, fed by the flight record; None else."""
+    if opts.rerun_mode not in ("spawn", "connect"):
+        return None
+    from mission.flight.rerun_log import LiveView
+    live = LiveView(opts.rerun_mode, opts.rerun_url, bundle.site, views)
+    record.listeners.append(live.listener)
+    record.event("rerun", f"live view: {opts.rerun_mode} {live.url}")
+    return live
 
 
 def _load(site_file: str, autopilot: str | None) -> SiteBundle:
@@ -399,7 +449,7 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
             opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
-            aborted: FlightAborted | None = None) -> dict:
+            aborted: FlightAborted | None = None, live=None) -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
     the report's flight section."""
     flight_dir = out / "flight"
@@ -408,7 +458,7 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
         render_flight_photos(bundle, flight_dir)
     result = rescore(bundle, views, record.captures)
     if opts.rerun_mode != "off":
-        _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
+        _rerun(bundle, views, record, flight_dir, live)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
     if status is not None and status.logs:
@@ -440,29 +490,45 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     mqtt_cfg = mqtt_config(bundle, opts)
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
-    views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
-    mission = make_mission(bundle, views)
+    if opts.resume:  # the earlier run's plan; only the photos not yet taken are flown
+        views, report, done = resume_state(out, bundle.frame)
+        reused = True
+        mission = make_mission(bundle, views[done:])
+    else:
+        views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
+        mission = make_mission(bundle, views)
     report["home"] = home_lla(bundle)
     write_json_atomic(out / "report.json", report)
-    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
+    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m,
+                          append=opts.resume)
     record.listeners.extend(hooks.listeners)
+    if opts.resume:
+        record.event("resume", f"resuming at photo {len(record.captures) + 1} of "
+                     f"{len(views)}", photos_taken=len(record.captures))
     ap = bundle.config.vehicle.autopilot
     link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight",
                  key)
     t0 = time.monotonic()
+    live = _live_view(bundle, views, opts, record)
     publisher, on_status = _publisher(bundle, mqtt_cfg, record, hooks)
     try:
         status, aborted = _fly(mission, link, record, on_status, hooks,
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
-                               opts, out / "flight")
+                               opts, out / "flight",
+                               home_path_terrain_max_amsl_m(bundle, mission),
+                               lambda taken: make_mission(bundle, views[taken:]))
     finally:
         if publisher is not None:
             publisher.stop()
         record.close()
     if link.vehicle is not None:
-        _write_sitl_truth(link.vehicle, out / "flight")
-    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted)
-    if aborted is not None:
-        raise aborted  # after the re-score of what was flown: exit 130
+        _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
+    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live)
+    if aborted is not None:  # after the re-score of what was flown: exit 130
+        left = len(views) - len(record.captures)
+        if left > 0:
+            raise FlightAborted(f"{aborted}; {left} photo(s) left: fly-plan fly "
+                                f"{site_file} --resume {out}", aborted.action)
+        raise aborted
     return result
