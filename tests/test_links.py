@@ -198,7 +198,7 @@ def ardupilot_serial_flight(tmp_path_factory):
               f"{{ {py} -m sitl.signing probe tcp:127.0.0.1:5763 --out {tmp}/probe.json; "
               f"{py} -m sitl.radio --tcp 127.0.0.1:5762 --time-scale {AP_SPEEDUP} "
               f"--stats {tmp}/radio.json -- {py} -m flyplan fly {site} --out {out} "
-              f"--connect {{serial}} --signing-key-file {key_file} --rerun off --json "
+              f"--connect {{serial}} --signing-key-file {key_file} --rerun off --yes --override fence --override failsafe --json "
               f"> {tmp}/fly.json; }}")
     inner = [py, "-m", "sitl.launchers", "--autopilot", "ardupilot", "--work",
              str(tmp / "ardupilot"), "--speedup", str(AP_SPEEDUP), "--", "sh", "-c", script]

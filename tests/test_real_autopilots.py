@@ -49,7 +49,8 @@ def fly_real(tmp, kind: str, fly_args: list[str], sitl_args: list[str] = (),
              shell: str | None = None, timeout_s: float = 420):
     """Run ``fly-plan`` against a real SITL in a namespace; the CompletedProcess."""
     py = sys.executable
-    fly = [py, "-m", "flyplan", "fly", "--connect", "{connect}", "--rerun", "off", *fly_args]
+    fly = [py, "-m", "flyplan", "fly", "--connect", "{connect}", "--rerun", "off", "--yes",
+           "--override", "fence", "--override", "failsafe", *fly_args]
     cmd = ["sh", "-c", shell.replace("FLY", " ".join(fly))] if shell else fly
     inner = [py, "-m", "sitl.launchers", "--autopilot", kind, "--work", str(tmp / kind),
              "--speedup", "5", *sitl_args, "--", *cmd]
