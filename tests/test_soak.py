@@ -37,13 +37,31 @@ def _valid_jsonl(path) -> int:
     return len(lines)
 
 
+class _LossCounter:
+    """Counts the datagrams the built-in vehicle's link faults pass and lose (both ways)."""
+
+    def __init__(self):
+        self.passed = self.lost = 0
+
+    def hook(self, vehicle) -> None:
+        links, draw = vehicle.links, vehicle.links._lost
+
+        def lost(t_s: float) -> bool:
+            gone = draw(t_s)
+            self.lost += gone
+            self.passed += not gone
+            return gone
+        links._lost = lost
+
+
 def test_flights_in_a_row_over_a_bad_link(tmp_path):
     from flyplan.actions.fly import run_flight
     n_flights = int(os.environ.get("FLYPLAN_SOAK_FLIGHTS", "20"))
     site = small_demo(tmp_path)
     run_flight(str(site), str(tmp_path / "warm"), rerun_mode="off")  # plan once, warm caches
     before = _resources()
-    done, ended, photos, t0 = 0, [], 0, time.monotonic()
+    done, ended, photos, expected, recovered = 0, [], 0, 0, 0
+    losses, t0 = _LossCounter(), time.monotonic()
     for k in range(n_flights):
         out = tmp_path / f"f{k}"
         # The plan is re-used (same site): copy it so only the flight differs.
@@ -54,24 +72,30 @@ def test_flights_in_a_row_over_a_bad_link(tmp_path):
                         link_drop_for_s=1.0 + 0.5 * (k % 3))
         try:
             r = run_flight(str(site), str(out), rerun_mode="off", speedup=10.0,
-                           sitl_faults=faults)
+                           sitl_faults=faults, vehicle_hook=losses.hook)
         except MissionError as exc:  # allowed: one line, record kept
             text = str(exc)
             assert "\n" not in text and text, text
             ended.append(text)
         else:
             planned = r["photos_planned"]
+            expected += planned
+            photos += r["photos_taken"]
             assert r["photos_taken"] == planned, r
             assert _valid_jsonl(out / "flight" / "captures.jsonl") == planned
+            recovered += sum("vehicle log" in json.loads(line)["source"] for line in
+                             (out / "flight" / "captures.jsonl").read_text().splitlines())
             done += 1
-            photos += planned
         assert _valid_jsonl(out / "flight" / "events.jsonl") > 0
         _valid_jsonl(out / "flight" / "track.jsonl")
     time.sleep(1.0)  # let closed sockets and finished threads go
     after = _resources()
-    print(f"\nsoak: {n_flights} flights in {time.monotonic() - t0:.0f} s; {done} completed "
-          f"({photos} photos, every one recorded), {len(ended)} ended in one line "
-          f"{sorted(set(ended))}; resources before {before}, after {after}")
+    share = losses.lost / max(1, losses.lost + losses.passed)
+    print(f"\nsoak: {n_flights} flights in {time.monotonic() - t0:.0f} s; {done} completed, "
+          f"photos recorded {photos} of {expected} expected ({recovered} of them recovered "
+          f"from the vehicle's log); {len(ended)} ended in one line {sorted(set(ended))}; "
+          f"datagrams lost {losses.lost} of {losses.lost + losses.passed} ({share:.1%}); "
+          f"resources before {before}, after {after}")
     assert after["children"] <= before["children"]
     assert after["udp_sockets"] <= before["udp_sockets"]
     assert after["fds"] <= before["fds"] + 2

@@ -25,6 +25,7 @@ from mission.files.atomic import write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
 from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOptions,
                                 fly_mission, parse_connect_url, pymavlink_url)
+from mission.flight.gaps import recover_lost_photos
 from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
 from mission.rescore import captures_to_views, rescore
@@ -296,6 +297,14 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
     return out
 
 
+def _vehicle_logs(link: _FlightLink, status: FlightStatus | None, flight_dir: Path) -> list:
+    """The vehicle's own logs of this flight: downloaded, or the built-in vehicle's."""
+    logs = list(status.logs) if status is not None else []
+    if link.vehicle is not None and link.vehicle.cfg.onboard_log:
+        logs.append(Path(link.vehicle.cfg.onboard_log))
+    return logs
+
+
 def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
     """Where the built-in vehicle really was at each photo (for simulate --flight)."""
     write_text_atomic(flight_dir / "sitl_truth.jsonl", "".join(
@@ -388,6 +397,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
                                opts, out / "flight")
+        recover_lost_photos(record, _vehicle_logs(link, status, out / "flight"))
     finally:
         if publisher is not None:
             publisher.stop()

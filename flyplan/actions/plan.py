@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from flyplan import interrupts
 from flyplan.actions.score import site_summary
 from flyplan.reports.figures import coverage_png, measured_robustness_png, robustness_png
 from flyplan.reports.markdown import plan_markdown
@@ -258,24 +259,25 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path,
     """Write plan.json, report.json, report.md, coverage.png, robustness.png, terrain.tif
     and the optimised plan's mission files; returns the report."""
     timings = timings if timings is not None else {}
-    out_dir.mkdir(parents=True, exist_ok=True)
     views, scores = computed["views"], computed["scores"]
-    with timed(timings, "figures"):
+    with interrupts.computing("rendering the figures"), timed(timings, "figures"):
         png_cov = coverage_png(bundle, views["optimized"], scores["optimized"], "optimized")
         png_rob = robustness_png(computed["robustness"], bundle.site.name, "optimized")
     report = plan_report(bundle, computed, timings)
-    write_bytes_atomic(out_dir / "coverage.png", png_cov)
-    write_bytes_atomic(out_dir / "robustness.png", png_rob)
-    if "robustness_measured" in computed:
-        write_bytes_atomic(out_dir / "robustness_measured.png", measured_robustness_png(
-            computed["robustness_measured"], bundle.site.name))
-    write_terrain_tif(bundle, out_dir / "terrain.tif")
-    optimised = computed["missions"]["optimized"].mission
-    if optimised is not None:
-        write_exports(optimised, out_dir, bundle.site.name, roi_lonlat_deg(bundle))
-    write_json_atomic(out_dir / "plan.json", plan_document(bundle, views))
-    write_text_atomic(out_dir / "report.md", plan_markdown(report))
-    write_json_atomic(out_dir / "report.json", report)
+    with interrupts.committing():  # a Ctrl-C here waits: the new set of files is whole
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(out_dir / "coverage.png", png_cov)
+        write_bytes_atomic(out_dir / "robustness.png", png_rob)
+        if "robustness_measured" in computed:
+            write_bytes_atomic(out_dir / "robustness_measured.png", measured_robustness_png(
+                computed["robustness_measured"], bundle.site.name))
+        write_terrain_tif(bundle, out_dir / "terrain.tif")
+        optimised = computed["missions"]["optimized"].mission
+        if optimised is not None:
+            write_exports(optimised, out_dir, bundle.site.name, roi_lonlat_deg(bundle))
+        write_json_atomic(out_dir / "plan.json", plan_document(bundle, views))
+        write_text_atomic(out_dir / "report.md", plan_markdown(report))
+        write_json_atomic(out_dir / "report.json", report)
     return report
 
 
@@ -286,7 +288,8 @@ def plan_site(bundle: SiteBundle, out_dir: str | Path, progress: Progress | None
     write every output into ``out_dir``; returns the report (``timings_s``: the seconds of
     each stage, those already in ``timings`` included)."""
     timings = dict(timings or {})
-    computed = compute_plans(bundle, progress, timings, error_model)
+    with interrupts.computing():
+        computed = compute_plans(bundle, progress, timings, error_model)
     return write_outputs(bundle, computed, Path(out_dir), timings)
 
 
@@ -301,8 +304,9 @@ def plan(site_file: str | Path, out_dir: str | Path | None = None,
     """``fly-plan plan``: load the site (and the error model), plan, write; returns the
     report and the folder."""
     t0 = time.perf_counter()
-    model = load_error_model(error_model_file) if error_model_file is not None else None
-    bundle = load_site(site_file)
+    with interrupts.computing("loading the site"):
+        model = load_error_model(error_model_file) if error_model_file is not None else None
+        bundle = load_site(site_file)
     timings = {"load": round(time.perf_counter() - t0, 3)}
     out = Path(out_dir) if out_dir is not None else default_out_dir(bundle)
     return plan_site(bundle, out, progress, timings, model), out

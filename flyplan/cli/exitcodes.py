@@ -9,10 +9,10 @@ from __future__ import annotations
 import click
 
 EXIT_OK = 0
-EXIT_FAILURE = 1  # interrupted (Ctrl-C) or an unexpected error
+EXIT_FAILURE = 1  # an unexpected error
 EXIT_USAGE = 2  # bad input: a command-line value, a site file, a log, a plan file
 EXIT_UNSAFE = 3  # planned (files written), but the mission to fly or export is not safe
-EXIT_INTERRUPTED = 130  # a flight stopped by SIGINT/SIGTERM (128 + SIGINT, as shells do)
+EXIT_INTERRUPTED = 130  # stopped by SIGINT/SIGTERM (128 + SIGINT, as shells do)
 
 
 def known_errors() -> tuple[tuple[type[BaseException], int], ...]:
@@ -23,8 +23,9 @@ def known_errors() -> tuple[tuple[type[BaseException], int], ...]:
     from planner.errors import PlannerError
     from reconstruction.errors import ReconstructionError
     from sitl.errors import SitlError
+    from flyplan.interrupts import Interrupted
     return ((click.UsageError, EXIT_USAGE), (MissionSafetyError, EXIT_UNSAFE),
-            (FlightAborted, EXIT_INTERRUPTED),
+            (FlightAborted, EXIT_INTERRUPTED), (Interrupted, EXIT_INTERRUPTED),
             (MissionError, EXIT_USAGE),
             (PlannerError, EXIT_USAGE), (ReconstructionError, EXIT_USAGE),
             (SitlError, EXIT_USAGE))

@@ -11,7 +11,9 @@ import sys
 
 import click
 
-from flyplan.cli.exitcodes import EXIT_FAILURE, EXIT_OK, error_line, exit_code_for, known_errors
+from flyplan import interrupts
+from flyplan.cli.exitcodes import (EXIT_INTERRUPTED, EXIT_OK, error_line, exit_code_for,
+                                   known_errors)
 from flyplan.cli.export import export
 from flyplan.cli.fly import fly
 from flyplan.cli.plan import plan
@@ -41,11 +43,12 @@ class FlyPlanGroup(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True,
              **extra):
         try:
-            status = super().main(args, prog_name, complete_var, standalone_mode=False,
-                                  **extra)
-        except click.Abort:
+            with interrupts.session():  # Ctrl-C / SIGTERM: one line, exit 130
+                status = super().main(args, prog_name, complete_var, standalone_mode=False,
+                                      **extra)
+        except click.Abort:  # a KeyboardInterrupt outside the session's handling
             click.echo("fly-plan: interrupted", err=True)
-            status = EXIT_FAILURE
+            status = EXIT_INTERRUPTED
         except tuple(cls for cls, _ in known_errors()) as exc:
             click.echo(error_line(exc), err=True)
             status = exit_code_for(exc)

@@ -6,9 +6,10 @@ accepted and current, mode reported, armed, in the air, items reached, photos, l
 disarmed). Every wait has a timeout and ends, when it fails, in a one-line
 :class:`FlightError`; the record so far stays on disk.
 
-* PX4 (and generic autopilots): MAVSDK (raw mission items, the same ones the .plan
-  export holds), with the confirmations read from the vehicle's own stream, which MAVSDK
-  forwards to the :class:`~mission.flight.record.LinkRecorder`.
+* PX4 (and generic autopilots): MAVSDK for the commands; the mission (the raw items the
+  .plan export holds) uploaded with our own handshake (:mod:`mission.flight.upload`:
+  MAVSDK's gives up on a lossy link); the confirmations read from the vehicle's own
+  stream, which MAVSDK forwards to the :class:`~mission.flight.record.LinkRecorder`.
 * ArduPilot: pymavlink on one link that the recorder reads; the mission protocol as QGC
   and MAVSDK implement it; arm in GUIDED, take off, then AUTO (a default ArduCopter
   refuses to arm in AUTO: ``AUTO_OPTIONS`` bit 0).
@@ -33,8 +34,10 @@ from mission import encode
 from mission.errors import MissionError
 from mission.build import Mission, Sortie
 from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
-from mission.flight.px4_items import _px4_items
+from mission.flight.mavsdk_calls import call as _await, command
+from mission.flight.px4_items import px4_upload_items
 from mission.flight.record import Interrupted, LinkRecorder
+from mission.flight.upload import set_current_item
 from mission.frames import lonlat_to_local_offset_m
 
 HOME_TOLERANCE_M = 50.0
@@ -170,21 +173,6 @@ def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) 
 
 
 # --- PX4 (MAVSDK) -----------------------------------------------------------------------
-async def _await(coro, timeout_s: float, what: str):
-    try:
-        return await asyncio.wait_for(coro, timeout_s)
-    except asyncio.TimeoutError:
-        raise FlightError(f"timed out after {timeout_s:.0f} s waiting for {what}") from None
-    except Exception as e:  # MAVSDK's errors carry the vehicle's answer
-        if isinstance(e, (FlightError, Interrupted)):
-            raise
-        # MAVSDK's str() carries the call's parameters (every mission item): keep its result.
-        result, origin = getattr(e, "result", None), getattr(e, "origin", None)
-        text = (f"{getattr(result, 'name', result)} ({origin})" if result is not None
-                else str(e).replace("\n", " "))
-        raise FlightError(f"{what}: {type(e).__name__}: {text[:300]}") from None
-
-
 async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float, fail=None):
     return await asyncio.to_thread(rec.wait, pred, timeout_s, what, lt, fail)
 
@@ -221,22 +209,23 @@ def _px4_preflight(m: Mission, link: "_Link", set_params: bool) -> None:
 
 async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRecorder,
                       status: FlightStatus, on_status, lt: float) -> None:
-    items = _px4_items(m, sortie)
+    items = px4_upload_items(m, sortie)
     n = len(items)
     if rec.state.custom_mode == PX4_AUTO_MISSION:
         # PX4 stays in Mission mode after it has landed a mission; there, a reset mission
         # finishes again at once ("Mission finished, landed"). Hold first, as a pilot would.
-        await _await(act.hold(), 10, "mode HOLD (leaving the finished mission)")
+        await command(act.hold, 10, "mode HOLD (leaving the finished mission)")
         await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_LOITER, 10,
                     "the vehicle to report mode HOLD", lt)
-    await _await(raw.upload_mission(items), 60, f"the upload of sortie {k}")
+    # Our own handshake, not MAVSDK's MissionRaw: that one gives up on a lossy link.
+    link = _Link(rec, lt)
+    await asyncio.to_thread(link.upload, items, f"the upload of sortie {k}")
     rec.record.event("upload", f"sortie {k}: {n} items")
+    t_set = rec.state.mission_currents
     # PX4 takes a new mission asynchronously (dataman, then the navigator's feasibility
     # check): a start before that is refused ("Switching to Mission is currently not
     # available"). A mission PX4 has already flown stays "finished" until its current
     # item is reset (MissionBase::set_mission_result on a changed current_seq).
-    await _await(raw.set_current_mission_item(0), 15, "the mission's current item reset")
-    t_set = rec.state.mission_currents
 
     def ready(st):
         # (a vehicle on MAVLink before 2023 leaves MISSION_CURRENT.total 0)
@@ -245,11 +234,11 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
         # COMPLETE here although the reset has cleared it; only NO_MISSION is trusted.)
         return (st.mission_currents > t_set and st.mission_total in (n, 0, None)
                 and st.mission_seq == 0 and st.mission_state != MISSION_STATE_NO_MISSION)
-    await _wait(rec, ready, 15, "PX4 to take the new mission (MISSION_CURRENT total "
-                f"{n}, item 0)", lt)
+    await asyncio.to_thread(set_current_item, link, 0, ready, 15.0, "PX4 to take the new "
+                            f"mission (MISSION_CURRENT total {n}, item 0)")
     status.phase, status.total = "arming", n
     on_status(status)
-    await _await(act.arm(), 20, "arming")
+    await command(act.arm, 20, "arming")
     await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
     for attempt in range(3):
         try:
@@ -281,7 +270,7 @@ async def _px4_interrupt(action: str, act, rec: LinkRecorder, lt: float) -> None
     call, mode = {"rtl": (act.return_to_launch, PX4_AUTO_RTL),
                   "hold": (act.hold, PX4_AUTO_LOITER),
                   "land": (act.land, PX4_AUTO_LAND)}[action]
-    await _await(call(), 10, f"the vehicle's acknowledgement of {action.upper()}")
+    await command(call, 10, f"the vehicle's acknowledgement of {action.upper()}")
     await _wait(rec, lambda st: st.custom_mode == mode or not st.armed, 10,
                 f"the vehicle to report {action.upper()}", lt)
 

@@ -7,7 +7,6 @@ import struct
 import time
 from pathlib import Path
 
-from mission import encode
 from mission.errors import MissionError
 from mission.flight.record import LinkRecorder
 
@@ -136,46 +135,11 @@ class _Link:
         raise FlightError(f"the vehicle reported no home position within {timeout_s:.0f} s "
                           f"(no GPS fix?): nothing was uploaded")
 
-    def upload(self, items, timeout_s: float = 30.0) -> None:
-        """The mission protocol as QGC/MAVSDK do it: answer every request (duplicates too);
-        a NACK for a sequence already answered (INVALID_SEQUENCE) is not fatal; the final
-        MISSION_ACK decides."""
-        kinds = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
-        self.rec.flush(kinds)
-        n = len(items)
-        self.mav.mission_count_send(*self.target, n, 0)
-        t0 = last = time.monotonic()
-        count_sent, answered = 1, set()
-        while time.monotonic() - t0 < timeout_s:
-            msg = self.rec.take(kinds, 0.5)
-            self.rec.check(self.lt, "the mission upload")
-            if msg is None:
-                if not answered and time.monotonic() - last > 2.0 and count_sent < 5:
-                    self.mav.mission_count_send(*self.target, n, 0)  # the count was lost
-                    count_sent, last = count_sent + 1, time.monotonic()
-                continue
-            last = time.monotonic()
-            if msg.get_type() == "MISSION_ACK":
-                if getattr(msg, "mission_type", 0) not in (0, None):
-                    continue
-                if msg.type == 0:
-                    return
-                if msg.type == 13:  # INVALID_SEQUENCE: the answer to a duplicate request
-                    continue
-                raise FlightError(f"the vehicle refused the mission upload: "
-                                  f"MAV_MISSION_{MISSION_RESULTS.get(msg.type, msg.type)}"
-                                  f" (after {len(answered)} of {n} items)")
-            if not 0 <= msg.seq < n:
-                continue
-            it = items[msg.seq]
-            k = encode.xy_scale(it.frame)
-            self.mav.mission_item_int_send(*self.target, it.seq, it.frame, it.command,
-                                           it.current, it.autocontinue, it.param1,
-                                           it.param2, it.param3, it.param4,
-                                           int(round(it.x * k)), int(round(it.y * k)), it.z, 0)
-            answered.add(msg.seq)
-        raise FlightError(f"mission upload: no final acknowledgement within {timeout_s:.0f} s "
-                          f"({len(answered)} of {n} items requested)")
+    def upload(self, items, what: str = "the mission upload") -> int:
+        """The mission upload handshake, retried over a lossy link
+        (:func:`mission.flight.upload.upload_mission`); returns the transfers it took."""
+        from mission.flight.upload import upload_mission
+        return upload_mission(self, items, what)
 
     def arm(self, timeout_s: float = 90.0) -> None:
         """Arm, retrying while the pre-arm checks (EKF, GPS) are not yet passed."""

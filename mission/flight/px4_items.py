@@ -1,8 +1,9 @@
-"""The PX4 mission items as PX4 must fly them, and their MAVSDK MissionRaw form."""
+"""The PX4 mission items as PX4 must fly them and as fly-plan uploads them."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from mission import encode
 from mission.build import Mission, Sortie
@@ -68,16 +69,7 @@ def _delay_after(wp: encode.RawItem, s: Sortie) -> float:
     return 0.0
 
 
-def _px4_items(m: Mission, s: Sortie):
-    """MAVSDK MissionRaw items of :func:`_px4_flight_items`."""
-    from mavsdk.plugins.mission_raw import MissionItem
-    out = []
-    for it in _px4_flight_items(m, s):
-        k = encode.xy_scale(it.frame)
-        out.append(MissionItem(seq=it.seq, frame=it.frame, command=it.command,
-                               current=1 if it.seq == 0 else 0,
-                               autocontinue=it.autocontinue, param1=it.param1,
-                               param2=it.param2, param3=it.param3, param4=it.param4,
-                               x=int(round(it.x * k)), y=int(round(it.y * k)), z=it.z,
-                               mission_type=0))
-    return out
+def px4_upload_items(m: Mission, s: Sortie) -> list[encode.RawItem]:
+    """:func:`_px4_flight_items` as uploaded: item 0 current, no other (MAVSDK and QGC
+    refuse to upload a mission with more or less than one current item)."""
+    return [replace(it, current=1 if it.seq == 0 else 0) for it in _px4_flight_items(m, s)]

@@ -70,6 +70,17 @@ class FlightRecord:
         for fn in self.listeners:
             fn(name, rec)
 
+    def sort_captures(self) -> None:
+        """Put the captures in image order, in memory and on disk (after photos recovered
+        from the vehicle's log were appended): the i-th record is the i-th photo taken."""
+        from mission.files.atomic import write_text_atomic
+        with self._lock:
+            self.captures.sort(key=lambda r: r["image_index"])
+            path = self.folder / "captures.jsonl"
+            self._files["captures"].close()
+            write_text_atomic(path, "".join(json.dumps(r) + "\n" for r in self.captures))
+            self._files["captures"] = open(path, "a", encoding="utf-8")
+
     def tlog(self, raw: bytes, t_unix_s: float | None = None) -> None:
         t = time.time() if t_unix_s is None else t_unix_s
         with self._lock:
