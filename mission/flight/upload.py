@@ -103,12 +103,17 @@ def _transfer(link, items, what: str) -> None:
                     raise _Retry(f"no request after {counts} MISSION_COUNTs")
                 link.mav.mission_count_send(*link.target, n, 0)  # the count was lost
                 counts, sent = counts + 1, now
+            elif n - 1 in answered:
+                if now - sent <= ACK_TIMEOUT_S:
+                    continue
+                if last_tries >= LAST_ITEM_TRIES:
+                    raise _Retry(f"no final MISSION_ACK after the last item, sent "
+                                 f"{last_tries + 1} times")
+                _send_item(link, items[n - 1])  # the last item or its acknowledgement lost
+                last_tries, sent = last_tries + 1, now
             elif answered and now - heard > STALL_S:
                 raise _Retry(f"the vehicle went quiet after asking for {len(answered)} of "
                              f"{n} items")
-            elif n - 1 in answered and now - sent > ACK_TIMEOUT_S and last_tries < LAST_ITEM_TRIES:
-                _send_item(link, items[n - 1])  # the last item or its acknowledgement lost
-                last_tries, sent = last_tries + 1, now
             continue
         heard = now
         if msg.get_type() == "MISSION_ACK":
