@@ -128,3 +128,40 @@ def test_a_refusal_is_final_and_one_line(tmp_path):
     finally:
         peer.stop()
         rec.stop()
+
+
+# --- photo messages lost on the link, recovered from the vehicle's log -----------------
+@pytest.mark.parametrize("autopilot,log_name", [("px4", "onboard.ulg"),
+                                                ("ardupilot", "onboard.bin")])
+def test_a_photo_lost_on_the_link_is_taken_from_the_vehicle_log(tmp_path, autopilot,
+                                                                log_name):
+    import json
+
+    from mission.flight.gaps import recover_lost_photos
+    from sitl.onboard_log import OnboardLog
+    frame = LocalFrame(utm_crs_wkt(HOME_LON, HOME_LAT), 0.0, 0.0)
+    log = OnboardLog(tmp_path / log_name, autopilot)
+    t0 = 1.75e9
+    for k in range(3):  # three photos, each with the telemetry around it
+        for dt in (0.0, 0.5):
+            log.state(10.0 * k + dt, t0 + 10.0 * k + dt, HOME_LAT + 1e-4 * k, HOME_LON,
+                      HOME_ALT + 30.0, 30.0, 0.0, 0.0, 90.0, -60.0, 0.0, False)
+        log.capture(10.0 * k + 0.25, t0 + 10.0 * k + 0.25, k, HOME_LAT + 1e-4 * k, HOME_LON,
+                    HOME_ALT + 30.0, 30.0, (0.0, 0.0, 90.0), 90.0, -60.0)
+    log.close()
+    record = FlightRecord(tmp_path / "flight", frame, HOME_ALT)
+    for k in (0, 2):  # photo 1's message was lost
+        record.capture(k, HOME_LAT + 1e-4 * k, HOME_LON, HOME_ALT + 30.0, 90.0, -60.0, 0.0,
+                       "CAMERA_IMAGE_CAPTURED", t0 + 10.0 * k)
+    assert recover_lost_photos(record, [tmp_path / log_name], expected=3) == [1]
+    assert recover_lost_photos(record, [tmp_path / log_name], expected=3) == []
+    record.close()
+    lines = [json.loads(x) for x in (tmp_path / "flight" / "captures.jsonl").read_text()
+             .splitlines()]
+    assert [r["image_index"] for r in lines] == [0, 1, 2]
+    got = lines[1]
+    assert got["source"].startswith(f"vehicle log {log_name}")
+    assert got["lat_deg"] == pytest.approx(HOME_LAT + 1e-4, abs=1e-7)
+    assert got["elevation_deg"] == pytest.approx(-60.0, abs=0.5)
+    assert "recovered from the vehicle's log: image(s) 1" in \
+        (tmp_path / "flight" / "events.jsonl").read_text()

@@ -297,7 +297,7 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
     return out
 
 
-def _vehicle_logs(link: _FlightLink, status: FlightStatus | None, flight_dir: Path) -> list:
+def _vehicle_logs(link: _FlightLink, status: FlightStatus | None) -> list[Path]:
     """The vehicle's own logs of this flight: downloaded, or the built-in vehicle's."""
     logs = list(status.logs) if status is not None else []
     if link.vehicle is not None and link.vehicle.cfg.onboard_log:
@@ -397,7 +397,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
                                opts, out / "flight")
-        recover_lost_photos(record, _vehicle_logs(link, status, out / "flight"))
+        recover_lost_photos(record, _vehicle_logs(link, status), mission.n_photos)
     finally:
         if publisher is not None:
             publisher.stop()

@@ -32,11 +32,14 @@ def _log_poses(path: Path) -> dict[int, object]:
     return out
 
 
-def recover_lost_photos(record: FlightRecord, logs: list[Path]) -> list[int]:
-    """Add to ``record`` every photo of ``logs`` (the vehicle's own logs) it lacks; returns
-    their image indices (an event names them)."""
+def recover_lost_photos(record: FlightRecord, logs: list[Path], expected: int) -> list[int]:
+    """Add to ``record`` every photo of ``logs`` (the vehicle's own logs) it lacks, when it
+    holds fewer than the ``expected`` photos; returns their image indices (an event names
+    them)."""
     have = {int(r["image_index"]) for r in record.captures}
     added: list[int] = []
+    if len(have) >= expected:
+        return added
     for path in logs:
         if not Path(path).is_file():
             continue
