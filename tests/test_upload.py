@@ -108,7 +108,7 @@ def test_a_dropped_transfer_is_restarted_and_a_lost_final_ack_asked_again(tmp_pa
         assert _Link(rec, 5.0).upload(items) == 2
         assert peer.counts == 2 and sorted(peer.items) == list(range(len(items)))
         events = (tmp_path / "events.jsonl").read_text()
-        assert "transfer 1 of 3 failed" in events and "OPERATION_CANCELLED" in events
+        assert "transfer 1 of 5 failed" in events and "OPERATION_CANCELLED" in events
     finally:
         peer.stop()
         rec.stop()

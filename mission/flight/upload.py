@@ -26,7 +26,7 @@ from mission import encode
 KINDS = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
 ACCEPTED, ERROR, INVALID_SEQUENCE, OPERATION_CANCELLED = 0, 1, 13, 15
 RETRYABLE = {ERROR: "ERROR", OPERATION_CANCELLED: "OPERATION_CANCELLED"}
-ATTEMPTS = 3          # whole transfers before the upload fails
+ATTEMPTS = 5          # whole transfers before the upload fails
 COUNT_TRIES = 5       # MISSION_COUNTs per transfer (QGC: _maxRetryCount 5)
 ACK_TIMEOUT_S = 1.5   # QGC's _ackTimeoutMilliseconds: the answer to a count or last item
 STALL_S = 5.0         # nothing from the vehicle's mission protocol: the transfer is dead
