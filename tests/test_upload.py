@@ -24,10 +24,13 @@ def _recorder(tmp_path, port: int) -> LinkRecorder:
                                                                 HOME_ALT)).start()
 
 
-def test_the_whole_mission_crosses_a_link_losing_a_third_each_way(tmp_path):
-    """The built-in PX4 at 10x: 30 % loss each way, 100 ms latency (1 s of its own time,
-    so it asks again for every item several times: MAVSDK gives up after five repeats)."""
-    v = start_vehicle(faults=Faults(packet_loss=0.3, latency_s=0.1))
+@pytest.mark.parametrize("loss,latency_s", [(0.3, 0.0), (0.0, 0.1)])
+def test_the_whole_mission_crosses_a_lossy_or_slow_link(tmp_path, loss, latency_s):
+    """The built-in PX4 at 10x: 30 % loss each way; or 100 ms latency, 1 s of its own time,
+    so that it asks again for every item several times (MAVSDK's MissionRaw counts each
+    repeat against its five retries). Both at once, and a link drop: the soak
+    (tests/test_soak.py)."""
+    v = start_vehicle(faults=Faults(packet_loss=loss, latency_s=latency_s))
     rec = _recorder(tmp_path, v.cfg.gcs_port)
     try:
         rec.wait(lambda st: st.sysid is not None, 10, "the vehicle's heartbeat")
