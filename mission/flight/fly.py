@@ -146,9 +146,7 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
         if flew and not st.armed:
-            at_end = (st.mission_state == MISSION_STATE_COMPLETE
-                      or (st.mission_seq or 0) >= n_items - 1)
-            if not at_end:
+            if not _confirmed_end(rec, n_items, lt):
                 raise FlightError(f"the vehicle landed and disarmed at mission item "
                                   f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
                                   f" of {n_photos} photos)")
@@ -158,6 +156,22 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                               f"complete (item {st.mission_seq} of {n_items}, "
                               f"{rec.photos - start_photos} of {n_photos} photos)")
         time.sleep(0.1)
+
+
+def _at_end(st, n_items: int) -> bool:
+    return st.mission_state == MISSION_STATE_COMPLETE or (st.mission_seq or 0) >= n_items - 1
+
+
+def _confirmed_end(rec: LinkRecorder, n_items: int, lt: float) -> bool:
+    """Whether the disarmed vehicle finished its mission; the MISSION_CURRENT saying so can
+    be lost on the link, so a few fresh ones decide (PX4 streams it, 1 Hz at least)."""
+    seen = rec.state.mission_currents
+    try:
+        rec.wait(lambda st: _at_end(st, n_items) or st.mission_currents >= seen + 3, 5.0,
+                 "MISSION_CURRENT after the landing", lt)
+    except FlightError:
+        pass  # silent or lost: what it said last decides
+    return _at_end(rec.state, n_items)
 
 
 def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) -> None:
