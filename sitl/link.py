@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from sitl import signing
+
 
 @dataclass
 class Faults:
@@ -32,6 +34,8 @@ class Faults:
     gps_glitch_m: float = 25.0
     gps_glitch_for_s: float = 5.0
     battery_start_percent: float = 100.0  # low battery: start low, return at 15 %
+    gps_fix_type: int = 3             # GPS_RAW_INT.fix_type (3: 3D; 1: no fix)
+    gps_satellites: int = 14
     reject_mission_upload: bool = False
 
     def link_down(self, t_s: float) -> bool:
@@ -66,7 +70,7 @@ class Links:
         self._cfg = config  # read its faults at each use: callers may replace them
         self.sysid = sysid
         self.rng = random.Random(f"link:{seed}")
-        self.stats = {"sent": 0, "received": 0}
+        self.stats = {"sent": 0, "received": 0, "rejected_unsigned": 0}
         self._outq: deque = deque()
         self._encoders: dict[tuple[int, int], M.MAVLink] = {}
         self.items: list[Link] = []
@@ -76,7 +80,14 @@ class Links:
             s.setblocking(False)
             mav = M.MAVLink(_Sink(), srcSystem=sysid, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
             mav.robust_parsing = True
+            self._sign(mav, len(self.items))
             self.items.append(Link(s, (host, port), mav))
+
+    def _sign(self, mav: M.MAVLink, link_id: int) -> None:
+        """With SimConfig.signing_key: sign what ``mav`` sends, drop what is not signed."""
+        key = getattr(self._cfg, "signing_key", None)
+        if key is not None:
+            signing.sign(mav, key, link_id)
 
     @property
     def faults(self) -> Faults:
@@ -103,15 +114,19 @@ class Links:
                     break
                 if self._lost(t_s):
                     continue
-                link.peer, link.heard = addr, True
                 try:
-                    msgs = link.mav.parse_buffer(data) or []
+                    msgs = [m for m in link.mav.parse_buffer(data) or []
+                            if m.get_type() != "BAD_DATA"]
                 except M.MAVError:
                     continue
+                self.stats["rejected_unsigned"] = sum(signing.rejected(lk.mav)
+                                                      for lk in self.items)
+                if not msgs and link.mav.signing.secret_key is not None:
+                    continue  # nothing signed in it: the sender is not our peer
+                link.peer, link.heard = addr, True
                 for msg in msgs:
-                    if msg.get_type() != "BAD_DATA":
-                        self.stats["received"] += 1
-                        yield link, msg
+                    self.stats["received"] += 1
+                    yield link, msg
 
     def _encoder(self, link: Link, compid: int) -> M.MAVLink:
         """The encoder of one component on one link (each has its own sequence)."""
@@ -120,13 +135,16 @@ class Links:
         key = (id(link), compid)
         if key not in self._encoders:
             self._encoders[key] = M.MAVLink(_Sink(), srcSystem=self.sysid, srcComponent=compid)
+            self._sign(self._encoders[key], self.items.index(link))
         return self._encoders[key]
 
     def send(self, link: Link | None, msg, compid: int = M.MAV_COMP_ID_AUTOPILOT1) -> None:
         """Queue ``msg`` for one link (``None``: every link), from component ``compid``."""
         due = time.monotonic() + self.faults.latency_s
         for lk in (self.items if link is None else [link]):
-            self._outq.append((due, lk, msg.pack(self._encoder(lk, compid))))
+            enc = self._encoder(lk, compid)
+            self._outq.append((due, lk, msg.pack(enc)))
+            enc.seq = (enc.seq + 1) % 256  # (pack alone does not count: MAVLink.send does)
 
     def flush(self, t_s: float) -> None:
         """Send what is due (latency), dropping what the faults lose."""

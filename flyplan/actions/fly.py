@@ -18,6 +18,7 @@ import numpy as np
 
 from flyplan import __version__
 from flyplan.actions.plan import default_out_dir, home_lla, make_mission, plan_site
+from flyplan.actions.sorties import home_path_terrain_max_amsl_m, resume_state
 from flyplan.reports.markdown import rescore_markdown
 from mission.build import Mission
 from mission.errors import MissionError
@@ -28,6 +29,8 @@ from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOpt
 from mission.flight.gaps import recover_lost_photos
 from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
+from mission.flight.signing import (SigningRelay, mismatch_hint, read_signing_key, sign_link,
+                                    signing_counts)
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
 from sitl import Faults, SimConfig, SimVehicle
@@ -51,7 +54,11 @@ class FlightOptions:
     :class:`~mission.flight.fly.FlightAborted` raised. ``set_params``: let the
     pre-flight check set the camera/gimbal parameters it finds wrong. ``download_log``:
     fetch the autopilot's own log after landing (a --connect vehicle) and re-score it.
-    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS)."""
+    ``mqtt_*_file``: the broker's CA and a client certificate and key (TLS).
+    ``signing_key_file``: MAVLink 2 signing (:mod:`mission.flight.signing`).
+    ``overrides``: pre-flight checks (:mod:`mission.flight.checklist`) that may fail;
+    ``resume``: go on with the run in the output folder (its plan and record) from the
+    first photo not taken; ``rerun_url``: the viewer of ``rerun_mode`` spawn/connect."""
 
     connect: str | None = None
     autopilot: str | None = None
@@ -67,18 +74,26 @@ class FlightOptions:
     mqtt_ca_file: str | None = None
     mqtt_cert_file: str | None = None
     mqtt_key_file: str | None = None
+    signing_key_file: str | None = None
+    overrides: tuple[str, ...] = ()
+    resume: bool = False
+    rerun_url: str | None = None
 
 
 @dataclass
 class FlightHooks:
     """Callbacks: ``on_status(FlightStatus)`` while flying, ``progress(gen, best, mean)``
     while optimising, ``listeners`` of the flight record, and ``vehicle_hook(vehicle)``,
-    which sees the built-in vehicle once started (tests use it to inject faults)."""
+    which sees the built-in vehicle once started (tests use it to inject faults).
+    ``operator``: the pilot at the console (:class:`flyplan.cli.operator.Operator`:
+    checklist shown, confirmation before arming, battery swaps, keys in flight); None
+    flies unattended."""
 
     on_status: Callable = lambda s: None
     progress: Callable[[int, float, float], None] | None = None
     listeners: list = field(default_factory=list)
     vehicle_hook: Callable | None = None
+    operator: object | None = None
 
 
 def free_udp_port() -> int:
@@ -136,16 +151,45 @@ class _FlightLink:
     forward_to: str | None = None
     vehicle: SimVehicle | None = None
     record_baud: int = 57600
+    signing_key: bytes | None = None   # the recorder's link is signed with it
+    relay: SigningRelay | None = None  # MAVSDK's way to a signing vehicle
+
+
+def _signed(link: _FlightLink, autopilot: str, key: bytes | None) -> _FlightLink:
+    """With a signing key: the recorder's own link to the vehicle is signed (ArduPilot is
+    commanded on it); MAVSDK, which cannot sign, reaches the vehicle through a
+    :class:`SigningRelay` on 127.0.0.1, which also feeds the recorder where MAVSDK's
+    forwarding did."""
+    if key is None:
+        return link
+    if autopilot == "ardupilot":
+        return replace(link, signing_key=key)
+    dev, baud = pymavlink_url(link.url)
+    mavsdk_port = free_udp_port()
+    peers, record_url, record_key = [mavsdk_port], link.record_url, key
+    if link.forward_to is not None:
+        rec_port = free_udp_port()
+        peers.append(rec_port)
+        record_url, record_key = f"udpin:127.0.0.1:{rec_port}", None
+    return replace(link, url=f"udpin://127.0.0.1:{mavsdk_port}", record_url=record_url,
+                   forward_to=None, signing_key=record_key,
+                   relay=SigningRelay(dev, baud, key, peers))
 
 
 def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-                     flight_dir: Path) -> _FlightLink:
+                     flight_dir: Path, key: bytes | None = None) -> _FlightLink:
     api, gcs = free_udp_port(), free_udp_port()
     log_name = "onboard.ulg" if autopilot == "px4" else "onboard.bin"
+    k = 2
+    while opts.resume and (flight_dir / log_name).exists():  # each run its own log
+        log_name = f"onboard_{k}{log_name[-4:]}" if k == 2 else \
+            log_name.replace(f"_{k - 1}.", f"_{k}.")
+        k += 1
     cfg = SimConfig(autopilot=autopilot, home_lat_deg=home["lat_deg"],
                     home_lon_deg=home["lon_deg"], home_alt_amsl_m=home["alt_amsl_m"],
                     speedup=opts.speedup, seed=SITL_SEED, api_port=api, gcs_port=gcs,
-                    battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name))
+                    battery_minutes=battery_minutes, onboard_log=str(flight_dir / log_name),
+                    signing_key=key)
     if opts.sitl_faults is not None:
         cfg.faults = opts.sitl_faults
     record = api if autopilot == "ardupilot" else gcs
@@ -154,10 +198,17 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
 
 
 def _link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
-          flight_dir: Path) -> _FlightLink:
-    """The built-in vehicle, or the links to the vehicle at ``opts.connect``."""
+          flight_dir: Path, key: bytes | None = None) -> _FlightLink:
+    """The built-in vehicle, or the links to the vehicle at ``opts.connect`` (signed
+    with ``key`` when there is one)."""
+    return _signed(_unsigned_link(home, autopilot, opts, battery_minutes, flight_dir, key),
+                   autopilot, key)
+
+
+def _unsigned_link(home: dict, autopilot: str, opts: FlightOptions, battery_minutes: float,
+                   flight_dir: Path, key: bytes | None) -> _FlightLink:
     if opts.connect is None:
-        return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir)
+        return _builtin_vehicle(home, autopilot, opts, battery_minutes, flight_dir, key)
     if autopilot == "ardupilot":
         dev, baud = pymavlink_url(opts.connect)
         return _FlightLink(opts.connect, dev, record_baud=baud)
@@ -199,18 +250,30 @@ def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRe
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
-         flight_dir: Path) -> tuple[FlightStatus | None, FlightAborted | None]:
+         flight_dir: Path, terrain_max_m: float | None = None, remaining=None
+         ) -> tuple[FlightStatus | None, FlightAborted | None]:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
     (the last status, the interrupt when there was one)."""
     try:
         recorder = LinkRecorder(link.record_url, record, baud=link.record_baud).start()
     except OSError as e:  # refused TCP, missing serial device, port in use
+        if link.relay is not None:
+            link.relay.stop()
         record.event("error", f"cannot open {link.url}: {e}")
         raise FlightError(f"cannot open {link.url}: {e.strerror or e}") from None
+    sign_link(recorder.conn, link.signing_key)
+    if link.relay is not None:
+        link.relay.start()
     vehicle = link.vehicle
+    operator = hooks.operator
     fly_opts = FlyOptions(on_interrupt=opts.on_interrupt, set_params=opts.set_params,
                           download_log=opts.download_log and opts.connect is not None,
-                          log_dir=flight_dir)
+                          log_dir=flight_dir, overrides=tuple(opts.overrides),
+                          home_path_terrain_max_amsl_m=terrain_max_m,
+                          on_checklist=lambda checks: _show_checklist(checks, flight_dir,
+                                                                      operator),
+                          before_arm=getattr(operator, "confirm_arming", None),
+                          remaining=remaining)
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:
@@ -219,11 +282,15 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             if hooks.vehicle_hook is not None:
                 hooks.vehicle_hook(vehicle)
         record.event("start", start_text, plan_reused=reused)
+        if operator is not None:
+            operator.attach(recorder, mission, autopilot=mission.vehicle.autopilot)
 
         def battery_change(k: int) -> None:
             record.event("battery", f"battery change before sortie {k}")
+            if operator is not None:
+                operator.battery_swap(k)  # the pilot swaps the pack and says so
             if vehicle is not None:
-                vehicle.battery = FULL_BATTERY_PERCENT  # the pilot swaps the pack
+                vehicle.battery = FULL_BATTERY_PERCENT  # the simulated swap
         try:
             status = fly_mission(mission, link.url, recorder, on_status,
                                  battery_change=battery_change, forward_to=link.forward_to,
@@ -231,13 +298,49 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
         except FlightAborted as e:
             aborted = e
             record.event("aborted", str(e), action=e.action)
+        except FlightError as e:
+            hint = mismatch_hint([recorder.conn if link.signing_key else None,
+                                  link.relay.conn if link.relay else None])
+            if hint is None:
+                raise
+            raise FlightError(f"{e}; {hint}") from None
         time.sleep(LAST_MESSAGES_S)
     finally:
+        if operator is not None:
+            operator.detach()
         restore()
+        _link_events(record, recorder, link)
         recorder.stop()
+        if link.relay is not None:
+            link.relay.stop()
         if vehicle is not None:
             vehicle.stop()
     return status, aborted
+
+
+def _show_checklist(checks, flight_dir: Path, operator) -> None:
+    """Save the checklist as printed (flight/checklist.txt) and show it to the pilot."""
+    from mission.flight.checklist import table_text
+    write_text_atomic(flight_dir / "checklist.txt", table_text(checks))
+    if operator is not None:
+        operator.show_checklist(checks)
+
+
+def _link_events(record: FlightRecord, recorder: LinkRecorder, link: _FlightLink) -> None:
+    """What our pymavlink links to the vehicle carried (bytes a second each way, e.g. to
+    see a stream fits a radio) and, when signed, what they accepted and rejected."""
+    wall_s = max(time.monotonic() - recorder.started_at, 1e-3)
+    for name, conn, sent in (("record link", recorder.conn, None),
+                             ("relay", link.relay.conn if link.relay else None,
+                              link.relay.counts["bytes_to_vehicle"] if link.relay else 0)):
+        if conn is None:
+            continue
+        got = conn.mav.total_bytes_received
+        sent = conn.mav.total_bytes_sent if sent is None else sent
+        record.event("link", f"{name}: {got / wall_s:.0f} B/s received, {sent / wall_s:.0f} "
+                     f"B/s sent over {wall_s:.0f} s", bytes_received=got, bytes_sent=sent)
+        if conn.mav.signing.secret_key is not None:
+            record.event("signing", f"{name}: {signing_counts(conn.mav)}")
 
 
 def _catch_interrupts(recorder: LinkRecorder) -> Callable[[], None]:
@@ -305,31 +408,44 @@ def _vehicle_logs(link: _FlightLink, status: FlightStatus | None) -> list[Path]:
     return logs
 
 
-def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path) -> None:
-    """Where the built-in vehicle really was at each photo (for simulate --flight)."""
-    write_text_atomic(flight_dir / "sitl_truth.jsonl", "".join(
-        json.dumps({"image_index": c["image_index"], "true_lat_deg": c["true_lat_deg"],
+def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path, offset: int = 0,
+                      append: bool = False) -> None:
+    """Where the built-in vehicle really was at each photo (for simulate --flight); a
+    resumed run adds its photos, numbered as the record numbers them."""
+    path = flight_dir / "sitl_truth.jsonl"
+    old = path.read_text() if append and path.is_file() else ""
+    write_text_atomic(path, old + "".join(
+        json.dumps({"image_index": c["image_index"] + offset,
+                    "true_lat_deg": c["true_lat_deg"],
                     "true_lon_deg": c["true_lon_deg"],
                     "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
         for c in vehicle.captures))
 
 
 def _rerun(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, flight_dir: Path,
-           mode: str) -> None:
+           live=None) -> None:
+    """flight.rrd, and the whole flight to the live viewer (``live``) when there is one."""
     from mission.flight.rerun_log import log_flight
     sc = bundle.site.scorer()
     ev = captures_to_views(record.captures, bundle)
     track = [json.loads(line) for line in (flight_dir / "track.jsonl").read_text()
              .splitlines() if line.strip()]
-    log_flight(flight_dir / "flight.rrd", bundle.site, views, sc.score(views),
-               ev if len(ev) else None, sc.score(ev) if len(ev) else None, track)
-    if mode in ("spawn", "connect"):
-        import rerun as rr
-        if mode == "spawn":
-            rr.spawn(connect=False)
-        rec = rr.RecordingStream("fly-plan")
-        rec.connect_grpc()
-        rec.log_file_from_path(flight_dir / "flight.rrd")
+    args = (views, sc.score(views), ev if len(ev) else None,
+            sc.score(ev) if len(ev) else None, track)
+    log_flight(flight_dir / "flight.rrd", bundle.site, *args)
+    if live is not None:
+        live.finish(*args)
+
+
+def _live_view(bundle: SiteBundle, views: np.ndarray, opts: FlightOptions, record):
+    """The live viewer for --rerun spawn|connect, fed by the flight record; None else."""
+    if opts.rerun_mode not in ("spawn", "connect"):
+        return None
+    from mission.flight.rerun_log import LiveView
+    live = LiveView(opts.rerun_mode, opts.rerun_url, bundle.site, views)
+    record.listeners.append(live.listener)
+    record.event("rerun", f"live view: {opts.rerun_mode} {live.url}")
+    return live
 
 
 def _load(site_file: str, autopilot: str | None) -> SiteBundle:
@@ -342,7 +458,7 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
             opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
-            aborted: FlightAborted | None = None) -> dict:
+            aborted: FlightAborted | None = None, live=None) -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
     the report's flight section."""
     flight_dir = out / "flight"
@@ -351,7 +467,7 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
         render_flight_photos(bundle, flight_dir)
     result = rescore(bundle, views, record.captures)
     if opts.rerun_mode != "off":
-        _rerun(bundle, views, record, flight_dir, opts.rerun_mode)
+        _rerun(bundle, views, record, flight_dir, live)
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
     if status is not None and status.logs:
@@ -376,35 +492,53 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     hook_fields = {k: options.pop(k) for k in list(options) if k in FlightHooks.__annotations__}
     hooks = hooks or FlightHooks(**hook_fields)
     opts = FlightOptions(**options)
+    key = read_signing_key(opts.signing_key_file) if opts.signing_key_file else None
     t_load = time.perf_counter()
     bundle = _load(site_file, opts.autopilot)
     timings = {"load": round(time.perf_counter() - t_load, 3)}
     mqtt_cfg = mqtt_config(bundle, opts)
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
-    views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
-    mission = make_mission(bundle, views)
+    if opts.resume:  # the earlier run's plan; only the photos not yet taken are flown
+        views, report, done = resume_state(out, bundle.frame)
+        reused = True
+        mission = make_mission(bundle, views[done:])
+    else:
+        views, report, reused = plan_or_reuse(bundle, out, hooks.progress, timings)
+        mission = make_mission(bundle, views)
     report["home"] = home_lla(bundle)
     write_json_atomic(out / "report.json", report)
-    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m)
+    record = FlightRecord(out / "flight", bundle.frame, bundle.home_alt_amsl_m,
+                          append=opts.resume)
     record.listeners.extend(hooks.listeners)
+    if opts.resume:
+        record.event("resume", f"resuming at photo {len(record.captures) + 1} of "
+                     f"{len(views)}", photos_taken=len(record.captures))
     ap = bundle.config.vehicle.autopilot
-    link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight")
+    link = _link(report["home"], ap, opts, bundle.config.vehicle.battery_minutes, out / "flight",
+                 key)
     t0 = time.monotonic()
+    live = _live_view(bundle, views, opts, record)
     publisher, on_status = _publisher(bundle, mqtt_cfg, record, hooks)
     try:
         status, aborted = _fly(mission, link, record, on_status, hooks,
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
-                               opts, out / "flight")
+                               opts, out / "flight",
+                               home_path_terrain_max_amsl_m(bundle, mission),
+                               lambda taken: make_mission(bundle, views[taken:]))
         recover_lost_photos(record, _vehicle_logs(link, status), mission.n_photos)
     finally:
         if publisher is not None:
             publisher.stop()
         record.close()
     if link.vehicle is not None:
-        _write_sitl_truth(link.vehicle, out / "flight")
-    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted)
-    if aborted is not None:
-        raise aborted  # after the re-score of what was flown: exit 130
+        _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
+    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live)
+    if aborted is not None:  # after the re-score of what was flown: exit 130
+        left = len(views) - len(record.captures)
+        if left > 0:
+            raise FlightAborted(f"{aborted}; {left} photo(s) left: fly-plan fly "
+                                f"{site_file} --resume {out}", aborted.action)
+        raise aborted
     return result

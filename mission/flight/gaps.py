@@ -36,7 +36,8 @@ def recover_lost_photos(record: FlightRecord, logs: list[Path], expected: int) -
     """Add to ``record`` every photo of ``logs`` (the vehicle's own logs) it lacks, when it
     holds fewer than the ``expected`` photos; returns their image indices (an event names
     them)."""
-    have = {int(r["image_index"]) for r in record.captures}
+    off = getattr(record, "index_offset", 0)  # a resumed run's earlier photos come first
+    have = {int(r["image_index"]) - off for r in record.captures if r["image_index"] >= off}
     added: list[int] = []
     if len(have) >= expected:
         return added
