@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sitl.dynamics import GROUND_TARGET_M
 from sitl.geo import RELATIVE_FRAMES
-from sitl.personality import NAV_COMMANDS
+from sitl.personality import NAV_COMMANDS, ap_mission_text
 
 REACHED_ALT_M = 0.5
 MIN_RADIUS_M = 0.5
@@ -132,6 +132,8 @@ class MissionRunner:
     def _begin(self, it: dict) -> None:
         cmd, f, v = it["command"], self.v.frame, self.v
         self.hold_until_step = None
+        if not v.px4:
+            v.statustext(None, M.MAV_SEVERITY_INFO, ap_mission_text(self.current_seq, cmd))
         if cmd == M.MAV_CMD_NAV_TAKEOFF:  # landed until the climb lifts it off
             v.taking_off = True
             f.target_enu_m = [f.pos_enu_m[0], f.pos_enu_m[1], float(it["z"])]
@@ -158,6 +160,10 @@ class MissionRunner:
         it = self.items[self.current_seq]
         if it["command"] in NAV_COMMANDS:
             self.v.broadcast(M.MAVLink_mission_item_reached_message(self.current_seq))
+        if it["command"] == M.MAV_CMD_NAV_WAYPOINT and not self.v.px4:
+            # (Copter ModeAuto::verify_nav_wp)
+            self.v.statustext(None, M.MAV_SEVERITY_INFO,
+                              f"Reached command #{self.current_seq}")
         if it["command"] == M.MAV_CMD_NAV_TAKEOFF:
             self.v.taking_off = False
         self.current_seq += 1

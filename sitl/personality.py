@@ -47,6 +47,23 @@ MISSION_COMMANDS = NAV_COMMANDS | frozenset({
     M.MAV_CMD_DO_SET_ROI_NONE, M.MAV_CMD_DO_JUMP, M.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
     M.MAV_CMD_NAV_LOITER_UNLIM})
 
+# ArduPilot's names of mission commands (AP_Mission::Mission_Command::type()), as its
+# "Mission: N NAME" text says them when it starts an item.
+AP_COMMAND_NAMES = {
+    M.MAV_CMD_NAV_WAYPOINT: "WP", M.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RTL",
+    M.MAV_CMD_NAV_LOITER_UNLIM: "LoitUnlim", M.MAV_CMD_NAV_LOITER_TIME: "LoitTime",
+    M.MAV_CMD_DO_CHANGE_SPEED: "ChangeSpeed", M.MAV_CMD_DO_SET_HOME: "SetHome",
+    M.MAV_CMD_DO_DIGICAM_CONTROL: "DigiCamCtrl", M.MAV_CMD_DO_SET_CAM_TRIGG_DIST:
+    "SetCamTrigDst", M.MAV_CMD_DO_SET_ROI: "SetROI", M.MAV_CMD_NAV_TAKEOFF: "Takeoff",
+    M.MAV_CMD_NAV_LAND: "Land", M.MAV_CMD_CONDITION_YAW: "CondYaw",
+    M.MAV_CMD_NAV_DELAY: "Delay", M.MAV_CMD_DO_MOUNT_CONTROL: "MountControl",
+    M.MAV_CMD_DO_JUMP: "Jump", M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW: "GimbalPitchYaw"}
+
+
+def ap_mission_text(seq: int, command: int) -> str:
+    """What ArduPilot says when it starts mission item ``seq`` (AP_Mission::start_command)."""
+    return f"Mission: {seq} {AP_COMMAND_NAMES.get(command, '?')}"
+
 
 def version(px4: bool) -> int:
     """AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, FIRMWARE_VERSION_TYPE."""

@@ -411,7 +411,14 @@ def _arming(client: Client) -> dict:
     out["armed_in_auto"] = any(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for m in
                                client.since(mark, "HEARTBEAT") if m.get_srcComponent() == 1)
     out["arm_in_hold"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)))
-    out["disarm_nan"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, NAN)))
+    if client.autopilot == "px4":  # MAVSDK's disarm: param2 NaN ("not used")
+        out["disarm_nan"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, NAN)))
+    else:
+        # ArduCopter SITL traps floating-point exceptions, and its disarm compares param2
+        # with the force-disarm magic: a NaN there aborts it ("Floating point exception -
+        # aborting", SIGABRT) whenever it is armed. Ground stations send 0 (MAVProxy,
+        # Mission Planner), as fly-plan does.
+        out["disarm"] = _ack(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0, 0)))
     client.pump(1.0)
     out["armed_after_disarm"] = client.armed()
     return out
@@ -558,6 +565,11 @@ def play(url: str, autopilot: str, steps=STEPS, boot_wait_s: float = 30.0) -> di
                            M.MAV_DATA_STREAM_POSITION, M.MAV_DATA_STREAM_EXTRA1,
                            M.MAV_DATA_STREAM_EXTRA2, M.MAV_DATA_STREAM_EXTRA3):
                 client.conn.mav.request_data_stream_send(1, 1, stream, 4, 1)
+            # No stream carries EXTENDED_SYS_STATE (the landed state): fly-plan asks for it
+            # by its id, as MAVSDK does.
+            client.conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                              M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 250_000,
+                                              0, 0, 0, 0, 0)
         _wait_ready(client)
         out = {}
         for name, fn in steps:

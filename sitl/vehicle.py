@@ -116,6 +116,7 @@ class SimVehicle:
         self._mission_ready_step = 0
         self._trigger_free_step = 0
         self.captures: list[dict] = []  # what the vehicle sent, for tests
+        self._texts_next_step: list[str] = []  # STATUSTEXTs due after this step's answers
         self.battery = cfg.faults.battery_start_percent
         self.battery_at_arm = self.battery
         self._low_batt_rtl = False
@@ -235,6 +236,8 @@ class SimVehicle:
 
     def _step(self) -> None:
         self.step_n += 1
+        while self._texts_next_step:
+            self.statustext(None, M.MAV_SEVERITY_INFO, self._texts_next_step.pop(0))
         cfg = self.cfg
         if self.armed and not self.frame.landed:
             self.battery = max(0.0, self.battery - 100.0 * DT_S / (cfg.battery_minutes * 60))
@@ -404,6 +407,12 @@ class SimVehicle:
         if mode == "AUTO.MISSION" or (mode == "AUTO" and not self.px4):
             if self.armed and self.missions[0]:
                 self.runner.start()
+            elif not self.px4 and self.runner.current_seq < len(self.missions[0]):
+                # Disarmed, ArduCopter's AUTO starts the mission all the same (ModeAuto::
+                # init): it says so, after the mode's COMMAND_ACK.
+                seq = self.runner.current_seq
+                self._texts_next_step.append(P.ap_mission_text(
+                    seq, self.missions[0][seq]["command"]))
         elif mode in ("AUTO.RTL", "RTL"):
             self.runner.active = False
             self.runner.rtl_phase = 0

@@ -33,13 +33,7 @@ ALLOWED = {
 }
 
 
-# ArduCopter SITL crashed (SIGFPE) in every later try on this loaded 2-core machine, so
-# its golden file is the one complete run, recorded before its EKF had a position:
-# arming, take-off, landing and the kill were refused for that reason ("Arm: Need
-# Position Estimate") and are not compared; everything it did on the ground is.
-STEPS = {"px4": transcript.STEPS,
-         "ardupilot": tuple(s for s in transcript.STEPS
-                            if s[0] not in ("arming", "takeoff", "land", "kill"))}
+STEPS = {"px4": transcript.STEPS, "ardupilot": transcript.STEPS}
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
