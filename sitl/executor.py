@@ -50,8 +50,10 @@ class MissionRunner:
     def start(self) -> None:
         if not self.items:
             return
-        if self.v.px4 and self.done:
+        if self.v.px4 and (self.done or self.v.cfg.mission_finished_at_start):
+            self.done = True
             self.v.finished_mission_started()  # PX4: it stays finished (issue 14, item 2)
+            self.v.send_mission_current()
             return
         if self.done or not 0 <= self.current_seq < len(self.items):
             self.current_seq = self.first_seq()

@@ -86,6 +86,13 @@ class SimConfig:
     # MISSION_START refused before). The real SIH took one at once in every try here
     # (4 of 4, DO_SET_MODE right after the ACK); issue 14 saw ~0.1 s through MAVSDK.
     mission_take_s: float = PX4_MISSION_TAKE_S
+    # Parameters over the personality's defaults, as a vehicle boots with them, e.g.
+    # {"CAM1_TYPE": 0} (ArduCopter without a camera) or {"TRIG_MODE": 0} (stock PX4 SITL).
+    params: dict = field(default_factory=dict)
+    # PX4: every mission reports finished as soon as it starts and the vehicle lands (what
+    # the real one did with a mission it had flown before, issue 14 item 2, when its
+    # current item was not reset): the "finished mission" drill.
+    mission_finished_at_start: bool = False
 
 
 class SimVehicle:
@@ -127,7 +134,12 @@ class SimVehicle:
         defaults = P.default_params(self.px4, cfg.takeoff_alt_m, cfg.rtl_alt_m)
         if not self.px4:
             defaults["AUTO_OPTIONS"] = float(cfg.auto_options)
+        defaults.update({k: float(v) for k, v in cfg.params.items()})
         self.params = Params(self, defaults)
+        # Both start their camera driver at boot from these (ArduPilot AP_Camera::init,
+        # CAM1_TYPE "reboot required"; PX4 rcS starts camera_trigger only for TRIG_MODE >
+        # 0): a value set later takes effect after a restart.
+        self.camera_fitted = defaults.get("TRIG_MODE" if self.px4 else "CAM1_TYPE", 1) != 0
         self.links = Links(cfg.host, (cfg.api_port, cfg.gcs_port), self.SYSID, cfg, cfg.seed)
         self.missions_srv = MissionServer(self)
         self.commands = Commands(self)
@@ -496,6 +508,8 @@ class SimVehicle:
     # --- camera ----------------------------------------------------------------------
     def capture(self) -> None:
         """Take a photo: send the capture message with the pose at this instant."""
+        if not self.camera_fitted:
+            return  # no camera driver: the command is accepted, nothing is taken
         if not self.px4 and self.step_n < self._trigger_free_step:
             return  # ArduPilot's servo trigger is still pulsing: this shot is dropped
         self._trigger_free_step = self.step_n + self.steps(APM_TRIGGER_BUSY_S)

@@ -142,6 +142,9 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         on_status(status)
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
+        if not flew and not st.armed:  # e.g. a mission PX4 reports finished at once
+            raise FlightError(f"the vehicle disarmed without flying the mission (item "
+                              f"{st.mission_seq} of {n_items}{_complete(st)})")
         if flew and not st.armed:
             at_end = (st.mission_state == MISSION_STATE_COMPLETE
                       or (st.mission_seq or 0) >= n_items - 1)
@@ -155,6 +158,11 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                               f"complete (item {st.mission_seq} of {n_items}, "
                               f"{rec.photos - start_photos} of {n_photos} photos)")
         time.sleep(0.1)
+
+
+def _complete(st) -> str:
+    return ("; it reports the mission finished: one it had flown already?"
+            if st.mission_state == MISSION_STATE_COMPLETE else "")
 
 
 def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) -> None:
@@ -261,7 +269,8 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
             await asyncio.sleep(1.0)
 
     def refused(st):
-        return "the vehicle disarmed before the mission started" if not st.armed else None
+        return f"the vehicle disarmed before the mission started{_complete(st)}" if \
+            not st.armed else None
     await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
                 (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
                 refused)

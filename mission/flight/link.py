@@ -120,9 +120,20 @@ class _Link:
             kind = M.MAV_PARAM_TYPE_INT32
             if self.rec.state.autopilot == M.MAV_AUTOPILOT_PX4:  # bytewise (PX4)
                 v = struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        self.mav.param_set_send(*self.target, name.encode(), v, kind)
-        self.rec.take("PARAM_VALUE", 3.0, lambda p: _param_id(p) == name)
-        self.rec.record.event("params", f"{name} set to {value:g}")
+        for _ in range(3):
+            self.rec.flush("PARAM_VALUE")
+            self.mav.param_set_send(*self.target, name.encode(), v, kind)
+            pv = self.rec.take("PARAM_VALUE", 2.0, lambda p: _param_id(p) == name)
+            self.rec.check(self.lt, f"setting {name}")
+            if pv is not None:
+                break
+        # The vehicle's answer is its value after the set: read back, not assumed.
+        got = None if pv is None else _param_number(pv, self.rec.state.autopilot)
+        if got is None or abs(got - float(value)) > 1e-3 * max(1.0, abs(float(value))):
+            raise FlightError(f"the vehicle did not take {name} = {value:g} (it reads "
+                              f"{'nothing' if got is None else f'{got:g}'}): nothing was "
+                              f"uploaded")
+        self.rec.record.event("params", f"{name} set to {value:g} (read back)")
 
     def home(self, timeout_s: float = 60.0):
         t0 = time.monotonic()
