@@ -45,22 +45,34 @@ def _plan(tmp, **changes):
     return site, out
 
 
+# Speed-ups of the real SITLs: ArduCopter flew the demo at 10 on this 2-core machine
+# (every photo, its upload's duplicate requests answered: issue 14 item 6); PX4's
+# lockstep SIH at 5.
+SPEEDUP = {"px4": 5, "ardupilot": 10}
+
+
 def fly_real(tmp, kind: str, fly_args: list[str], sitl_args: list[str] = (),
              shell: str | None = None, timeout_s: float = 420):
-    """Run ``fly-plan`` against a real SITL in a namespace; the CompletedProcess."""
+    """Run ``fly-plan`` against a real SITL in a namespace; the CompletedProcess. With
+    ``shell``, a sh script where FLY is the fly-plan command and PY python."""
     py = sys.executable
     fly = [py, "-m", "flyplan", "fly", "--connect", "{connect}", "--rerun", "off", *fly_args]
-    cmd = ["sh", "-c", shell.replace("FLY", " ".join(fly))] if shell else fly
+    cmd = ["sh", "-c", shell.replace("FLY", " ".join(fly)).replace("PY", py)] if shell \
+        else fly
     inner = [py, "-m", "sitl.launchers", "--autopilot", kind, "--work", str(tmp / kind),
-             "--speedup", "5", *sitl_args, "--", *cmd]
+             "--speedup", str(SPEEDUP[kind]), *sitl_args, "--", *cmd]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     return subprocess.run(isolated_argv(inner, [tmp, REPO]), capture_output=True,
                           text=True, cwd=REPO, env=env, timeout=timeout_s)
 
 
 def _one_line(r) -> str:
-    err = [x for x in r.stderr.splitlines() if x.startswith("fly-plan: error")]
-    assert len(err) == 1 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    return _err_line(r.stderr)
+
+
+def _err_line(stderr: str) -> str:
+    err = [x for x in stderr.splitlines() if x.startswith("fly-plan: error")]
+    assert len(err) == 1 and "Traceback" not in stderr, stderr[-3000:]
     return err[0]
 
 
@@ -84,15 +96,32 @@ def px4_flight(tmp_path_factory):
     return r, site, out, tmp, time.monotonic() - t0
 
 
+def _copy_plan(out, dst) -> None:
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in ("plan.json", "report.json"):
+        (dst / name).write_bytes((out / name).read_bytes())
+
+
 @pytest.fixture(scope="module")
 def ardupilot_flight(tmp_path_factory):
-    """The demo on ArduCopter SITL with mount_camera.parm (servo gimbal + camera)."""
+    """The demo on ArduCopter SITL with mount_camera.parm (servo gimbal + camera); before
+    it, on the same vehicle, the no-camera drill (issue 14 item 10): CAM1_TYPE set to 0
+    (what a default vehicle without the camera .parm reads), fly-plan refuses; with
+    --set-params it sets CAM1_TYPE (read back) and asks for the restart that AP_Camera
+    needs; the camera driver booted with the .parm, so the flight then goes on."""
     _need("ardupilot")
     tmp = tmp_path_factory.mktemp("ardupilot")
     site, out = _plan(tmp, vehicle={"autopilot": "ardupilot", "battery_minutes": 20})
+    _copy_plan(out, tmp / "nocam")
+    _copy_plan(out, tmp / "setp")
     t0 = time.monotonic()
-    r = fly_real(tmp, "ardupilot", [str(site), "--out", str(out), "--json"])
-    (tmp / "first.json").write_text(r.stdout)
+    now = "PY -c 'import time; print(time.time())'"
+    shell = (f"PY -m tests.mavparam {{connect}} CAM1_TYPE=0 > {tmp}/nocam.set; "
+             f"{now} > {tmp}/nocam.t0; FLY {site} --out {tmp}/nocam 2> {tmp}/nocam.err; "
+             f"echo $? > {tmp}/nocam.rc; {now} > {tmp}/nocam.t1; "
+             f"FLY {site} --out {tmp}/setp --set-params 2> {tmp}/setp.err; "
+             f"echo $? > {tmp}/setp.rc; FLY {site} --out {out} --json > {tmp}/first.json")
+    r = fly_real(tmp, "ardupilot", [], shell=shell)
     return r, site, out, tmp, time.monotonic() - t0
 
 
@@ -178,21 +207,29 @@ def test_ardupilot_dataflash_equals_the_flight_record(ardupilot_flight):
 
 
 # --- refusals: one line, non-zero exit, within 30 s, record kept -----------------------
-def test_ardupilot_without_camera_is_refused_before_upload(tmp_path):
-    """Issue 14 item 10: CAM1_TYPE 0 (a default vehicle without the camera .parm)."""
-    _need("ardupilot")
-    site, out = _plan(tmp_path, vehicle={"autopilot": "ardupilot"})
-    defaults = f"--ap-defaults={TOOLS / 'ardupilot-sitl' / 'copter.parm'}"
-    t0 = time.monotonic()
-    r = fly_real(tmp_path, "ardupilot", [str(site), "--out", str(out)], [defaults],
-                 timeout_s=120)
-    took = time.monotonic() - t0
-    assert r.returncode == 2
-    line = _one_line(r)
+def test_ardupilot_without_camera_is_refused_before_upload(ardupilot_flight):
+    """Issue 14 item 10: CAM1_TYPE 0 -> one line before upload, exit 2, within 30 s, the
+    record kept; the parameter is left as it was."""
+    r, _, _, tmp, _ = ardupilot_flight
+    assert (tmp / "nocam.set").read_text().strip() == "CAM1_TYPE=0", r.stderr[-3000:]
+    assert int((tmp / "nocam.rc").read_text()) == 2
+    line = _err_line((tmp / "nocam.err").read_text())
     assert "CAM1_TYPE is 0" in line and "nothing was uploaded" in line, line
-    assert took < 45  # 30 s of fly-plan + the SITL's start in the namespace
-    events = (out / "flight" / "events.jsonl").read_text()
+    took = float((tmp / "nocam.t1").read_text()) - float((tmp / "nocam.t0").read_text())
+    assert took < 30
+    events = (tmp / "nocam" / "flight" / "events.jsonl").read_text()
     assert '"kind": "start"' in events and '"upload"' not in events
+
+
+def test_ardupilot_set_params_sets_the_camera_and_reads_it_back(ardupilot_flight):
+    """--set-params on the real ArduCopter: CAM1_TYPE set and read back; AP_Camera takes it
+    at boot, so: one line asking for the restart, exit 2, nothing uploaded."""
+    _, _, _, tmp, _ = ardupilot_flight
+    assert int((tmp / "setp.rc").read_text()) == 2
+    line = _err_line((tmp / "setp.err").read_text())
+    assert "parameters set (CAM1_TYPE is 0" in line and "restart the vehicle" in line, line
+    events = (tmp / "setp" / "flight" / "events.jsonl").read_text()
+    assert "CAM1_TYPE set to 1 (read back)" in events and '"upload"' not in events
 
 
 def test_px4_without_camera_trigger_is_refused_before_upload(tmp_path):
