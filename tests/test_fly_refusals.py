@@ -141,6 +141,16 @@ def test_a_finished_mission_is_one_line(planned, tmp_path):
     finally:
         v.stop()
     line = _one_line(r)
-    assert "disarmed" in line and "mission finished" in line, line
+    assert "disarmed" in line and ("without flying" in line or "finished" in line), line
     assert took < LIMIT_S and v.captures == []
     assert '"upload"' in _events(out)
+
+
+def test_a_log_too_large_for_the_link_is_given_up_early():
+    """PX4's ULog of the demo (63 MB) came at 25 kB/s from the real SIH: 40 min. The
+    download predicts its end from its rate and stops once that is past the budget."""
+    from mission.flight.px4_log import BUDGET_S, MEASURE_S, predicted_total_s
+    assert predicted_total_s(0.5, MEASURE_S / 2) is None  # too early to say
+    assert predicted_total_s(0.5, MEASURE_S) == 2 * MEASURE_S < BUDGET_S
+    assert predicted_total_s(7.5 / 63, 300.0) > BUDGET_S
+    assert predicted_total_s(0.0, MEASURE_S) == float("inf")  # nothing came

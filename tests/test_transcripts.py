@@ -33,16 +33,13 @@ ALLOWED = {
 }
 
 
-STEPS = {"px4": transcript.STEPS, "ardupilot": transcript.STEPS}
-
-
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_builtin_vehicle_answers_the_script_as_the_real_autopilot(autopilot):
     golden = json.loads((GOLDEN / f"{autopilot}.json").read_text())
     v = start_vehicle(autopilot=autopilot, speedup=4.0)
     try:
         got = transcript.play(f"udpin:127.0.0.1:{v.cfg.gcs_port}", autopilot,
-                              STEPS[autopilot], boot_wait_s=1.0)
+                              transcript.STEPS, boot_wait_s=1.0)
     finally:
         v.stop()
     diff = differences(golden, got, ALLOWED[autopilot])

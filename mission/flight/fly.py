@@ -34,6 +34,7 @@ from mission.errors import MissionError
 from mission.build import Mission, Sortie
 from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
 from mission.flight.px4_items import _px4_items
+from mission.flight.px4_log import download_px4_log
 from mission.flight.record import Interrupted, LinkRecorder
 from mission.frames import lonlat_to_local_offset_m
 
@@ -257,23 +258,24 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
                 f"{n}, item 0)", lt)
     status.phase, status.total = "arming", n
     on_status(status)
-    await _await(act.arm(), 20, "arming")
-    await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
+    # Mission mode first, then arm, as QGC starts a PX4 mission (PX4FirmwarePlugin::
+    # startMission): PX4 takes off as it arms. Armed first, the start must come within
+    # COM_DISARM_PRFLT (10 s simulated: 2 s at speed-up 5) or PX4 disarms.
     for attempt in range(3):
         try:
-            await _await(raw.start_mission(), 10, "the mission start")
+            await _await(raw.start_mission(), 10, "the mission start (mode Mission)")
             break
         except FlightError:
             if attempt == 2:
                 raise
             await asyncio.sleep(1.0)
-
-    def refused(st):
-        return f"the vehicle disarmed before the mission started{_complete(st)}" if \
-            not st.armed else None
-    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
-                (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
-                refused)
+    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION, 15,
+                "the vehicle to report mode AUTO.MISSION", lt)
+    await _await(act.arm(), 20, "arming")
+    try:
+        await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
+    except FlightError as e:  # e.g. armed and, its mission finished, disarmed at once
+        raise FlightError(f"{e}{_complete(rec.state)}") from None
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
@@ -337,39 +339,13 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         if opts.download_log and opts.log_dir is not None:
             status.phase = "log download"
             on_status(status)
-            path = await _px4_download_log(logs, opts.log_dir, rec)
+            path = await download_px4_log(logs, opts.log_dir, rec)
             if path is not None:
                 status.logs.append(path)
     finally:
         del raw, act, tel, logs, system  # MAVSDK aborts if Mavsdk dies before these
         gc.collect()
         del mav
-
-
-async def _px4_download_log(logs, folder: Path, rec: LinkRecorder) -> Path | None:
-    """The newest ULog over MAVLink (MAVSDK LogFiles) into ``folder``; None if none."""
-    try:
-        entries = await asyncio.wait_for(logs.get_entries(), 20)
-    except Exception as e:
-        rec.record.event("log", f"no log list from the vehicle: {e}")
-        return None
-    if not entries:
-        rec.record.event("log", "the vehicle lists no log")
-        return None
-    entry = max(entries, key=lambda e: e.id)
-    path = Path(folder) / f"autopilot_{entry.id}.ulg"
-    path.unlink(missing_ok=True)  # MAVSDK will not overwrite (INVALID_ARGUMENT)
-    try:
-        async def go():
-            async for _ in logs.download_log_file(entry, str(path)):
-                pass
-        await asyncio.wait_for(go(), 300)
-    except Exception as e:
-        rec.record.event("log", f"log {entry.id} download failed: {e}")
-        return None
-    rec.record.event("log", f"downloaded log {entry.id} ({entry.size_bytes} bytes) to "
-                     f"{path.name}")
-    return path
 
 
 def _quiet_mavsdk(recorder: LinkRecorder) -> None:
