@@ -124,7 +124,6 @@ class SimVehicle:
         self._trigger_free_step = 0
         self.captures: list[dict] = []  # what the vehicle sent, for tests
         self._texts_next_step: list[str] = []  # STATUSTEXTs due after this step's answers
-        self._idle_armed_steps = 0
         self.battery = cfg.faults.battery_start_percent
         self.battery_at_arm = self.battery
         self._low_batt_rtl = False
@@ -259,7 +258,6 @@ class SimVehicle:
                 self.statustext(None, M.MAV_SEVERITY_CRITICAL,
                                 "Low battery: returning to launch")
                 self.set_mode(P.rtl_mode(self.px4))
-        self._preflight_disarm()
         if self.runner.active:
             self.runner.step()
         elif self.mode in ("AUTO.RTL", "RTL"):
@@ -270,17 +268,6 @@ class SimVehicle:
         if self.frame.step(DT_S, self.armed):
             self._touchdown()
         self.gimbal.step(DT_S)
-
-    def _preflight_disarm(self) -> None:
-        """PX4 disarms a vehicle armed on the ground that does not take off within
-        COM_DISARM_PRFLT (10 s; commander's auto-disarm)."""
-        idle = self.px4 and self.armed and self.frame.landed and not self.taking_off \
-            and not self.runner.active
-        self._idle_armed_steps = self._idle_armed_steps + 1 if idle else 0
-        if self._idle_armed_steps > self.steps(self.params.get("COM_DISARM_PRFLT", 10.0)):
-            self.armed = False
-            self._idle_armed_steps = 0
-            self.statustext(None, M.MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming")
 
     # --- sending -------------------------------------------------------------------
     def send(self, link: Link | None, msg, compid: int = M.MAV_COMP_ID_AUTOPILOT1) -> None:

@@ -141,7 +141,7 @@ def test_a_finished_mission_is_one_line(planned, tmp_path):
     finally:
         v.stop()
     line = _one_line(r)
-    assert "disarmed" in line and ("without flying" in line or "finished" in line), line
+    assert "disarmed" in line and "mission finished" in line, line
     assert took < LIMIT_S and v.captures == []
     assert '"upload"' in _events(out)
 

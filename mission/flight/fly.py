@@ -258,24 +258,23 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
                 f"{n}, item 0)", lt)
     status.phase, status.total = "arming", n
     on_status(status)
-    # Mission mode first, then arm, as QGC starts a PX4 mission (PX4FirmwarePlugin::
-    # startMission): PX4 takes off as it arms. Armed first, the start must come within
-    # COM_DISARM_PRFLT (10 s simulated: 2 s at speed-up 5) or PX4 disarms.
+    await _await(act.arm(), 20, "arming")
+    await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
     for attempt in range(3):
         try:
-            await _await(raw.start_mission(), 10, "the mission start (mode Mission)")
+            await _await(raw.start_mission(), 10, "the mission start")
             break
         except FlightError:
             if attempt == 2:
                 raise
             await asyncio.sleep(1.0)
-    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION, 15,
-                "the vehicle to report mode AUTO.MISSION", lt)
-    await _await(act.arm(), 20, "arming")
-    try:
-        await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
-    except FlightError as e:  # e.g. armed and, its mission finished, disarmed at once
-        raise FlightError(f"{e}{_complete(rec.state)}") from None
+
+    def refused(st):
+        return f"the vehicle disarmed before the mission started{_complete(st)}" if \
+            not st.armed else None
+    await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
+                (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
+                refused)
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
