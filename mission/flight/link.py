@@ -103,7 +103,7 @@ class _Link:
                 self.mav.command_long_send(*self.target, self.M.MAV_CMD_SET_MESSAGE_INTERVAL,
                                            0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
-    def param(self, name: str, tries: int = 2, timeout_s: float = 1.0) -> float | None:
+    def param(self, name: str, tries: int = 3, timeout_s: float = 2.0) -> float | None:
         """A parameter's value, or None when the vehicle does not answer."""
         for _ in range(tries):
             self.rec.flush("PARAM_VALUE")
