@@ -44,8 +44,8 @@ async def download_px4_log(logs, folder: Path, rec: LinkRecorder) -> Path | None
     slow: list[float] = []
 
     async def go():
-        async for p in logs.download_log_file(entry, str(path)):
-            total = predicted_total_s(float(p.progress), time.monotonic() - t0)
+        async for _, data in logs.download_log_file(entry, str(path)):  # (result, progress)
+            total = predicted_total_s(float(data.progress), time.monotonic() - t0)
             if total is not None and total > BUDGET_S:
                 slow.append(total)
                 return
