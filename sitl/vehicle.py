@@ -93,6 +93,9 @@ class SimConfig:
     # the real one did with a mission it had flown before, issue 14 item 2, when its
     # current item was not reset): the "finished mission" drill.
     mission_finished_at_start: bool = False
+    # MAVLink 2 signing (sitl.signing): 32 bytes; sent messages are signed, unsigned or
+    # wrongly signed ones received are dropped and counted (stats["rejected_unsigned"]).
+    signing_key: bytes | None = None
 
 
 class SimVehicle:
@@ -106,6 +109,8 @@ class SimVehicle:
             raise SitlError(f"autopilot {cfg.autopilot!r}: use px4 or ardupilot")
         if not cfg.speedup > 0:
             raise SitlError(f"speedup {cfg.speedup!r}: must be > 0")
+        if cfg.signing_key is not None and len(bytes(cfg.signing_key)) != 32:
+            raise SitlError(f"signing_key: {len(bytes(cfg.signing_key))} bytes, needs 32")
         self.px4 = cfg.autopilot == "px4"
         self.home = Home(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m)
         self.step_n = 0
