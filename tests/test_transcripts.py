@@ -33,22 +33,13 @@ ALLOWED = {
 }
 
 
-# ArduCopter SITL crashed (SIGFPE) in every later try on this loaded 2-core machine, so
-# its golden file is the one complete run, recorded before its EKF had a position:
-# arming, take-off, landing and the kill were refused for that reason ("Arm: Need
-# Position Estimate") and are not compared; everything it did on the ground is.
-STEPS = {"px4": transcript.STEPS,
-         "ardupilot": tuple(s for s in transcript.STEPS
-                            if s[0] not in ("arming", "takeoff", "land", "kill"))}
-
-
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_builtin_vehicle_answers_the_script_as_the_real_autopilot(autopilot):
     golden = json.loads((GOLDEN / f"{autopilot}.json").read_text())
     v = start_vehicle(autopilot=autopilot, speedup=4.0)
     try:
         got = transcript.play(f"udpin:127.0.0.1:{v.cfg.gcs_port}", autopilot,
-                              STEPS[autopilot], boot_wait_s=1.0)
+                              transcript.STEPS, boot_wait_s=1.0)
     finally:
         v.stop()
     diff = differences(golden, got, ALLOWED[autopilot])

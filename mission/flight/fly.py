@@ -38,6 +38,7 @@ from mission.flight.checklist import check_new_battery, preflight
 from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
 from mission.flight.mavsdk_calls import call as _await, command
 from mission.flight.px4_items import px4_upload_items
+from mission.flight.px4_log import download_px4_log
 from mission.flight.record import Interrupted, LinkRecorder
 from mission.flight.upload import set_current_item
 from mission.frames import lonlat_to_local_offset_m
@@ -132,6 +133,9 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         on_status(status)
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
+        if not flew and not st.armed:  # e.g. a mission PX4 reports finished at once
+            raise FlightError(f"the vehicle disarmed without flying the mission (item "
+                              f"{st.mission_seq} of {n_items}{_complete(st)})")
         if flew and not st.armed:
             at_end = _confirmed_end(rec, n_items, lt)
             if not at_end and getattr(rec, "operator_action", None):
@@ -165,6 +169,11 @@ def _confirmed_end(rec: LinkRecorder, n_items: int, lt: float) -> bool:
     except FlightError:
         pass  # silent or lost: what it said last decides
     return _at_end(rec.state, n_items)
+
+
+def _complete(st) -> str:
+    return ("; it reports the mission finished: one it had flown already?"
+            if st.mission_state == MISSION_STATE_COMPLETE else "")
 
 
 def _settle_photos(rec: LinkRecorder, start_photos: int, n_photos: int, k: int) -> None:
@@ -229,7 +238,8 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
             await asyncio.sleep(1.0)
 
     def refused(st):
-        return "the vehicle disarmed before the mission started" if not st.armed else None
+        return f"the vehicle disarmed before the mission started{_complete(st)}" if \
+            not st.armed else None
     await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_MISSION or
                 (st.mission_seq or 0) > 0, 15, "the vehicle to report mode AUTO.MISSION", lt,
                 refused)
@@ -306,39 +316,13 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         if opts.download_log and opts.log_dir is not None:
             status.phase = "log download"
             on_status(status)
-            path = await _px4_download_log(logs, opts.log_dir, rec)
+            path = await download_px4_log(logs, opts.log_dir, rec)
             if path is not None:
                 status.logs.append(path)
     finally:
         del raw, act, tel, logs, system  # MAVSDK aborts if Mavsdk dies before these
         gc.collect()
         del mav
-
-
-async def _px4_download_log(logs, folder: Path, rec: LinkRecorder) -> Path | None:
-    """The newest ULog over MAVLink (MAVSDK LogFiles) into ``folder``; None if none."""
-    try:
-        entries = await asyncio.wait_for(logs.get_entries(), 20)
-    except Exception as e:
-        rec.record.event("log", f"no log list from the vehicle: {e}")
-        return None
-    if not entries:
-        rec.record.event("log", "the vehicle lists no log")
-        return None
-    entry = max(entries, key=lambda e: e.id)
-    path = Path(folder) / f"autopilot_{entry.id}.ulg"
-    path.unlink(missing_ok=True)  # MAVSDK will not overwrite (INVALID_ARGUMENT)
-    try:
-        async def go():
-            async for _ in logs.download_log_file(entry, str(path)):
-                pass
-        await asyncio.wait_for(go(), 300)
-    except Exception as e:
-        rec.record.event("log", f"log {entry.id} download failed: {e}")
-        return None
-    rec.record.event("log", f"downloaded log {entry.id} ({entry.size_bytes} bytes) to "
-                     f"{path.name}")
-    return path
 
 
 def _quiet_mavsdk(recorder: LinkRecorder) -> None:
