@@ -227,13 +227,13 @@ def random_plan(site: Site, n: int, rng: np.random.Generator, bounds: np.ndarray
     """n random images, each re-drawn until it sees at least one ROI point."""
     sc = site.scorer(occlusion=False)
     plan = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (n, 5)))
-    blind = sc.points_seen_per_image(plan) == 0
+    blind = ~sc.sees_any(plan)
     for _ in range(max_rounds):
         if not blind.any():
             return plan
         redo = np.nonzero(blind)[0]
         plan[redo] = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (len(redo), 5)))
-        blind[redo] = sc.points_seen_per_image(plan[redo]) == 0  # only the new draws
+        blind[redo] = ~sc.sees_any(plan[redo])  # only the new draws
     if not blind.any():
         return plan
     raise PlanError(f"no random image sees the ROI after {max_rounds} draws: check agl_m, "

@@ -188,6 +188,16 @@ class Scorer:
         return np.concatenate([self._lists_chunk(views[a:a + 64])[2]
                                for a in range(0, len(views), 64)] or [np.zeros(0, np.int64)])
 
+    def sees_any(self, views: np.ndarray) -> np.ndarray:
+        """Per image of ``views`` (n, 5), whether it sees any terrain point, (n,) bool:
+        ``points_seen_per_image(views) > 0``, stopped at the first point (no occlusion
+        sweep is needed for that when occlusion is off)."""
+        views = _check_views(views)
+        if self.occlusion:
+            return self.points_seen_per_image(views) > 0
+        cams, valid = vis.cameras_from_views(views)
+        return vis._sees_any_kernel(cams, valid, *self._args())
+
     def _lists_chunk(self, views: np.ndarray):
         """The list kernel on a few images: (idx, bits, offsets, length), gaps between
         the images' lists (each has room for its bound)."""

@@ -177,15 +177,20 @@ def _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2, c
     rx, ry, rz = cam[6], cam[7], cam[8]
     ux, uy, uz = cam[9], cam[10], cam[11]
     vy = y0 + gj * res - cy
+    # Row slices indexed from 0: contiguous loads (a signed index into the full row
+    # would make every load a gather).
+    hz = height[gj, ia:ia + n]
+    nx_ = normal[0, gj, ia:ia + n]
+    ny_ = normal[1, gj, ia:ia + n]
+    nz_ = normal[2, gj, ia:ia + n]
     for c in range(n):
-        i = ia + c
-        vx = x0 + i * res - cx
-        vz = height[gj, i] - cz
+        vx = x0 + (ia + c) * res - cx
+        vz = hz[c] - cz
         depth = vx * fx + vy * fy + vz * fz
         xr = vx * rx + vy * ry + vz * rz
         yu = vx * ux + vy * uy + vz * uz
         d2 = vx * vx + vy * vy + vz * vz
-        fac = -(vx * normal[0, gj, i] + vy * normal[1, gj, i] + vz * normal[2, gj, i])
+        fac = -(vx * nx_[c] + vy * ny_[c] + vz * nz_[c])
         ok = ((depth > 0.0) & (abs(xr) <= tan_w * depth) & (abs(yu) <= tan_h * depth)
               & (d2 <= rng2) & (fac > 0.0))
         q = fac * fac
@@ -234,7 +239,7 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
     lo_t, hi_t, bits, keep) per thread.
     """
     height, normal, pidx, height_t, normal_t, pidx_t = grid
-    hbuf, hbuf_t, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
+    hrow_a, hrow_b, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
     ny, nx = height.shape
     box = np.empty(4, dtype=np.int64)
     if not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
@@ -249,13 +254,13 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
         # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
         # transposed grid (columns of the original) for |dx| > |dy|.
         _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
-                    rng2, c0, c1, c2, c3, tol, hbuf, inv, bits, keep, mask, count, with_count,
+                    rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count, with_count,
                     False)
         boxt = np.empty(4, dtype=np.int64)
         if _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t, hi_t,
                        boxt):
             _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, y0, x0,
-                        res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hbuf_t, inv, bits, keep,
+                        res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep,
                         mask, count, with_count, True)
         return
     keep[:] = True
@@ -269,8 +274,8 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
 
 @nb.njit(cache=True, fastmath=True)
 def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
-                rng2, c0, c1, c2, c3, tol, hbuf, inv, bits, keep, mask, count, with_count,
-                strict):
+                rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count,
+                with_count, strict):
     """XDraw line-of-sight sweep over the cells with |dy| >= |dx| from the camera's cell
     (oi, oj), row by row outward (Franklin & Ray 1994).
 
@@ -284,17 +289,17 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan
     tests them.
     """
     bi0, bi1 = min(box[0], oi), max(box[1], oi)
-    bj0, bj1 = min(box[2], oj), max(box[3], oj)
     bw = bi1 - bi0 + 2
-    if (bj1 - bj0 + 1) * bw > hbuf.size:
-        return
-    hbuf[:(bj1 - bj0 + 1) * bw] = _FAR_BELOW
     cz = cam[2]
     rj0, rj1 = box[2], box[3]
     for half in range(2):
         sy = 1 if half == 0 else -1
         ja = max(oj, rj0) if sy > 0 else min(oj, rj1)
         nrows = (rj1 - ja + 1) if sy > 0 else (ja - rj0 + 1)
+        cur, prv = hrow_a, hrow_b
+        cur[:bw] = _FAR_BELOW
+        prv[:bw] = _FAR_BELOW
+        c_lo, c_hi, p_lo, p_hi = 0, -1, 0, -1  # the cells each buffer holds
         for r in range(nrows):
             gj = ja + sy * r
             jj = abs(gj - oj)
@@ -303,28 +308,14 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan
             ia = max(lo[gj], oi - jj)
             ib = min(hi[gj], oi + jj)
             n = ib - ia + 1
+            cur[c_lo:c_hi + 1] = _FAR_BELOW  # what it held two rows ago
+            c_lo, c_hi = (ia - bi0, ib - bi0) if n > 0 else (0, -1)
+            if n > 0:
+                _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep)
+            cur, prv = prv, cur
+            c_lo, c_hi, p_lo, p_hi = p_lo, p_hi, c_lo, c_hi
             if n <= 0:
                 continue
-            row = (gj - bj0) * bw - bi0
-            prev = (gj - sy - bj0) * bw - bi0
-            if jj <= 1:
-                for c in range(n):
-                    hbuf[row + ia + c] = height[gj, ia + c]
-                    keep[c] = True
-            else:
-                f = (jj - 1) * inv[jj]
-                g = jj * inv[jj - 1]
-                for c in range(n):
-                    gi = ia + c
-                    col = oi + (gi - oi) * f
-                    k0 = int(math.floor(col))
-                    w = col - k0
-                    ha = hbuf[prev + k0]
-                    hprev = ha + w * (hbuf[prev + k0 + 1] - ha)
-                    hproj = cz + (hprev - cz) * g
-                    z = height[gj, gi]
-                    hbuf[row + gi] = z if z > hproj else hproj
-                    keep[c] = z >= hproj - tol
             if strict and jj > 0:
                 if oi - jj >= ia:
                     keep[oi - jj - ia] = False
@@ -333,6 +324,33 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan
             _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
                       c0, c1, c2, c3, bits)
             _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count)
+
+
+@nb.njit(cache=True, fastmath=True, inline="always")
+def _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep):
+    """One row of the sweep: the horizon heights of cells (gj, ia..ia+n-1) into ``cur``
+    (indexed from column ``bi0``) from the previous row's ``prv``, and in ``keep[:n]``
+    whether each cell rises above its horizon (within ``tol``)."""
+    hz = height[gj, ia:ia + n]
+    out = cur[ia - bi0:ia - bi0 + n]
+    if jj <= 1:
+        for c in range(n):
+            out[c] = hz[c]
+            keep[c] = True
+        return
+    f = (jj - 1) * inv[jj]
+    g = jj * inv[jj - 1]
+    for c in range(n):
+        gi = ia + c
+        col = oi + (gi - oi) * f
+        k0 = int(math.floor(col))
+        w = col - k0
+        ha = prv[k0 - bi0]
+        hprev = ha + w * (prv[k0 - bi0 + 1] - ha)
+        hproj = cz + (hprev - cz) * g
+        z = hz[c]
+        out[c] = z if z > hproj else hproj
+        keep[c] = z >= hproj - tol
 
 
 @nb.njit(cache=True)
@@ -349,8 +367,9 @@ def _scratch(grid, hbuf_size):
     height = grid[0]
     ny, nx = height.shape
     side = int(math.sqrt(hbuf_size)) + 4
-    return (np.empty(hbuf_size + 2 * side, dtype=np.float64),
-            np.empty(hbuf_size + 2 * side, dtype=np.float64), _reciprocals(side),
+    width = max(nx, ny) + 4
+    return (np.empty(width, dtype=np.float64), np.empty(width, dtype=np.float64),
+            _reciprocals(side),
             np.empty(ny, dtype=np.int64), np.empty(ny, dtype=np.int64),
             np.empty(nx, dtype=np.int64), np.empty(nx, dtype=np.int64),
             np.empty(max(nx, ny), dtype=np.int32), np.empty(max(nx, ny), dtype=np.bool_))
@@ -415,6 +434,43 @@ def _detail_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, 
     _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
                tol, scratch, mask, count, 1)
     return mask, count
+
+
+@nb.njit(cache=True)
+def _sees_any_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
+                     cos2, occlusion, tol, hbuf_size):
+    """Per image (m,), whether it sees at least one terrain point *without* occlusion
+    (the seeding's test for a random image): the row loop of the unoccluded pass,
+    stopped at the first point. Serial, as it is cheaper than starting the threads."""
+    height, normal, pidx = grid[0], grid[1], grid[2]
+    ny, nx = height.shape
+    lo, hi = np.empty(ny, np.int64), np.empty(ny, np.int64)
+    bits = np.empty(max(nx, ny), np.int32)
+    box = np.empty(4, dtype=np.int64)
+    c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
+    out = np.zeros(cams.shape[0], dtype=np.bool_)
+    for c in range(cams.shape[0]):
+        cam = cams[c]
+        if not valid[c] or not _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin,
+                                           zmax, lo, hi, box):
+            continue
+        oi = int(round((cam[0] - x0) / res))
+        oj = int(round((cam[1] - y0) / res))
+        if 0 <= oi < nx and 0 <= oj < ny and cam[2] <= height[oj, oi]:
+            continue
+        for gj in range(box[2], box[3] + 1):
+            n = hi[gj] - lo[gj] + 1
+            if n <= 0:
+                continue
+            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h,
+                      rng * rng, c0, c1, c2, c3, bits)
+            for k in range(n):
+                if bits[k] and pidx[gj, lo[gj] + k] >= 0:
+                    out[c] = True
+                    break
+            if out[c]:
+                break
+    return out
 
 
 def cos2_bin_edges() -> np.ndarray:
