@@ -91,9 +91,10 @@ class Scorer:
         object.__setattr__(self, "_cos2", vis.cos2_bin_edges())
         normal = np.ascontiguousarray(np.moveaxis(t.normal_grid, -1, 0))  # (3, ny, nx)
         normal_t = np.ascontiguousarray(normal[[1, 0, 2]].transpose(0, 2, 1))
+        pidx_t = np.ascontiguousarray(t.point_index.T)
         object.__setattr__(self, "_grid", (
             t.height_m, normal, t.point_index, np.ascontiguousarray(t.height_m.T), normal_t,
-            np.ascontiguousarray(t.point_index.T)))
+            pidx_t, vis.point_spans(t.point_index), vis.point_spans(pidx_t)))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera

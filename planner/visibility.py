@@ -233,12 +233,13 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
                  tol, scratch, mask, count, with_count):
     """Mark every terrain point this camera sees in ``mask`` (and ``count``).
 
-    ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T): the transposed copies
+    ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T, spans, spans.T) (spans:
+    :func:`point_spans` of the grid and of its transpose): the transposed copies
     let the occlusion sweep run row by row in both halves (see :func:`_half_sweep`);
     ``camt`` is the camera with x and y swapped. ``scratch`` = (hbuf, hbuf_t, inv, lo, hi,
     lo_t, hi_t, bits, keep) per thread.
     """
-    height, normal, pidx, height_t, normal_t, pidx_t = grid
+    height, normal, pidx, height_t, normal_t, pidx_t, span, span_t = grid
     hrow_a, hrow_b, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
     ny, nx = height.shape
     box = np.empty(4, dtype=np.int64)
@@ -253,27 +254,29 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
     if occlusion:
         # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
         # transposed grid (columns of the original) for |dx| > |dy|.
-        _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
+        _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res, tan_w,
+                    tan_h,
                     rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count, with_count,
                     False)
         boxt = np.empty(4, dtype=np.int64)
         if _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t, hi_t,
                        boxt):
-            _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, y0, x0,
+            _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, span_t, y0, x0,
                         res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep,
                         mask, count, with_count, True)
         return
     keep[:] = True
     for gj in range(box[2], box[3] + 1):
-        n = hi[gj] - lo[gj] + 1
+        pa = max(lo[gj], span[gj, 0])
+        n = min(hi[gj], span[gj, 1]) - pa + 1
         if n > 0:
-            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
+            _row_bits(gj, pa, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
                       c0, c1, c2, c3, bits)
-            _merge_row(gj, lo[gj], n, pidx, bits, keep, mask, count, with_count)
+            _merge_row(gj, pa, n, pidx, bits, keep, mask, count, with_count)
 
 
 @nb.njit(cache=True, fastmath=True)
-def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan_w, tan_h,
+def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res, tan_w, tan_h,
                 rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count,
                 with_count, strict):
     """XDraw line-of-sight sweep over the cells with |dy| >= |dx| from the camera's cell
@@ -307,6 +310,10 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan
                 continue  # the camera's row belongs to the northern half
             ia = max(lo[gj], oi - jj)
             ib = min(hi[gj], oi + jj)
+            # Columns no point further out looks back through are not swept.
+            ext = 2 if sy > 0 else 4
+            ia = max(ia, min(span[gj, ext] - 1, oi))
+            ib = min(ib, max(span[gj, ext + 1] + 1, oi))
             n = ib - ia + 1
             cur[c_lo:c_hi + 1] = _FAR_BELOW  # what it held two rows ago
             c_lo, c_hi = (ia - bi0, ib - bi0) if n > 0 else (0, -1)
@@ -321,9 +328,12 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, x0, y0, res, tan
                     keep[oi - jj - ia] = False
                 if oi + jj <= ib:
                     keep[oi + jj - ia] = False
-            _row_bits(gj, ia, n, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
-                      c0, c1, c2, c3, bits)
-            _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count)
+            pa = max(ia, span[gj, 0])
+            m = min(ib, span[gj, 1]) - pa + 1
+            if m > 0:
+                _row_bits(gj, pa, m, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
+                          c0, c1, c2, c3, bits)
+                _merge_row(gj, pa, m, pidx, bits, keep[pa - ia:], mask, count, with_count)
 
 
 @nb.njit(cache=True, fastmath=True, inline="always")
@@ -442,7 +452,7 @@ def _sees_any_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w
     """Per image (m,), whether it sees at least one terrain point *without* occlusion
     (the seeding's test for a random image): the row loop of the unoccluded pass,
     stopped at the first point. Serial, as it is cheaper than starting the threads."""
-    height, normal, pidx = grid[0], grid[1], grid[2]
+    height, normal, pidx, span = grid[0], grid[1], grid[2], grid[6]
     ny, nx = height.shape
     lo, hi = np.empty(ny, np.int64), np.empty(ny, np.int64)
     bits = np.empty(max(nx, ny), np.int32)
@@ -459,17 +469,43 @@ def _sees_any_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w
         if 0 <= oi < nx and 0 <= oj < ny and cam[2] <= height[oj, oi]:
             continue
         for gj in range(box[2], box[3] + 1):
-            n = hi[gj] - lo[gj] + 1
+            pa = max(lo[gj], span[gj, 0])
+            n = min(hi[gj], span[gj, 1]) - pa + 1
             if n <= 0:
                 continue
-            _row_bits(gj, lo[gj], n, x0, y0, res, cam, height, normal, tan_w, tan_h,
+            _row_bits(gj, pa, n, x0, y0, res, cam, height, normal, tan_w, tan_h,
                       rng * rng, c0, c1, c2, c3, bits)
             for k in range(n):
-                if bits[k] and pidx[gj, lo[gj] + k] >= 0:
+                if bits[k] and pidx[gj, pa + k] >= 0:
                     out[c] = True
                     break
             if out[c]:
                 break
+    return out
+
+
+def point_spans(pidx: np.ndarray) -> np.ndarray:
+    """Per grid row j of ``pidx`` (ny, nx), (ny, 6) int64: the first and last column
+    holding a terrain point, then the least first and greatest last column over the rows
+    >= j, then over the rows <= j (nx and -1 where there is none).
+
+    The frustum test and the merge only run between a row's first and last point. The
+    sweep outward from a camera only needs, in a row, the columns that a point in a row
+    further out can look back through: a sight line from the camera's column to a cell
+    crosses the rows between at columns between the two, so a row needs no column beyond
+    the extremes of the points further out (the suffix columns here).
+    """
+    has = pidx >= 0
+    ny, nx = pidx.shape
+    any_ = has.any(axis=1)
+    first = np.where(any_, has.argmax(axis=1), nx)
+    last = np.where(any_, nx - 1 - has[:, ::-1].argmax(axis=1), -1)
+    out = np.empty((ny, 6), dtype=np.int64)
+    out[:, 0], out[:, 1] = first, last
+    out[:, 2] = np.minimum.accumulate(first[::-1])[::-1]
+    out[:, 3] = np.maximum.accumulate(last[::-1])[::-1]
+    out[:, 4] = np.minimum.accumulate(first)
+    out[:, 5] = np.maximum.accumulate(last)
     return out
 
 
