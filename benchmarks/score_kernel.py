@@ -1,24 +1,27 @@
-"""Scoring-kernel speed on a case-1-size and a case-2-size site.
+"""Scoring-kernel speed on a case-1-size and a case-2-size site, against the reference.
 
 Prints, per site and with/without occlusion: the median wall time of scoring a whole
-population (30 plans) with the exact reference kernel (XDraw sweep per image, plan by
-plan), plans scored per second, and point-camera tests per second (terrain points x
-images of the population over the time: the rate an exhaustive test would need to
-match). Then, in the same run, the incremental scoring the memetic optimiser uses: the
-population's images as per-image point lists (ratio to the reference), a one-image
-change of a plan scored through its :class:`planner.scoring.PlanState` against the
-reference re-scoring the whole plan (ratio, and disagreement in points: zero, both are
-the same visibility), and the reference's disagreement with the exact line-of-sight test
-on sampled point-camera pairs (the accuracy bound is 3 %). The first call in a fresh
-process is reported separately: with an empty numba cache (compilation) and with the
-cache filled by an earlier process. The load average is printed beside each site.
+population (30 plans) with the current kernel and, in the same run, with the reference
+kernel (benchmarks/reference_visibility.py: the kernel before issue 17's speed-ups), their
+ratio, and the point-camera pairs on which the two differ (per image of the population:
+the points it sees and their angle bins). Then what the optimiser pays per generation
+(one case-1 GA run: its seconds per generation, what they buy in image passes, and how
+many of each generation's child images were already scored in an earlier generation: the
+most a per-image cache keyed by the pose could have skipped), the incremental scoring the
+memetic refinement uses (per-image point lists, one-image moves through a
+:class:`planner.scoring.PlanState`), the horizon-map kernel (speed and pairs against the
+sweep), and the kernel's disagreement with the exact line-of-sight test on sampled
+point-camera pairs (the accuracy bound is 3 %). The first call in a fresh process is
+reported separately: with an empty numba cache (compilation) and with the cache filled by
+an earlier process. The load average is printed beside each site, and one table at the end.
 
-    python benchmarks/score_kernel.py [--repeats 7] [--skip-case2]
+    python benchmarks/score_kernel.py [--repeats 7] [--skip-case2] [--skip-cold]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -51,7 +54,57 @@ def population(bundle, size: int = 30, seed: int = 0) -> np.ndarray:
     return pop
 
 
-def bench_site(config: str, repeats: int) -> None:
+def reference_population(sc, pop: np.ndarray) -> np.ndarray:
+    """(seen, functional) counts (P, 2) from the reference kernel (same cameras)."""
+    from benchmarks import reference_visibility as ref
+    from planner import visibility as vis
+    t, c = sc.terrain, sc.camera
+    zmin, zmax = t.z_range_m
+    nb_cells = int(2 * sc.max_range_m / t.resolution_m) + 6
+    cams, valid = vis.cameras_from_views(pop)
+    return ref._population_kernel(
+        cams, valid, sc._grid[:6], t.n_points, t.x0_m, t.y0_m, t.resolution_m, zmin, zmax,
+        math.tan(c.half_fov_width_rad), math.tan(c.half_fov_height_rad),
+        float(sc.max_range_m), sc._cos2, bool(sc.occlusion), float(sc._tol),
+        nb_cells * nb_cells)
+
+
+def reference_image_masks(sc, views: np.ndarray) -> list[np.ndarray]:
+    """Per image, its (T,) mask from the reference kernel (one-image plans)."""
+    from benchmarks import reference_visibility as ref
+    from planner import visibility as vis
+    t, c = sc.terrain, sc.camera
+    zmin, zmax = t.z_range_m
+    nb_cells = int(2 * sc.max_range_m / t.resolution_m) + 6
+    out = []
+    for v in views:
+        cams, valid = vis.cameras_from_views(v[None])
+        mask, _ = ref._detail_kernel(
+            cams, valid, sc._grid[:6], t.n_points, t.x0_m, t.y0_m, t.resolution_m, zmin,
+            zmax, math.tan(c.half_fov_width_rad), math.tan(c.half_fov_height_rad),
+            float(sc.max_range_m), sc._cos2, bool(sc.occlusion), float(sc._tol),
+            nb_cells * nb_cells)
+        out.append(mask)
+    return out
+
+
+def pair_disagreement(sc, views: np.ndarray) -> tuple[int, int]:
+    """(pairs that differ, pairs seen by either) between the current and the reference
+    kernel, over the images ``views`` (m, 5): a pair is a point and an image; it differs
+    when one kernel has the image see the point and the other not, or in another bin."""
+    lists = sc.image_lists(views)
+    ref = reference_image_masks(sc, views)
+    differ = total = 0
+    for i, rmask in enumerate(ref):
+        idx, bits = lists.get(i)
+        mine = np.zeros_like(rmask)
+        mine[idx] = bits
+        total += int(np.count_nonzero(mine | rmask))
+        differ += int(np.count_nonzero(mine != rmask))
+    return differ, total
+
+
+def bench_site(config: str, repeats: int, table: list) -> None:
     from mission.site import load_site
     t0 = time.perf_counter()
     bundle = load_site(REPO / "configs" / config)
@@ -60,23 +113,84 @@ def bench_site(config: str, repeats: int) -> None:
     n_pts, n_img = bundle.site.terrain.n_points, pop.shape[1]
     print(f"\n{config}: {n_pts} points, {n_img} images x {pop.shape[0]} plans "
           f"(site built in {build_s:.1f} s; {load()})")
+    row = {"site": config.split(".")[0]}
     for occlusion in (True, False):
         sc = bundle.site.scorer(occlusion=occlusion)
-        sc.score_population(pop)  # JIT / cache load outside the timing
-        times = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            sc.score_population(pop)
-            times.append(time.perf_counter() - t)
-        med = statistics.median(times)
+        new = _median_s(lambda: sc.score_population(pop), repeats)
+        ref = _median_s(lambda: reference_population(sc, pop), repeats)
+        same = np.array_equal(reference_population(sc, pop),
+                              np.round(np.stack(sc.score_population(pop)[:2], 1)
+                                       * max(n_pts, 1)).astype(np.int64))
         tests = n_pts * n_img * pop.shape[0]
-        print(f"  occlusion {'on ' if occlusion else 'off'}: population {med * 1e3:8.1f} ms "
-              f"(median of {repeats}, min {min(times) * 1e3:.1f}), "
-              f"{pop.shape[0] / med:7.1f} plans/s, {tests / med / 1e9:6.2f} G point-camera "
-              f"tests/s equivalent")
+        print(f"  occlusion {'on ' if occlusion else 'off'}: population {new * 1e3:8.1f} ms, "
+              f"reference {ref * 1e3:8.1f} ms: {ref / new:4.2f} x faster (medians of {repeats}); "
+              f"{pop.shape[0] / new:7.1f} plans/s, {tests / new / 1e9:6.2f} G point-camera "
+              f"tests/s equivalent; same point counts as the reference: {same}")
+        if occlusion:
+            row.update(new_ms=new * 1e3, ref_ms=ref * 1e3)
+    sc = bundle.site.scorer()
+    views = np.concatenate([pop[0][:16], pop[-1][:16]])  # perturbed grid and random images
+    differ, total = pair_disagreement(sc, views)
+    print(f"  current vs reference kernel on {len(views)} images: {differ}/{total} point-camera "
+          f"pairs differ ({100 * differ / max(total, 1):.3f} %)")
+    row["ref_differ"] = 100 * differ / max(total, 1)
     incremental(bundle, pop, repeats)
     horizon(bundle, pop, repeats)
-    print(f"  line of sight: {los_disagreement(bundle.site)} ({load()})")
+    los = los_disagreement(bundle.site)
+    print(f"  line of sight: {los[0]} ({load()})")
+    row["los"] = los[1]
+    row["load"] = os.getloadavg()[0]
+    table.append(row)
+
+
+def generation_cost(config: str, table: list) -> None:
+    """What the default optimiser pays per generation on ``config`` (seed 1): seconds and
+    image passes per generation, and the share of each generation's child images that
+    were scored before (a per-image cache keyed by the pose could skip those only)."""
+    from dataclasses import replace
+
+    from flyplan.actions.plan import ga_params
+    from mission.site import load_site
+    from planner import baselines, ga
+    from planner.scoring import Scorer
+
+    bundle = load_site(REPO / "configs" / config)
+    site = bundle.site
+    n = len(baselines.grid(site))
+    params = ga_params(bundle)
+    ga.optimise(site, replace(params, max_generations=1), n_images=n)  # JIT / cache load
+    seen: set = set()
+    counts = []  # per population scored: (images, images scored before)
+    spent = {"population": 0.0}
+    original = Scorer.score_population
+
+    def counting(self, pop):
+        keys = [v.tobytes() for v in np.asarray(pop, float).reshape(-1, 5)]
+        counts.append((len(keys), sum(k in seen for k in keys)))
+        seen.update(keys)
+        t = time.perf_counter()
+        out = original(self, pop)
+        spent["population"] += time.perf_counter() - t
+        return out
+
+    Scorer.score_population = counting
+    try:
+        res = ga.optimise(site, params, n_images=n)
+    finally:
+        Scorer.score_population = original
+    g = res.generations
+    per_gen = (res.history_seconds[-1] - res.history_seconds[0]) / max(g, 1)
+    passes = (res.history_passes[-1] - res.history_passes[0]) / max(g, 1)
+    later = counts[1:1 + g]
+    hit = sum(c[1] for c in later) / max(sum(c[0] for c in later), 1)
+    pop_s = spent["population"] / max(len(counts), 1)
+    print(f"\n{config}, one GA run (seed 1, {params.method}/{params.stop}): {g} generations, "
+          f"{per_gen * 1e3:.0f} ms a generation ({passes:.0f} image passes: the children's "
+          f"population {pop_s * 1e3:.0f} ms, the rest the refinement and the operators); "
+          f"{100 * hit:.1f} % of the child images were scored in an earlier generation "
+          f"({load()})")
+    table.append({"site": config.split(".")[0] + " GA", "gen_ms": per_gen * 1e3,
+                  "hit": 100 * hit})
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -96,7 +210,7 @@ def incremental(bundle, pop: np.ndarray, repeats: int) -> None:
     ref = _median_s(lambda: sc.score_population(pop), repeats)
     lists = _median_s(lambda: sc.image_lists(flat), repeats)
     print(f"  per-image point lists of the population's {len(flat)} images: "
-          f"{lists * 1e3:8.1f} ms ({lists / ref:.2f} x the reference population score)")
+          f"{lists * 1e3:8.1f} ms ({lists / ref:.2f} x the population score)")
     from planner import ga
     site = bundle.site
     plan = pop[0].copy()
@@ -134,7 +248,7 @@ def horizon(bundle, pop: np.ndarray, repeats: int) -> None:
     a, h = sc.score_population(pop), sc.score_population_horizon(pop)
     print(f"  horizon map ({hmap.shape[1]} sectors x {hmap.shape[2]} bands, "
           f"{hmap.nbytes / 2**20:.1f} MiB, built in {build:.2f} s): population {hz * 1e3:8.1f} "
-          f"ms vs reference {ref * 1e3:8.1f} ms: {ref / hz:4.2f} x faster; Fc differs by at "
+          f"ms vs the sweep {ref * 1e3:8.1f} ms: {ref / hz:4.2f} x faster; Fc differs by at "
           f"most {100 * np.abs(a[1] - h[1]).max():.2f} points, C by "
           f"{100 * np.abs(a[0] - h[0]).max():.2f}")
     views = np.concatenate([pop[0][:12], pop[-1][:12]])  # perturbed grid and random images
@@ -155,14 +269,14 @@ def horizon(bundle, pop: np.ndarray, repeats: int) -> None:
             los_n += 1
             los_hz += los != seen_hz[p]
             los_ref += los != seen_ref[p]
-    print(f"  horizon vs reference: {differ}/{pairs} point-camera pairs differ "
+    print(f"  horizon vs sweep: {differ}/{pairs} point-camera pairs differ "
           f"({100 * differ / max(pairs, 1):.2f} %); vs exact line of sight on {los_n} sampled "
-          f"pairs: horizon {100 * los_hz / max(los_n, 1):.2f} %, reference "
+          f"pairs: horizon {100 * los_hz / max(los_n, 1):.2f} %, sweep "
           f"{100 * los_ref / max(los_n, 1):.2f} % differ")
 
 
-def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int = 3) -> str:
-    """The reference kernel's occlusion against the exact line-of-sight test on pairs
+def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int = 3):
+    """(line, percent): the kernel's occlusion against the exact line-of-sight test on pairs
     sampled from what random grid-like cameras see without occlusion."""
     from planner import baselines
     rng = np.random.default_rng(seed)
@@ -179,8 +293,9 @@ def los_disagreement(site, cameras: int = 12, per_camera: int = 150, seed: int =
             los = t.line_of_sight(v[0, :3], t.point_enu_m[p], 0.05)
             disagree += los != seen_occ[p]
             total += 1
-    return (f"reference occlusion vs exact line of sight: {disagree}/{total} pairs differ "
-            f"({100 * disagree / max(total, 1):.2f} %)")
+    pct = 100 * disagree / max(total, 1)
+    return (f"kernel occlusion vs exact line of sight: {disagree}/{total} pairs differ "
+            f"({pct:.2f} %)", pct)
 
 
 def load() -> str:
@@ -202,17 +317,38 @@ def cold_call() -> None:
             print(f"  first population score in a new process, {label}: {out} s")
 
 
+def print_table(table: list) -> None:
+    print("\nsummary (occlusion on; ms are medians, population = 30 plans):")
+    print(f"  {'site':<22}{'reference ms':>13}{'current ms':>11}{'x faster':>9}"
+          f"{'pairs != ref':>13}{'!= line of sight':>17}{'load':>6}")
+    for r in table:
+        if "gen_ms" in r:
+            continue
+        print(f"  {r['site']:<22}{r['ref_ms']:>13.1f}{r['new_ms']:>11.1f}"
+              f"{r['ref_ms'] / r['new_ms']:>9.2f}{r['ref_differ']:>12.3f}%{r['los']:>16.2f}%"
+              f"{r['load']:>6.2f}")
+    for r in table:
+        if "gen_ms" in r:
+            print(f"  {r['site']:<22} {r['gen_ms']:.0f} ms a generation, {r['hit']:.1f} % of "
+                  f"child images scored before")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--skip-case2", action="store_true")
+    ap.add_argument("--skip-cold", action="store_true")
     args = ap.parse_args()
     print(f"machine: {machine()}")
-    print("cold start (case 1):")
-    cold_call()
-    bench_site("case1_spillway.yaml", args.repeats)
+    if not args.skip_cold:
+        print("cold start (case 1):")
+        cold_call()
+    table: list = []
+    bench_site("case1_spillway.yaml", args.repeats, table)
+    generation_cost("case1_spillway.yaml", table)
     if not args.skip_case2:
-        bench_site("case2_levee.yaml", max(3, args.repeats // 2))
+        bench_site("case2_levee.yaml", max(3, args.repeats // 2), table)
+    print_table(table)
 
 
 if __name__ == "__main__":

@@ -446,9 +446,11 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         for k in range(0, P, 2):
             m, f = rng.choice(P, size=2, replace=False)
             ca, cb = blend_crossover(pop[m], pop[f], rng, params.crossover)
-            children[k] = _clip(site, mutate(ca, bounds, rng, params.mutation, a))
+            children[k] = mutate(ca, bounds, rng, params.mutation, a)
             if k + 1 < P:
-                children[k + 1] = _clip(site, mutate(cb, bounds, rng, params.mutation, a))
+                children[k + 1] = mutate(cb, bounds, rng, params.mutation, a)
+        # One clip for the whole generation (it is per image, and draws nothing).
+        children = _clip(site, children.reshape(-1, 5)).reshape(children.shape)
         child_cov, child_fc, child_fit = scorer.score_population(_with_fixed(children, fixed))
         passes = P * per_plan * copies
         # Elitism: the best parents (their fitness is known) replace the worst children.

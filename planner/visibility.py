@@ -312,6 +312,8 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
             ib = min(hi[gj], oi + jj)
             # Columns no point further out looks back through are not swept.
             ext = 2 if sy > 0 else 4
+            if span[gj, ext] > span[gj, ext + 1]:
+                break  # no point in this row or beyond
             ia = max(ia, min(span[gj, ext] - 1, oi))
             ib = min(ib, max(span[gj, ext + 1] + 1, oi))
             n = ib - ia + 1
