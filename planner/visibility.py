@@ -350,19 +350,41 @@ def _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep):
             out[c] = hz[c]
             keep[c] = True
         return
-    f = (jj - 1) * inv[jj]
+    # The sight line to cell gi crosses the previous row at column gi + t (left of the
+    # camera's column oi) or gi - t (right of it), t = |gi - oi| / jj in (0, 1]: the
+    # horizon there is interpolated between two neighbouring cells, so each side is a
+    # loop with contiguous loads (no gather), which the compiler vectorises.
+    inv_jj = inv[jj]
     g = jj * inv[jj - 1]
-    for c in range(n):
-        gi = ia + c
-        col = oi + (gi - oi) * f
-        k0 = int(math.floor(col))
-        w = col - k0
-        ha = prv[k0 - bi0]
-        hprev = ha + w * (prv[k0 - bi0 + 1] - ha)
-        hproj = cz + (hprev - cz) * g
+    nl = min(ib_excl(ia, n), oi) - ia  # cells left of the camera's column
+    for c in range(max(nl, 0)):
+        # From the nearer cell: on the diagonal (t = 1) that is the value itself, never
+        # a "far below" neighbour's cancellation.
+        b = prv[ia - bi0 + c + 1]
+        u = (jj - (oi - ia - c)) * inv_jj  # 1 - t, exactly 0 on the diagonal
+        hproj = cz + (b + u * (prv[ia - bi0 + c] - b) - cz) * g
         z = hz[c]
         out[c] = z if z > hproj else hproj
         keep[c] = z >= hproj - tol
+    cs = max(nl, 0)
+    if cs < n and ia + cs == oi:  # the camera's own column
+        hproj = cz + (prv[oi - bi0] - cz) * g
+        z = hz[cs]
+        out[cs] = z if z > hproj else hproj
+        keep[cs] = z >= hproj - tol
+        cs += 1
+    for c in range(cs, n):
+        a = prv[ia - bi0 + c - 1]
+        w = (jj - (ia + c - oi)) * inv_jj  # 1 - t, exactly 0 on the diagonal
+        hproj = cz + (a + w * (prv[ia - bi0 + c] - a) - cz) * g
+        z = hz[c]
+        out[c] = z if z > hproj else hproj
+        keep[c] = z >= hproj - tol
+
+
+@nb.njit(cache=True, inline="always")
+def ib_excl(ia, n):
+    return ia + n
 
 
 @nb.njit(cache=True)
