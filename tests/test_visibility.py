@@ -220,3 +220,50 @@ def test_horizon_kernel_sees_no_wall_through(wall_terrain, canon):
     hz = (sc.horizon_masks(views)[0] & 16) != 0
     behind = wall_terrain.point_enu_m[:, 0] > 2.0
     assert hz[~behind].sum() > 500 and hz[behind].sum() == 0
+
+
+def test_sees_any_is_points_seen_above_zero(rough_terrain, canon):
+    """The seeding's early-exit test says the same as counting the points."""
+    rng = np.random.default_rng(11)
+    views = np.column_stack([rng.uniform(-45, 45, (200, 2)), rng.uniform(5, 40, 200),
+                             rng.uniform(0, 360, 200), rng.uniform(-90, 10, 200)])
+    views[::17] = np.nan
+    for occlusion in (False, True):
+        sc = scorer(rough_terrain, canon, occlusion=occlusion)
+        seen = sc.sees_any(views)
+        assert np.array_equal(seen, sc.points_seen_per_image(views) > 0)
+        assert 0 < seen.sum() < len(views)
+
+
+def test_point_spans_bound_each_rows_points():
+    from planner.visibility import point_spans
+    pidx = -np.ones((4, 6), np.int64)
+    pidx[1, 2:4] = [0, 1]
+    pidx[2, 1] = 2
+    pidx[2, 5] = 3
+    s = point_spans(pidx)
+    assert s[:, :2].tolist() == [[6, -1], [2, 3], [1, 5], [6, -1]]
+    assert s[:, 2:4].tolist() == [[1, 5], [1, 5], [1, 5], [6, -1]]  # rows >= j
+    assert s[:, 4:6].tolist() == [[6, -1], [2, 3], [1, 5], [1, 5]]  # rows <= j
+
+
+def test_occlusion_from_outside_the_roi_agrees_with_ray_marching(rough_terrain, canon):
+    """Cameras over the margin looking in: the sweep skips the cells no point behind
+    them looks through, and still agrees with the line of sight."""
+    rng = np.random.default_rng(8)
+    sc_occ = scorer(rough_terrain, canon, rng=80.0)
+    sc_free = scorer(rough_terrain, canon, rng=80.0, occlusion=False)
+    disagree = total = 0
+    for k in range(8):
+        a = math.radians(45.0 * k + rng.uniform(-10, 10))
+        east, north = 36.0 * math.sin(a), 36.0 * math.cos(a)
+        az = (math.degrees(a) + 180.0) % 360.0  # towards the centre
+        v = np.array([[east, north, rng.uniform(15, 30), az, rng.uniform(-70, -40)]])
+        occ, free = sc_occ.score(v).seen, sc_free.score(v).seen
+        idx = np.nonzero(free)[0]
+        for p in rng.choice(idx, size=min(120, len(idx)), replace=False):
+            los = rough_terrain.line_of_sight(v[0, :3], rough_terrain.point_enu_m[p], 0.05)
+            disagree += los != occ[p]
+            total += 1
+    assert total > 500
+    assert disagree / total < 0.03, f"{disagree}/{total} points disagree"
