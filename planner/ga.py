@@ -227,13 +227,13 @@ def random_plan(site: Site, n: int, rng: np.random.Generator, bounds: np.ndarray
     """n random images, each re-drawn until it sees at least one ROI point."""
     sc = site.scorer(occlusion=False)
     plan = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (n, 5)))
-    blind = sc.points_seen_per_image(plan) == 0
+    blind = ~sc.sees_any(plan)
     for _ in range(max_rounds):
         if not blind.any():
             return plan
         redo = np.nonzero(blind)[0]
         plan[redo] = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (len(redo), 5)))
-        blind[redo] = sc.points_seen_per_image(plan[redo]) == 0  # only the new draws
+        blind[redo] = ~sc.sees_any(plan[redo])  # only the new draws
     if not blind.any():
         return plan
     raise PlanError(f"no random image sees the ROI after {max_rounds} draws: check agl_m, "
@@ -446,9 +446,11 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         for k in range(0, P, 2):
             m, f = rng.choice(P, size=2, replace=False)
             ca, cb = blend_crossover(pop[m], pop[f], rng, params.crossover)
-            children[k] = _clip(site, mutate(ca, bounds, rng, params.mutation, a))
+            children[k] = mutate(ca, bounds, rng, params.mutation, a)
             if k + 1 < P:
-                children[k + 1] = _clip(site, mutate(cb, bounds, rng, params.mutation, a))
+                children[k + 1] = mutate(cb, bounds, rng, params.mutation, a)
+        # One clip for the whole generation (it is per image, and draws nothing).
+        children = _clip(site, children.reshape(-1, 5)).reshape(children.shape)
         child_cov, child_fc, child_fit = scorer.score_population(_with_fixed(children, fixed))
         passes = P * per_plan * copies
         # Elitism: the best parents (their fitness is known) replace the worst children.

@@ -91,9 +91,10 @@ class Scorer:
         object.__setattr__(self, "_cos2", vis.cos2_bin_edges())
         normal = np.ascontiguousarray(np.moveaxis(t.normal_grid, -1, 0))  # (3, ny, nx)
         normal_t = np.ascontiguousarray(normal[[1, 0, 2]].transpose(0, 2, 1))
+        pidx_t = np.ascontiguousarray(t.point_index.T)
         object.__setattr__(self, "_grid", (
             t.height_m, normal, t.point_index, np.ascontiguousarray(t.height_m.T), normal_t,
-            np.ascontiguousarray(t.point_index.T)))
+            pidx_t, vis.point_spans(t.point_index), vis.point_spans(pidx_t)))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera
@@ -187,6 +188,16 @@ class Scorer:
         views = _check_views(views)
         return np.concatenate([self._lists_chunk(views[a:a + 64])[2]
                                for a in range(0, len(views), 64)] or [np.zeros(0, np.int64)])
+
+    def sees_any(self, views: np.ndarray) -> np.ndarray:
+        """Per image of ``views`` (n, 5), whether it sees any terrain point, (n,) bool:
+        ``points_seen_per_image(views) > 0``, stopped at the first point (no occlusion
+        sweep is needed for that when occlusion is off)."""
+        views = _check_views(views)
+        if self.occlusion:
+            return self.points_seen_per_image(views) > 0
+        cams, valid = vis.cameras_from_views(views)
+        return vis._sees_any_kernel(cams, valid, *self._args())
 
     def _lists_chunk(self, views: np.ndarray):
         """The list kernel on a few images: (idx, bits, offsets, length), gaps between
