@@ -108,7 +108,7 @@ def test_set_params_sets_reads_back_and_the_restarted_vehicle_flies(planned, tmp
     try:
         r, _, out = _fly(planned, tmp_path, again)
         refused = _one_line(r)
-        assert "MNT1_PITCH_MIN is -45.0, needs <= -90" in refused, refused
+        assert "MNT1_PITCH_MIN is -45, needs <= -90" in refused, refused
         r, _, out = _fly(planned, tmp_path, again, set_params=True)
     finally:
         again.stop()

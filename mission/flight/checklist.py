@@ -430,7 +430,10 @@ def refuse_failed(checks: list[Check]) -> None:
     bad = [c for c in checks if not c.ok and not c.overridden]
     if bad:
         parts = "; ".join(f"{c.name}: {c.value} (needs {c.need})" for c in bad)
-        raise ChecklistError(f"pre-flight check failed: {parts}; fix it or pass --override "
+        # camera and gimbal are parameters fly-plan may set when asked (--set-params)
+        fix = ("fix it (--set-params sets it)" if bad[0].name in ("camera", "gimbal")
+               else "fix it")
+        raise ChecklistError(f"pre-flight check failed: {parts}; {fix} or pass --override "
                              f"{bad[0].name}: nothing was uploaded")
 
 
