@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -25,9 +25,10 @@ from mission.files.exports import write_exports
 from mission.files.planfile import images_to_json
 from mission.site import SiteBundle, load_site
 from planner import baselines, ga
-from planner.errormodel import ErrorModel, RobustScorer, robustness_measured
+from planner.errormodel import ErrorModel, robustness_measured
 from planner.errors import PlanError
 from planner.robustness import robustness
+from planner.robustrefine import RobustRefineParams, RobustRefineResult, refine_robust
 
 PLAN_ORDER = ("grid", "noisy_grid", "arc", "optimized")
 Progress = Callable[[int, float, float], None]
@@ -99,7 +100,7 @@ def timed(timings: dict[str, float], name: str):
         timings[name] = round(timings.get(name, 0.0) + time.perf_counter() - t0, 3)
 
 
-ROBUST_COPIES = 8  # perturbed copies of each plan in the robust objective
+ROBUST = RobustRefineParams()  # the robust refinement's copies, rounds and steps
 UNDER_MODEL_DRAWS = 200  # fresh draws that score a finished plan under the error model
 
 
@@ -121,14 +122,20 @@ def load_error_model(path: str | Path) -> ErrorModel:
         raise ConfigError(f"--error-model {path}: {exc}") from None
 
 
-def robust_optimum(bundle: SiteBundle, model: ErrorModel, n: int,
-                   progress: Progress | None = None) -> ga.GAResult:
-    """The optimiser on the expected fitness over :data:`ROBUST_COPIES` perturbed copies
-    of each plan (common random numbers: every plan is judged on the same draws)."""
-    rs = RobustScorer(bundle.site.scorer(), model, n_images=n, copies=ROBUST_COPIES,
-                      seed=bundle.config.optimizer.seed)
-    return ga.optimise(bundle.site, ga_params(bundle), n_images=n, progress=progress,
-                       min_clearance_m=bundle.config.vehicle.min_clearance_m, scorer=rs)
+def robust_optimum(bundle: SiteBundle, model: ErrorModel, nominal_views: np.ndarray,
+                   progress: Progress | None = None, g0: int = 0) -> RobustRefineResult:
+    """The nominal optimum refined image by image on its expected fitness over
+    :data:`ROBUST` perturbed copies (common random numbers: every move is judged on the
+    same draws), then cleaned up as the optimiser's. ``progress`` gets one call a round,
+    numbered on from the optimiser's last generation ``g0``."""
+    params = replace(ROBUST, seed=bundle.config.optimizer.seed)
+    report = None
+    if progress is not None:
+        def report(r: int, fit: float, _fc: float) -> None:
+            progress(g0 + r, fit, fit)
+    rr = refine_robust(bundle.site, nominal_views, model, params, progress=report)
+    views = ga.clean_up(bundle.site, rr.views, bundle.config.vehicle.min_clearance_m)
+    return replace(rr, views=views)
 
 
 def under_model(scorer, views: np.ndarray, model: ErrorModel, seed: int) -> dict:
@@ -157,9 +164,10 @@ def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
              "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
     computed: dict = {"ga": result}
     if error_model is not None:
-        with timed(timings, "robust_ga"):
-            computed["robust_ga"] = robust_optimum(bundle, error_model, n, progress)
-        views["robust"] = computed["robust_ga"].views
+        with timed(timings, "robust_refine"):
+            computed["robust_refine"] = robust_optimum(bundle, error_model, result.views,
+                                                   progress, result.generations)
+        views["robust"] = computed["robust_refine"].views
     names = list(views)
     tours = {}
     with timed(timings, "tours"):
@@ -232,12 +240,18 @@ def _robust_report(computed: dict) -> dict:
     under the model, the measured robustness curves and what the robust plan gives up."""
     if "error_model" not in computed:
         return {}
-    res, under = computed["robust_ga"], computed["under_model"]
+    res, under = computed["robust_refine"], computed["under_model"]
     nominal = {k: computed["scores"][k].functional_coverage for k in ("optimized", "robust")}
     return {
         "error_model": computed["error_model"].summary(),
-        "robust_optimizer": {"generations": res.generations, "stop_reason": res.stop_reason,
-                             "seconds": round(res.seconds, 3), "copies": ROBUST_COPIES},
+        "robust_optimizer": {
+            "method": "nominal optimum refined on the expected fitness over the copies",
+            "rounds": res.rounds, "stop_reason": res.stop_reason,
+            "seconds": round(res.seconds, 3), "copies": res.copies, "image_passes": res.passes,
+            "max_nominal_loss": ROBUST.max_nominal_loss,
+            "expected_functional_coverage_start": round(res.expected_fc_start, 6),
+            "expected_functional_coverage": round(res.expected_fc, 6),
+            "images_dropped": int(len(computed["views"]["optimized"]) - len(res.views))},
         "under_error_model": under,
         "robust_vs_nominal": {
             "gain_under_model": round(under["robust"]["functional_coverage_mean"]

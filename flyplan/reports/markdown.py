@@ -72,10 +72,13 @@ def _error_model_lines(report: dict) -> list[str]:
     for name, u in report["under_error_model"].items():
         lines.append(f"| {name} | {100 * report['plans'][name]['functional_coverage']:.2f} | "
                      f"{100 * u['functional_coverage_mean']:.2f} | {100 * u['p10']:.2f} |")
-    lines += ["", f"The robust optimum ({report['robust_optimizer']['copies']} perturbed copies "
-              f"a plan, {report['robust_optimizer']['stop_reason']}) gains "
-              f"{100 * rv['gain_under_model']:+.2f} points under the model and gives up "
-              f"{100 * rv['loss_nominal']:.2f} points nominally."]
+    ro = report["robust_optimizer"]
+    lines += ["", f"The robust optimum is the optimised plan refined image by image on its "
+              f"expected reconstructable share over {ro['copies']} copies perturbed by the "
+              f"model ({ro['rounds']} rounds, {ro['stop_reason']}). Under the model it gains "
+              f"{100 * rv['gain_under_model']:+.2f} points over the optimised plan; nominally "
+              f"it gives up {100 * rv['loss_nominal']:.2f} points"
+              f"{' (a negative loss is a gain)' if rv['loss_nominal'] < 0 else ''}."]
     return lines
 
 
