@@ -27,10 +27,12 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+
+SGBM_MODES = {"sgbm": 0, "hh": 1, "3way": 2, "hh4": 3}  # cv2.STEREO_SGBM_MODE_*
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,20 @@ class DenseOptions:
     depth_tolerance: float = 0.01  # relative depth agreement between pairs
     min_consistent: int = 2        # pairs that must agree (>= 3 photos see the point)
     stride_px: int = 3             # every 3rd pixel: points 3 GSD apart, within the 5-GSD completeness radius
+    depth_margin: float = 0.15     # the pair's depth search: co-visible sparse depths -+15 %
+    mode: str = "3way"             # cv2 SGBM mode: "3way" (fast, parallel) or "sgbm" (5 paths)
+    downscale: int = 1             # match at 1/downscale of the photos' pixels per side
+
+    def __post_init__(self) -> None:
+        from reconstruction.errors import DenseOptionsError
+        if self.mode not in SGBM_MODES:
+            raise DenseOptionsError(f"dense mode {self.mode!r}: use one of {', '.join(SGBM_MODES)}")
+        for name in ("downscale", "stride_px", "max_neighbours", "min_consistent"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise DenseOptionsError(f"dense {name} = {v!r}: an integer >= 1")
+        if not 0.0 <= self.depth_margin < 1.0:
+            raise DenseOptionsError(f"dense depth_margin = {self.depth_margin!r}: in [0, 1)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,14 +93,15 @@ def _visible(points: np.ndarray, K: np.ndarray, R: np.ndarray, C: np.ndarray,
 
 
 def choose_neighbours(K: np.ndarray, R: np.ndarray, C: np.ndarray, size: tuple[int, int],
-                      scene_points: np.ndarray, options: DenseOptions = DenseOptions()
-                      ) -> list[list[int]]:
+                      scene_points: np.ndarray, options: DenseOptions = DenseOptions(),
+                      visible: np.ndarray | None = None) -> list[list[int]]:
     """For each photo, up to ``max_neighbours`` partners, best first.
 
     Score: shared scene points x a triangulation-angle weight that is 1 from 10 to 30
     degrees and falls off linearly to 0 at ``min_angle_deg`` / ``max_angle_deg``.
     """
-    vis = _visible(scene_points, K, R, C, size).astype(np.float32)
+    vis = (_visible(scene_points, K, R, C, size) if visible is None else visible
+           ).astype(np.float32)
     shared = vis @ vis.T
     own = np.maximum(vis.sum(axis=1), 1.0)
     out = []
@@ -153,7 +170,7 @@ def pair_depth(img_ref: np.ndarray, img_other: np.ndarray, K: np.ndarray,
                                  disp12MaxDiff=options.lr_max_diff_px,
                                  uniquenessRatio=options.uniqueness_ratio,
                                  speckleWindowSize=100, speckleRange=2,
-                                 mode=cv2.STEREO_SGBM_MODE_SGBM)
+                                 mode=SGBM_MODES[options.mode])
     disp = sgbm.compute(a, b).astype(np.float32) / 16.0
     ok = (disp > d_min) & valid_a
     if flip:
@@ -176,14 +193,24 @@ def pair_depth(img_ref: np.ndarray, img_other: np.ndarray, K: np.ndarray,
     return depth
 
 
+def _median_finite(depths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel the median of the finite values of ``depths`` (m, h, w) and their count
+    (NaN where none): one sort along the few maps (NaN sorts last), cheaper than
+    ``np.nanmedian``'s masked arrays by an order of magnitude."""
+    s = np.sort(depths, axis=0)
+    k = np.isfinite(depths).sum(axis=0)
+    lo = np.take_along_axis(s, np.maximum((k - 1) // 2, 0)[None], axis=0)[0]
+    hi = np.take_along_axis(s, (k // 2)[None].clip(max=len(depths) - 1), axis=0)[0]
+    return np.where(k > 0, 0.5 * (lo + hi), np.nan), k
+
+
 def fuse(depths: np.ndarray, options: DenseOptions = DenseOptions()) -> np.ndarray:
     """(m, h, w) depth maps of one reference -> (h, w) fused depth, NaN where < min_consistent agree."""
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels: no pair matched
-        med = np.nanmedian(depths, axis=0)
-        agree = np.abs(depths - med) <= options.depth_tolerance * med
-        n = agree.sum(axis=0)
-        mean = np.where(agree, depths, 0.0).sum(axis=0) / np.maximum(n, 1)
+    med, _ = _median_finite(depths)
+    with np.errstate(invalid="ignore"):
+        agree = np.abs(depths - med) <= options.depth_tolerance * med  # NaN: False
+    n = agree.sum(axis=0)
+    mean = np.where(agree, depths, 0.0).sum(axis=0) / np.maximum(n, 1)
     return np.where(n >= options.min_consistent, mean, np.nan).astype(np.float32)
 
 
@@ -198,32 +225,66 @@ def backproject(depth: np.ndarray, K: np.ndarray, R: np.ndarray, C: np.ndarray,
     return x_c @ R + C  # R.T x + C for each row
 
 
+def _depth_range(depth_i: np.ndarray, seen: np.ndarray, margin: float
+                 ) -> tuple[float, float] | None:
+    """The pair's depth search range: the 1st-99th percentile of the sparse points'
+    depths in the reference (those both photos see) widened by ``margin``; None when no
+    point is in front."""
+    z = depth_i[seen & (depth_i > 0)]
+    if len(z) == 0:
+        return None
+    return ((1.0 - margin) * float(np.percentile(z, 1)),
+            (1.0 + margin) * float(np.percentile(z, 99)))
+
+
+def _scaled(images: list[np.ndarray], K: np.ndarray, factor: int
+            ) -> tuple[list[np.ndarray], np.ndarray]:
+    """The photos and intrinsics at 1/``factor`` of the pixels per side (area-averaged)."""
+    if factor <= 1:
+        return images, K
+    import cv2
+    h, w = images[0].shape
+    size = (w // factor, h // factor)
+    small = [cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images]
+    Ks = K.copy()
+    Ks[0, 0], Ks[1, 1] = K[0, 0] * size[0] / w, K[1, 1] * size[1] / h
+    Ks[0, 2], Ks[1, 2] = K[0, 2] * size[0] / w, K[1, 2] * size[1] / h
+    return small, Ks
+
+
 def dense_cloud(images: list[np.ndarray], K: np.ndarray, R_cam_from_world: np.ndarray,
                 centres: np.ndarray, scene_points: np.ndarray,
                 options: DenseOptions = DenseOptions()) -> DenseCloud:
     """The fused cloud of grey photos (each (h, w) uint8) at the given poses.
 
     ``scene_points`` (k, 3): points known to be on the scene (the sparse cloud) for the
-    neighbour choice and the depth range.
+    neighbour choice and each pair's depth range (the points both photos see: a
+    reference's whole scene spans far more depth than one overlap, and SGBM's cost grows
+    with the disparities searched).
     """
     t0 = time.perf_counter()
     R = np.asarray(R_cam_from_world, float).reshape(-1, 3, 3)
     C = np.asarray(centres, float).reshape(-1, 3)
+    images, K = _scaled(images, K, options.downscale)
     h, w = images[0].shape
-    neighbours = choose_neighbours(K, R, C, (w, h), scene_points, options)
+    vis = _visible(scene_points, K, R, C, (w, h))
+    neighbours = choose_neighbours(K, R, C, (w, h), scene_points, options, vis)
     depth_all = np.einsum("nij,nkj->nki", R, scene_points[None] - C[:, None])[..., 2]
     pts, n_pairs, n_refs = [], 0, 0
     for i, nb in enumerate(neighbours):
         if len(nb) < options.min_consistent:
             continue
-        zi = depth_all[i][depth_all[i] > 0]
-        if len(zi) == 0:
+        maps = []
+        for j in nb:
+            z_range = _depth_range(depth_all[i], vis[i] & vis[j], options.depth_margin)
+            if z_range is not None:
+                maps.append(pair_depth(images[i], images[j], K, R[i], C[i], R[j], C[j],
+                                       z_range, options))
+        if len(maps) < options.min_consistent:
             continue
-        z_range = (0.7 * float(np.percentile(zi, 1)), 1.3 * float(np.percentile(zi, 99)))
-        maps = np.stack([pair_depth(images[i], images[j], K, R[i], C[i], R[j], C[j],
-                                    z_range, options) for j in nb])
-        n_pairs += len(nb)
+        n_pairs += len(maps)
         n_refs += 1
-        pts.append(backproject(fuse(maps, options), K, R[i], C[i], options.stride_px))
+        pts.append(backproject(fuse(np.stack(maps), options), K, R[i], C[i],
+                               options.stride_px))
     points = np.concatenate(pts) if pts else np.zeros((0, 3))
     return DenseCloud(points, n_pairs, n_refs, time.perf_counter() - t0)

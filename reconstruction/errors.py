@@ -15,3 +15,7 @@ class AlignmentError(ReconstructionError, ValueError):
 
 class MappingError(ReconstructionError, RuntimeError):
     """COLMAP could not build a model from the photos (no overlap, nothing registered)."""
+
+
+class DenseOptionsError(ReconstructionError, ValueError):
+    """Dense-step settings outside what they allow (mode, downscale, margins)."""

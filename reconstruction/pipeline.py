@@ -37,6 +37,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     from reconstruction.errors import MappingError
     out_dir.mkdir(parents=True, exist_ok=True)
     timings = {}
+    cpu = _CpuClock()  # CPU seconds per stage (all threads): what a shared machine's load does not change
     t0 = time.perf_counter()
     if photo_dir is None:
         photo_dir = out_dir / "photos"
@@ -48,6 +49,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         if missing:
             raise InputFileError(f"{photo_dir}: photos missing: {', '.join(missing[:5])}")
     timings["render_s"] = time.perf_counter() - t0
+    cpu.lap("render_s")
     sample = ref.points[ref.in_roi][:: max(1, int(ref.in_roi.sum() // PAIR_SAMPLE_POINTS))]
     C = np.array([p.centre_enu_m for p in poses])
     R = np.array([p.R for p in poses])
@@ -69,6 +71,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
         return metrics
     timings.update(model.timings_s)
+    cpu.lap("sparse_s")
     t0 = time.perf_counter()
     stage("evaluation", 0, 0)
     reg = [p for p in poses if p.name in model.centres]
@@ -98,6 +101,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     cam_err = np.linalg.norm(full.apply(np.array([model.centres[p.name] for p in reg]))
                              - np.array([p.centre_enu_m for p in reg]), axis=1)
     timings["evaluation_s"] = time.perf_counter() - t0
+    cpu.lap("evaluation_s")
     metrics.update({
         "n_points": int(len(pts)), **acc, "completeness_tolerance_m": tol,
         "alignment": {"scale": full.scale, "translation_m": full.t.tolist(),
@@ -113,9 +117,11 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         dense_pts, dense_metrics = dense_step(model, photo_dir, [p.name for p in reg], intr,
                                               full, truth, ref, gsd, tol)
         timings["dense_s"] = time.perf_counter() - t0
+        cpu.lap("dense_s")
         metrics.update(dense_metrics)
         metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
         np.save(out_dir / "cloud_dense_aligned.npy", dense_pts.astype(np.float32))
+    metrics["cpu_s"] = {**cpu.laps, "total_s": float(sum(cpu.laps.values()))}
     stage("maps", 0, 0)
     write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
     write_bytes_atomic(out_dir / "completeness.png",
@@ -124,6 +130,19 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     np.save(out_dir / "cloud_aligned.npy", pts.astype(np.float32))
     write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
     return metrics
+
+
+class _CpuClock:
+    """Process CPU seconds between laps (``laps``: name -> seconds)."""
+
+    def __init__(self) -> None:
+        self.t = time.process_time()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.process_time()
+        self.laps[name] = self.laps.get(name, 0.0) + now - self.t
+        self.t = now
 
 
 def evaluate_cloud(truth: Truth, ref: ev.Reference, pts: np.ndarray, gsd: float,
@@ -140,13 +159,13 @@ def evaluate_cloud(truth: Truth, ref: ev.Reference, pts: np.ndarray, gsd: float,
 
 
 def dense_step(model, photo_dir: Path, names: list[str], intr: Intrinsics, align,
-               truth: Truth, ref: ev.Reference, gsd: float, tol: float
-               ) -> tuple[np.ndarray, dict]:
+               truth: Truth, ref: ev.Reference, gsd: float, tol: float,
+               options=None) -> tuple[np.ndarray, dict]:
     """The dense cloud of the registered photos at the sparse model's poses, aligned to the
     truth with the sparse cloud's similarity, and its ``dense_*`` metrics."""
     from PIL import Image
 
-    from reconstruction.dense import camera_matrix, dense_cloud
+    from reconstruction.dense import DenseOptions, camera_matrix, dense_cloud
     empty = {"dense_points": 0, "dense_mean_error_m": None, "dense_p95_error_m": None,
              "dense_completeness": 0.0, "dense_completeness_steep": 0.0}
     names = [n for n in names if n in model.rotations]
@@ -155,7 +174,8 @@ def dense_step(model, photo_dir: Path, names: list[str], intr: Intrinsics, align
     images = [np.asarray(Image.open(photo_dir / n).convert("L")) for n in names]
     K = camera_matrix(intr.focal_px, intr.cx_px, intr.cy_px)
     cloud = dense_cloud(images, K, np.array([model.rotations[n] for n in names]),
-                        np.array([model.centres[n] for n in names]), model.points)
+                        np.array([model.centres[n] for n in names]), model.points,
+                        options or DenseOptions())
     if len(cloud.points) == 0:
         return np.zeros((0, 3)), {**empty, "dense_pairs": cloud.n_pairs}
     pts = align.apply(cloud.points)

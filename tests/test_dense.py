@@ -68,3 +68,42 @@ def test_dense_cloud_is_accurate_and_complete():
     assert np.median(dist) < 2 * gsd
     comp, _, _ = ev.completeness(ref, cloud.points, 5 * gsd)
     assert comp > 0.8, comp
+
+
+def test_fused_median_is_numpys_nanmedian():
+    from reconstruction.dense import _median_finite
+    rng = np.random.default_rng(0)
+    d = rng.normal(10.0, 0.1, (4, 30, 40)).astype(np.float32)
+    d[rng.random(d.shape) < 0.5] = np.nan  # every count 0..4 of finite values occurs
+    med, k = _median_finite(d)
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        want = np.nanmedian(d, axis=0)
+    assert np.array_equal(np.isnan(med), np.isnan(want)) and np.allclose(med, want, equal_nan=True)
+    assert np.array_equal(k, np.isfinite(d).sum(axis=0)) and set(np.unique(k)) == {0, 1, 2, 3, 4}
+
+
+def test_depth_range_is_the_covisible_points_widened():
+    from reconstruction.dense import _depth_range
+    z = np.array([-1.0, 10.0, 20.0, 30.0, 200.0])
+    seen = np.array([True, True, True, True, False])  # the far point is not in both photos
+    lo, hi = _depth_range(z, seen, 0.1)
+    assert 0.9 * 10.0 <= lo <= 0.9 * 10.5 and 1.1 * 29.5 <= hi <= 1.1 * 30.0
+    assert _depth_range(z, np.zeros(5, bool), 0.1) is None
+
+
+def test_downscaled_matching_still_rebuilds_the_scene():
+    truth, intr, K, R, C, imgs, ref = _scene()
+    cloud = dense_cloud(imgs, K, R, C, ref.points[ref.in_roi][::5],
+                        DenseOptions(downscale=2, stride_px=2))
+    dist = np.abs(ev.surface_distance(truth, cloud.points))
+    gsd = 20.0 / (intr.focal_px / 2)  # the matched images' GSD
+    assert np.median(dist) < 2 * gsd
+    comp, _, _ = ev.completeness(ref, cloud.points, 5 * gsd)
+    assert comp > 0.8, comp
+
+
+@pytest.mark.parametrize("change", [{"mode": "fast"}, {"downscale": 0}, {"depth_margin": -1}])
+def test_bad_dense_options_are_refused(change):
+    from reconstruction.errors import ReconstructionError
+    with pytest.raises(ReconstructionError):
+        DenseOptions(**change)
