@@ -113,14 +113,8 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         "timings_s": {**timings, "total_s": float(sum(timings.values()))}})
     if options.dense:
         stage("dense", 0, 0)
-        t0 = time.perf_counter()
-        dense_pts, dense_metrics = dense_step(model, photo_dir, [p.name for p in reg], intr,
-                                              full, truth, ref, gsd, tol)
-        timings["dense_s"] = time.perf_counter() - t0
-        cpu.lap("dense_s")
-        metrics.update(dense_metrics)
-        metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
-        np.save(out_dir / "cloud_dense_aligned.npy", dense_pts.astype(np.float32))
+        _dense_into(metrics, timings, cpu, out_dir, model, photo_dir, [p.name for p in reg],
+                    intr, full, truth, ref, gsd, tol)
     metrics["cpu_s"] = {**cpu.laps, "total_s": float(sum(cpu.laps.values()))}
     stage("maps", 0, 0)
     write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
@@ -130,6 +124,20 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     np.save(out_dir / "cloud_aligned.npy", pts.astype(np.float32))
     write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
     return metrics
+
+
+def _dense_into(metrics: dict, timings: dict, cpu: "_CpuClock", out_dir: Path, model,
+                photo_dir: Path, names: list[str], intr: Intrinsics, align, truth: Truth,
+                ref: ev.Reference, gsd: float, tol: float) -> None:
+    """The dense step, its metrics, wall and CPU seconds added; its cloud saved."""
+    t0 = time.perf_counter()
+    dense_pts, dense_metrics = dense_step(model, photo_dir, names, intr, align, truth, ref,
+                                          gsd, tol)
+    timings["dense_s"] = time.perf_counter() - t0
+    cpu.lap("dense_s")
+    metrics.update(dense_metrics)
+    metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
+    np.save(out_dir / "cloud_dense_aligned.npy", dense_pts.astype(np.float32))
 
 
 class _CpuClock:
