@@ -159,6 +159,10 @@ def test_simulate_cli_writes_metrics_and_table(tmp_path):
     assert m["dense_mean_error_m"] < 2 * m["rendered_gsd_m"]
     assert m["dense_completeness"] > m["completeness"], m
     assert (out / "sim" / "grid" / "cloud_dense_aligned.npy").is_file()
+    # CPU seconds per stage (the machine's load changes the wall time, not these).
+    cpu = m["cpu_s"]
+    assert set(cpu) == {"render_s", "sparse_s", "evaluation_s", "dense_s", "total_s"}
+    assert all(v >= 0 for v in cpu.values()) and cpu["sparse_s"] > 0 and cpu["dense_s"] > 0
     for f in ("error.png", "completeness.png", "sim.rrd", "work/sparse.ply"):
         assert (out / "sim" / "grid" / f).is_file(), f
     md = (out / "sim" / "report.md").read_text()
