@@ -77,8 +77,8 @@ def _error_model_lines(report: dict) -> list[str]:
               f"expected reconstructable share over {ro['copies']} copies perturbed by the "
               f"model ({ro['rounds']} rounds, {ro['stop_reason']}). Under the model it gains "
               f"{100 * rv['gain_under_model']:+.2f} points over the optimised plan; nominally "
-              f"it gives up {100 * rv['loss_nominal']:.2f} points"
-              f"{' (a negative loss is a gain)' if rv['loss_nominal'] < 0 else ''}."]
+              + (f"it gives up {100 * rv['loss_nominal']:.2f} points." if rv['loss_nominal'] >= 0
+                 else f"it gives up nothing ({-100 * rv['loss_nominal']:.2f} points more).")]
     return lines
 
 
