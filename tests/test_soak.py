@@ -2,7 +2,7 @@
 latency, one link drop each — every flight completes with every photo recorded or ends in
 one line with its record kept, and nothing leaks (processes, sockets, file handles, threads).
 
-Not in the default run (marker ``soak``): ``python3 -m pytest -m soak tests/test_soak.py -s``
+Not in the default run (marker ``soak``): ``python3 -m pytest -m soak -n 0 -s tests/test_soak.py``
 prints the figures; FLYPLAN_SOAK_FLIGHTS sets the number of flights (default 20).
 """
 
