@@ -311,29 +311,46 @@ def _close(a: float, b: float) -> bool:
 
 def _photo_angles(client: Client, gimbal_pitch_deg: float) -> dict:
     """Which attitude a photo message carries: the vehicle's or the camera's."""
-    att = client.latest.get("ATTITUDE")
-    veh = (math.degrees(att.roll), math.degrees(att.pitch), math.degrees(att.yaw)) \
-        if att is not None else (0.0, 0.0, 0.0)
     fb = client.latest.get("CAMERA_FEEDBACK")
     cap = client.latest.get("CAMERA_IMAGE_CAPTURED")
     out: dict = {}
     if fb is not None:
+        veh = _attitudes_around(client, fb)
+        is_vehicle = any(_close(fb.pitch, a[1]) for a in veh)
         out["feedback"] = {
             "img_idx": fb.img_idx, "cam_idx": fb.cam_idx, "flags": fb.flags,
             "compid": fb.get_srcComponent(),
-            "pitch_is": "vehicle" if _close(fb.pitch, veh[1]) and not
+            "pitch_is": "vehicle" if is_vehicle and not
             _close(fb.pitch, gimbal_pitch_deg) else (
                 "camera" if _close(fb.pitch, gimbal_pitch_deg) else "other"),
-            "yaw_is_vehicle": _close(fb.yaw, veh[2])}
+            "yaw_is_vehicle": any(_close(fb.yaw, a[2]) for a in veh)}
     if cap is not None:
+        veh = _attitudes_around(client, cap)
         w, x, y, z = cap.q
         pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
         out["captured"] = {
             "image_index": cap.image_index, "camera_id": cap.camera_id,
             "capture_result": cap.capture_result, "compid": cap.get_srcComponent(),
             "pitch_is": "camera" if _close(pitch, gimbal_pitch_deg) else (
-                "vehicle" if _close(pitch, veh[1]) else "other")}
+                "vehicle" if any(_close(pitch, a[1]) for a in veh) else "other")}
     return out
+
+
+def _attitudes_around(client: Client, msg) -> list[tuple[float, float, float]]:
+    """(roll, pitch, yaw) in degrees of the ATTITUDE messages just before and after ``msg``.
+
+    The photo message carries the attitude at the shutter; the newest ATTITUDE may be
+    from later, after the vehicle has pitched into its next leg (a loaded machine reads
+    the socket late), so the photo is compared with its neighbours in arrival order.
+    """
+    idx = next((i for i in range(len(client.log) - 1, -1, -1) if client.log[i] is msg), None)
+    if idx is None:
+        return [(0.0, 0.0, 0.0)]
+    before = next((m for m in reversed(client.log[:idx]) if m.get_type() == "ATTITUDE"), None)
+    after = next((m for m in client.log[idx + 1:] if m.get_type() == "ATTITUDE"), None)
+    near = [m for m in (before, after) if m is not None]
+    return [(math.degrees(m.roll), math.degrees(m.pitch), math.degrees(m.yaw))
+            for m in near] or [(0.0, 0.0, 0.0)]
 
 
 # --- the script --------------------------------------------------------------------------
