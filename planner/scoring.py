@@ -94,7 +94,18 @@ class Scorer:
         pidx_t = np.ascontiguousarray(t.point_index.T)
         object.__setattr__(self, "_grid", (
             t.height_m, normal, t.point_index, np.ascontiguousarray(t.height_m.T), normal_t,
-            pidx_t, vis.point_spans(t.point_index), vis.point_spans(pidx_t)))
+            pidx_t, vis.point_spans(t.point_index), vis.point_spans(pidx_t))
+            + vis.column_ranks(t.point_index) + self._occlusion_bounds())
+
+    def _occlusion_bounds(self) -> tuple:
+        """The slope tiles of the terrain and of its transpose and the highest cell of each
+        row and column: what the kernel needs to skip the sweep where no line of sight can
+        be blocked (:func:`planner.visibility._row_free`)."""
+        t = self.terrain
+        tiles = vis.slope_tiles(t.height_m, t.resolution_m)
+        h = np.asarray(t.height_m, dtype=np.float64)
+        return (tiles, np.ascontiguousarray(tiles.T), np.ascontiguousarray(h.max(axis=1)),
+                np.ascontiguousarray(h.max(axis=0)))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera

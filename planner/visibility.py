@@ -35,6 +35,8 @@ SEEN_BIT = np.uint8(16)
 BIN_EDGES_DEG = (10.0, 20.0, 30.0, 40.0)
 MIN_BINS_FUNCTIONAL = 3
 _FAR_BELOW = -1.0e20  # heights outside the grid: never occlude
+SLOPE_TILE = 16  # cells per side of a tile of the slope bound (:func:`slope_tiles`)
+_SQRT2 = math.sqrt(2.0)
 
 
 def cameras_from_views(views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -214,6 +216,18 @@ def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
     for the first time to the list ``count[1:]`` (``count[0]`` its length), so that a
     per-image pass can read and reset only the points it touched.
     """
+    p0 = pidx[gj, ia]
+    if with_count < 2 and p0 >= 0 and pidx[gj, ia + n - 1] - p0 == n - 1:
+        # The row's points are consecutive (point indices run row by row): a
+        # contiguous, branch-free loop the compiler vectorises, no gather.
+        mk = mask[p0:p0 + n]
+        for c in range(n):
+            mk[c] |= np.uint8(bits[c] * keep[c])
+        if with_count == 1:
+            ct = count[p0:p0 + n]
+            for c in range(n):
+                ct[c] += np.uint16((bits[c] != 0) & keep[c])
+        return
     for c in range(n):
         b = bits[c]
         if b and keep[c]:
@@ -230,16 +244,27 @@ def _merge_row(gj, ia, n, pidx, bits, keep, mask, count, with_count):
 
 @nb.njit(cache=True, fastmath=True)
 def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
-                 tol, scratch, mask, count, with_count):
+                 tol, scratch, mask, count, mask_t, count_t, with_count):
     """Mark every terrain point this camera sees in ``mask`` (and ``count``).
 
-    ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T, spans, spans.T) (spans:
-    :func:`point_spans` of the grid and of its transpose): the transposed copies
+    ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T, spans, spans.T, pidx_c.T,
+    col_rank, slope, slope.T, row_max, col_max) (spans: :func:`point_spans` of the grid and
+    of its transpose; pidx_c.T and col_rank: :func:`column_ranks`; slope: :func:`slope_tiles`;
+    row_max and col_max: the highest cell of each row and column): the transposed copies
     let the occlusion sweep run row by row in both halves (see :func:`_half_sweep`);
     ``camt`` is the camera with x and y swapped. ``scratch`` = (hbuf, hbuf_t, inv, lo, hi,
     lo_t, hi_t, bits, keep) per thread.
+
+    A camera whose every line of sight descends more steeply than the terrain can rise
+    under its footprint (:func:`_free_rows_bound`) cannot have a cell occluded, in the
+    sweep as on the terrain: it takes the unoccluded pass, with the same result.
+
+    With ``with_count`` 0 or 1 the transposed half marks ``mask_t`` (and ``count_t``),
+    indexed by column rank, where a transposed row's points are consecutive: the caller
+    folds it into ``mask`` (:func:`_fold_columns`). With 2 it marks ``mask`` directly.
     """
-    height, normal, pidx, height_t, normal_t, pidx_t, span, span_t = grid
+    (height, normal, pidx, height_t, normal_t, pidx_t, span, span_t, pidx_ct, _, slope,
+     slope_t, row_max, col_max) = grid
     hrow_a, hrow_b, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
     ny, nx = height.shape
     box = np.empty(4, dtype=np.int64)
@@ -252,19 +277,30 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
     c0, c1, c2, c3 = cos2[0], cos2[1], cos2[2], cos2[3]
     rng2 = rng * rng
     if occlusion:
-        # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
-        # transposed grid (columns of the original) for |dx| > |dy|.
-        _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res, tan_w,
-                    tan_h,
-                    rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count, with_count,
-                    False)
         boxt = np.empty(4, dtype=np.int64)
-        if _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t, hi_t,
-                       boxt):
-            _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, span_t, y0, x0,
-                        res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep,
-                        mask, count, with_count, True)
-        return
+        has_t = _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t,
+                            hi_t, boxt)
+        cz = cam[2]
+        s1 = _box_slope(slope, box, oi, oj)
+        s2 = _box_slope(slope_t, boxt, oj, oi) if has_t else np.inf
+        if not (has_t and _all_free(cz, s1, res, box, oj, row_max)
+                and _all_free(cz, s2, res, boxt, oi, col_max)):
+            # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
+            # transposed grid (columns of the original) for |dx| > |dy|.
+            _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res,
+                        tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep,
+                        mask, count, with_count, False, s1, row_max)
+            if not has_t:
+                return
+            if with_count == 2:
+                _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, span_t,
+                            y0, x0, res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b,
+                            inv, bits, keep, mask, count, with_count, True, s2, col_max)
+            else:
+                _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_ct, span_t,
+                            y0, x0, res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b,
+                            inv, bits, keep, mask_t, count_t, with_count, True, s2, col_max)
+            return
     keep[:] = True
     for gj in range(box[2], box[3] + 1):
         pa = max(lo[gj], span[gj, 0])
@@ -278,7 +314,7 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
 @nb.njit(cache=True, fastmath=True)
 def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res, tan_w, tan_h,
                 rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count,
-                with_count, strict):
+                with_count, strict, slope_bound, row_max):
     """XDraw line-of-sight sweep over the cells with |dy| >= |dx| from the camera's cell
     (oi, oj), row by row outward (Franklin & Ray 1994).
 
@@ -290,6 +326,10 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
     a bounds check, and cells not visited keep "far below" and never occlude. With
     ``strict``, diagonal cells (|dy| == |dx|) are swept but not tested: the other half
     tests them.
+
+    Rows near the camera are not swept while they are certainly visible
+    (:func:`_row_free`): their horizon is the terrain itself, which is what the sweep
+    would have computed, so the rows after them start from the same state.
     """
     bi0, bi1 = min(box[0], oi), max(box[1], oi)
     bw = bi1 - bi0 + 2
@@ -303,6 +343,7 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
         cur[:bw] = _FAR_BELOW
         prv[:bw] = _FAR_BELOW
         c_lo, c_hi, p_lo, p_hi = 0, -1, 0, -1  # the cells each buffer holds
+        free = True
         for r in range(nrows):
             gj = ja + sy * r
             jj = abs(gj - oj)
@@ -319,13 +360,24 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
             n = ib - ia + 1
             cur[c_lo:c_hi + 1] = _FAR_BELOW  # what it held two rows ago
             c_lo, c_hi = (ia - bi0, ib - bi0) if n > 0 else (0, -1)
+            if free and jj >= 2:
+                free = _row_free(cz, row_max[gj - sy], slope_bound, jj, res)
             if n > 0:
-                _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep)
+                if free:
+                    hz = height[gj, ia:ia + n]
+                    out = cur[ia - bi0:ia - bi0 + n]
+                    for c in range(n):
+                        out[c] = hz[c]
+                        keep[c] = True
+                else:
+                    _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep)
             cur, prv = prv, cur
             c_lo, c_hi, p_lo, p_hi = p_lo, p_hi, c_lo, c_hi
             if n <= 0:
                 continue
-            if strict and jj > 0:
+            if strict:
+                # The other half tests the diagonals and the camera's own cell (before,
+                # that cell was tested in both, and its image count was 2).
                 if oi - jj >= ia:
                     keep[oi - jj - ia] = False
                 if oi + jj <= ib:
@@ -336,6 +388,49 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
                 _row_bits(gj, pa, m, x0, y0, res, cam, height, normal, tan_w, tan_h, rng2,
                           c0, c1, c2, c3, bits)
                 _merge_row(gj, pa, m, pidx, bits, keep[pa - ia:], mask, count, with_count)
+
+
+@nb.njit(cache=True, inline="always")
+def _row_free(cz, z_prev, slope_bound, jj, res):
+    """Whether every cell of sweep row ``jj`` (>= 2) is certainly visible, given that the
+    rows before it are: the sight line to a cell crosses row jj - 1 at most
+    (jj - 1) * sqrt(2) cells from the camera and at most ``z_prev`` high, and from there
+    to the cell the terrain cannot rise faster than ``slope_bound`` (m/m). When the sight
+    line there descends more steeply than that, the cell rises above its horizon (also in
+    the sweep, whose horizon there is the terrain of row jj - 1 interpolated). A 0.1 %
+    margin keeps rounding out of it."""
+    return cz - z_prev > slope_bound * (jj - 1) * _SQRT2 * res * 1.001 + 1e-6
+
+
+@nb.njit(cache=True)
+def _all_free(cz, slope_bound, res, box, oj, row_max):
+    """Whether every row of a half sweep over ``box`` from camera row ``oj`` is certainly
+    visible (:func:`_row_free` for the farthest row, with the highest row of the box)."""
+    j0, j1 = min(box[2], oj), max(box[3], oj)
+    jj = max(oj - j0, j1 - oj)
+    if jj < 2:
+        return True
+    z = row_max[j0]
+    for j in range(j0 + 1, j1 + 1):
+        z = max(z, row_max[j])
+    return _row_free(cz, z, slope_bound, jj, res)
+
+
+@nb.njit(cache=True)
+def _box_slope(tiles, box, oi, oj):
+    """The steepest terrain slope (m/m) over the cells a half sweep of ``box`` from the
+    camera cell (oi, oj) reads, from the tile maxima of :func:`slope_tiles` (with a
+    margin of two cells for the interpolation's neighbours)."""
+    ty, tx = tiles.shape
+    a0 = max((min(box[2], oj) - 2) // SLOPE_TILE, 0)
+    a1 = min((max(box[3], oj) + 2) // SLOPE_TILE, ty - 1)
+    b0 = max((min(box[0], oi) - 2) // SLOPE_TILE, 0)
+    b1 = min((max(box[1], oi) + 2) // SLOPE_TILE, tx - 1)
+    s = 0.0
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            s = max(s, tiles[a, b])
+    return s
 
 
 @nb.njit(cache=True, fastmath=True, inline="always")
@@ -411,8 +506,9 @@ def _scratch(grid, hbuf_size):
 
 @nb.njit(cache=True)
 def _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
-               tol, scratch, mask, count, with_count):
-    """Run every valid camera of one plan (n, 12) over ``mask`` (T,) and ``count`` (T,)."""
+               tol, scratch, mask, count, mask_t, count_t, with_count):
+    """Run every valid camera of one plan (n, 12) over ``mask`` (T,) and ``count`` (T,)
+    (and their column-ranked halves, see :func:`_camera_pass`)."""
     camt = np.empty(12)
     for c in range(cams.shape[0]):
         if valid[c]:
@@ -422,7 +518,19 @@ def _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
                 camt[3 * k + 1] = cam[3 * k]
                 camt[3 * k + 2] = cam[3 * k + 2]
             _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
-                         occlusion, tol, scratch, mask, count, with_count)
+                         occlusion, tol, scratch, mask, count, mask_t, count_t, with_count)
+
+
+@nb.njit(cache=True)
+def _fold_columns(col_rank, mask, mask_t, count, count_t, with_count):
+    """OR the transposed half's column-ranked ``mask_t`` into ``mask`` (point p is
+    ``col_rank[p]`` there), and add ``count_t`` to ``count``: one gather per point and
+    plan, instead of a scattered write per cell the transposed half visits."""
+    for p in range(mask.size):
+        r = col_rank[p]
+        mask[p] |= mask_t[r]
+        if with_count:
+            count[p] += count_t[r]
 
 
 @nb.njit(cache=True)
@@ -448,10 +556,12 @@ def _population_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan
     out = np.zeros((n_plans, 2), dtype=np.int64)
     for q in nb.prange(n_plans):
         mask = np.zeros(n_points, dtype=np.uint8)
+        mask_t = np.zeros(n_points, dtype=np.uint8)
         count = np.zeros(1, dtype=np.uint16)
         scratch = _scratch(grid, hbuf_size)
         _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
-                   occlusion, tol, scratch, mask, count, 0)
+                   occlusion, tol, scratch, mask, count, mask_t, count, 0)
+        _fold_columns(grid[9], mask, mask_t, count, count, False)
         s, f = _summarise(mask)
         out[q, 0] = s
         out[q, 1] = f
@@ -464,9 +574,12 @@ def _detail_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, 
     """Per-point mask (T,) uint8 and image count (T,) uint16 of one plan (n, 12)."""
     mask = np.zeros(n_points, dtype=np.uint8)
     count = np.zeros(n_points, dtype=np.uint16)
+    mask_t = np.zeros(n_points, dtype=np.uint8)
+    count_t = np.zeros(n_points, dtype=np.uint16)
     scratch = _scratch(grid, hbuf_size)
     _plan_pass(cams, valid, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2, occlusion,
-               tol, scratch, mask, count, 1)
+               tol, scratch, mask, count, mask_t, count_t, 1)
+    _fold_columns(grid[9], mask, mask_t, count, count_t, True)
     return mask, count
 
 
@@ -531,6 +644,45 @@ def point_spans(pidx: np.ndarray) -> np.ndarray:
     out[:, 4] = np.minimum.accumulate(first)
     out[:, 5] = np.maximum.accumulate(last)
     return out
+
+
+def column_ranks(pidx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points of ``pidx`` (ny, nx) numbered column by column: (the transposed index
+    grid (nx, ny) int32 with those numbers, -1 off the points; per point p its number
+    (T,) int32). Along a row of the transposed grid the numbers are consecutive, as the
+    original's are along its rows, so both sweep halves merge into a mask contiguously."""
+    has_t = pidx.T >= 0
+    out = np.full(has_t.shape, -1, dtype=np.int32)
+    ii, jj = np.nonzero(has_t)
+    out[ii, jj] = np.arange(len(ii), dtype=np.int32)
+    rank = np.empty(len(ii), dtype=np.int32)
+    rank[pidx.T[ii, jj]] = np.arange(len(ii), dtype=np.int32)
+    return np.ascontiguousarray(out), rank
+
+
+def slope_tiles(height: np.ndarray, res: float, tile: int = SLOPE_TILE) -> np.ndarray:
+    """Per tile of ``tile`` x ``tile`` cells, the steepest slope (m/m) of the terrain's
+    bilinear surface over the cell patches that start in it, (ceil(ny / tile),
+    ceil(nx / tile)): within a patch the slope is at most the hypotenuse of its steepest
+    x edge and its steepest y edge, so this bounds how fast the terrain can rise along any
+    segment in the tile. NaN heights (none in a planning grid) count as infinitely steep."""
+    h = np.asarray(height, dtype=np.float64)
+    ny, nx = h.shape
+    sx = np.zeros((ny, nx))
+    sy = np.zeros((ny, nx))
+    if nx > 1:
+        dx = np.abs(np.diff(h, axis=1)) / res
+        sx[:, :-1] = dx
+        sx[:-1, :-1] = np.maximum(dx[:-1], dx[1:])
+    if ny > 1:
+        dy = np.abs(np.diff(h, axis=0)) / res
+        sy[:-1, :] = dy
+        sy[:-1, :-1] = np.maximum(dy[:, :-1], dy[:, 1:])
+    patch = np.nan_to_num(np.hypot(sx, sy), nan=np.inf)
+    ty, tx = -(-ny // tile), -(-nx // tile)
+    pad = np.zeros((ty * tile, tx * tile))
+    pad[:ny, :nx] = patch
+    return np.ascontiguousarray(pad.reshape(ty, tile, tx, tile).max(axis=(1, 3)))
 
 
 def cos2_bin_edges() -> np.ndarray:

@@ -83,7 +83,7 @@ def _image_lists_kernel(cams, valid, offsets, n_chunks, grid, n_points, x0, y0, 
             buf[0] = 0
             _swap_xy(cams[c], camt)
             _camera_pass(cams[c], camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng,
-                         cos2, occlusion, tol, scratch, mask, buf, 2)
+                         cos2, occlusion, tol, scratch, mask, buf, mask, buf, 2)
             k = buf[0]
             o = offsets[c]
             for e in range(k):

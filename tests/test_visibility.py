@@ -267,3 +267,94 @@ def test_occlusion_from_outside_the_roi_agrees_with_ray_marching(rough_terrain, 
             total += 1
     assert total > 500
     assert disagree / total < 0.03, f"{disagree}/{total} points disagree"
+
+
+def _always_sweep(sc):
+    """The same scorer with the sweep's skip disabled: slope bounds infinitely steep."""
+    g = list(sc._grid)
+    g[10], g[11] = np.full_like(g[10], np.inf), np.full_like(g[11], np.inf)
+    object.__setattr__(sc, "_grid", tuple(g))
+    return sc
+
+
+def _free_cameras(sc, views):
+    """How many of ``views`` take the unoccluded pass (no line of sight can be blocked)."""
+    from planner import visibility as vis
+    args = sc._args()
+    grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng = (args[0], *args[2:10])
+    ny, nx = grid[0].shape
+    cams, valid = vis.cameras_from_views(views)
+    n = 0
+    for cam in cams[valid]:
+        camt = cam.reshape(4, 3)[:, [1, 0, 2]].ravel().copy()
+        lo, hi, lo_t, hi_t = (np.empty(k, np.int64) for k in (ny, ny, nx, nx))
+        box, boxt = np.empty(4, np.int64), np.empty(4, np.int64)
+        if not (vis._row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi,
+                                box)
+                and vis._row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax,
+                                    lo_t, hi_t, boxt)):
+            continue
+        oi, oj = int(round((cam[0] - x0) / res)), int(round((cam[1] - y0) / res))
+        n += (vis._all_free(cam[2], vis._box_slope(grid[10], box, oi, oj), res, box, oj, grid[12])
+              and vis._all_free(cam[2], vis._box_slope(grid[11], boxt, oj, oi), res, boxt, oi,
+                                grid[13]))
+    return n
+
+
+def _hills_and_block():
+    """Gentle hills (slopes < 0.4) with a 6 m block in one corner: some cameras can be
+    occluded, others certainly not."""
+    x = (np.arange(161) - 80) * 0.5
+    h = 3.0 * np.sin(x[None, :] / 7.0) * np.cos(x[:, None] / 9.0)
+    h[10:30, 10:30] += 6.0
+    return terrain_from_heights(h, 0.5, 30.0)
+
+
+@pytest.mark.parametrize("name", ["hills", "rough_terrain", "wall_terrain"])
+def test_skipping_certainly_visible_rows_changes_nothing(name, canon, request):
+    """Cameras (or rows near them) whose sight lines descend more steeply than the terrain
+    can rise are not swept: masks, counts, populations and lists are the full sweep's."""
+    terrain = _hills_and_block() if name == "hills" else request.getfixturevalue(name)
+    rng = np.random.default_rng(11)
+    views = np.column_stack([rng.uniform(-25, 25, (24, 2)), rng.uniform(10, 60, 24),
+                             rng.uniform(0, 360, 24), rng.uniform(-90, -25, 24)])
+    views[:6, 2], views[:6, 4] = 55.0, -90.0  # high nadir images: nothing can hide
+    fast, full = scorer(terrain, canon, rng=80.0), _always_sweep(scorer(terrain, canon, rng=80.0))
+    if name == "hills":
+        assert 0 < _free_cameras(fast, views) < len(views)
+    assert _free_cameras(full, views) == 0
+    a, b = fast.score(views), full.score(views)
+    assert np.array_equal(a.mask, b.mask) and np.array_equal(a.image_count, b.image_count)
+    pop = views.reshape(4, 6, 5)
+    assert np.array_equal(np.stack(fast.score_population(pop)), np.stack(full.score_population(pop)))
+    la, lb = fast.image_lists(views), full.image_lists(views)
+    for i in range(len(views)):
+        (ia, ba), (ib, bb) = la.get(i), lb.get(i)
+        order_a, order_b = np.argsort(ia), np.argsort(ib)
+        assert np.array_equal(ia[order_a], ib[order_b]) and np.array_equal(ba[order_a], bb[order_b])
+
+
+def test_column_ranks_number_each_column_consecutively():
+    from planner.visibility import column_ranks
+    pidx = -np.ones((3, 4), np.int32)
+    pidx[0, 1:3] = [0, 1]
+    pidx[1, 0:4] = [2, 3, 4, 5]
+    pidx[2, 2] = 6
+    ct, rank = column_ranks(pidx)
+    assert ct.tolist() == [[-1, 0, -1], [1, 2, -1], [3, 4, 5], [-1, 6, -1]]
+    # Point p sits at column rank rank[p]: p0 at (0, 1) is 1, p2 at (1, 0) is 0, ...
+    assert rank.tolist() == [1, 3, 0, 2, 4, 6, 5]
+
+
+def test_slope_tiles_bound_every_patch():
+    from planner.visibility import slope_tiles
+    rng = np.random.default_rng(2)
+    h = rng.normal(0.0, 1.0, (37, 21))
+    tiles = slope_tiles(h, 0.5, tile=8)
+    assert tiles.shape == (5, 3)
+    gx = np.abs(np.diff(h, axis=1)) / 0.5
+    gy = np.abs(np.diff(h, axis=0)) / 0.5
+    for j in range(36):
+        for i in range(20):
+            s = math.hypot(max(gx[j, i], gx[j + 1, i]), max(gy[j, i], gy[j, i + 1]))
+            assert tiles[j // 8, i // 8] >= s - 1e-12
