@@ -98,14 +98,15 @@ class Scorer:
             + vis.column_ranks(t.point_index) + self._occlusion_bounds())
 
     def _occlusion_bounds(self) -> tuple:
-        """The slope tiles of the terrain and of its transpose and the highest cell of each
-        row and column: what the kernel needs to skip the sweep where no line of sight can
-        be blocked (:func:`planner.visibility._row_free`)."""
+        """The slope tiles of the terrain and of its transpose, the highest cell of each row
+        and column and of each tile (and transposed): what the kernel needs to skip the
+        sweep where no line of sight can be blocked (:func:`planner.visibility._row_free`)."""
         t = self.terrain
         tiles = vis.slope_tiles(t.height_m, t.resolution_m)
         h = np.asarray(t.height_m, dtype=np.float64)
+        top = vis.tile_max(h)
         return (tiles, np.ascontiguousarray(tiles.T), np.ascontiguousarray(h.max(axis=1)),
-                np.ascontiguousarray(h.max(axis=0)))
+                np.ascontiguousarray(h.max(axis=0)), top, np.ascontiguousarray(top.T))
 
     def _args(self) -> tuple:
         t, c = self.terrain, self.camera
@@ -128,7 +129,11 @@ class Scorer:
         if population.ndim != 3 or population.shape[-1] != 5:
             raise PlanError(f"population shape {population.shape}: expected (P, n, 5)")
         cams, valid = vis.cameras_from_views(population)
-        counts = vis._population_kernel(cams, valid, *self._args())
+        old = numba.set_parallel_chunksize(1)  # plans to whichever thread is free
+        try:
+            counts = vis._population_kernel(cams, valid, *self._args())
+        finally:
+            numba.set_parallel_chunksize(old)
         total = max(self.terrain.n_points, 1)
         cov = counts[:, 0] / total
         fc = counts[:, 1] / total

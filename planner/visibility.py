@@ -248,9 +248,10 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
     """Mark every terrain point this camera sees in ``mask`` (and ``count``).
 
     ``grid`` = (height, normal, pidx, height.T, normal.T, pidx.T, spans, spans.T, pidx_c.T,
-    col_rank, slope, slope.T, row_max, col_max) (spans: :func:`point_spans` of the grid and
+    col_rank, slope, slope.T, row_max, col_max, top, top.T) (spans: :func:`point_spans` of the grid and
     of its transpose; pidx_c.T and col_rank: :func:`column_ranks`; slope: :func:`slope_tiles`;
-    row_max and col_max: the highest cell of each row and column): the transposed copies
+    row_max and col_max: the highest cell of each row and column; top: of each slope tile):
+    the transposed copies
     let the occlusion sweep run row by row in both halves (see :func:`_half_sweep`);
     ``camt`` is the camera with x and y swapped. ``scratch`` = (hbuf, hbuf_t, inv, lo, hi,
     lo_t, hi_t, bits, keep) per thread.
@@ -264,7 +265,7 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
     folds it into ``mask`` (:func:`_fold_columns`). With 2 it marks ``mask`` directly.
     """
     (height, normal, pidx, height_t, normal_t, pidx_t, span, span_t, pidx_ct, _, slope,
-     slope_t, row_max, col_max) = grid
+     slope_t, row_max, col_max, top, top_t) = grid
     hrow_a, hrow_b, inv, lo, hi, lo_t, hi_t, bits, keep = scratch
     ny, nx = height.shape
     box = np.empty(4, dtype=np.int64)
@@ -281,25 +282,25 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
         has_t = _row_ranges(camt, tan_w, tan_h, rng, y0, x0, res, ny, nx, zmin, zmax, lo_t,
                             hi_t, boxt)
         cz = cam[2]
-        s1 = _box_slope(slope, box, oi, oj)
-        s2 = _box_slope(slope_t, boxt, oj, oi) if has_t else np.inf
-        if not (has_t and _all_free(cz, s1, res, box, oj, row_max)
-                and _all_free(cz, s2, res, boxt, oi, col_max)):
+        if not (has_t and _all_free(cz, slope, top, row_max, res, box, oi, oj)
+                and _all_free(cz, slope_t, top_t, col_max, res, boxt, oj, oi)):
             # Rows outward from the camera for cells with |dy| >= |dx|; the same on the
             # transposed grid (columns of the original) for |dx| > |dy|.
             _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res,
                         tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep,
-                        mask, count, with_count, False, s1, row_max)
+                        mask, count, with_count, False, slope, top, row_max)
             if not has_t:
                 return
             if with_count == 2:
                 _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_t, span_t,
                             y0, x0, res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b,
-                            inv, bits, keep, mask, count, with_count, True, s2, col_max)
+                            inv, bits, keep, mask, count, with_count, True, slope_t, top_t,
+                            col_max)
             else:
                 _half_sweep(camt, oj, oi, boxt, lo_t, hi_t, height_t, normal_t, pidx_ct, span_t,
                             y0, x0, res, tan_w, tan_h, rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b,
-                            inv, bits, keep, mask_t, count_t, with_count, True, s2, col_max)
+                            inv, bits, keep, mask_t, count_t, with_count, True, slope_t,
+                            top_t, col_max)
             return
     keep[:] = True
     for gj in range(box[2], box[3] + 1):
@@ -314,7 +315,7 @@ def _camera_pass(cam, camt, grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, co
 @nb.njit(cache=True, fastmath=True)
 def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, res, tan_w, tan_h,
                 rng2, c0, c1, c2, c3, tol, hrow_a, hrow_b, inv, bits, keep, mask, count,
-                with_count, strict, slope_bound, row_max):
+                with_count, strict, tiles, top, row_max):
     """XDraw line-of-sight sweep over the cells with |dy| >= |dx| from the camera's cell
     (oi, oj), row by row outward (Franklin & Ray 1994).
 
@@ -328,8 +329,10 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
     tests them.
 
     Rows near the camera are not swept while they are certainly visible
-    (:func:`_row_free`): their horizon is the terrain itself, which is what the sweep
-    would have computed, so the rows after them start from the same state.
+    (:func:`_row_free`, with the slope and height bounds of the tiles within reach of the
+    rows so far):
+    their horizon is the terrain itself, which is what the sweep would have computed, so
+    the rows after them start from the same state.
     """
     bi0, bi1 = min(box[0], oi), max(box[1], oi)
     bw = bi1 - bi0 + 2
@@ -344,6 +347,9 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
         prv[:bw] = _FAR_BELOW
         c_lo, c_hi, p_lo, p_hi = 0, -1, 0, -1  # the cells each buffer holds
         free = True
+        reach = -1  # the tile square the slope bound covers
+        s_loc = 0.0
+        z_loc = 0.0
         for r in range(nrows):
             gj = ja + sy * r
             jj = abs(gj - oj)
@@ -361,7 +367,14 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
             cur[c_lo:c_hi + 1] = _FAR_BELOW  # what it held two rows ago
             c_lo, c_hi = (ia - bi0, ib - bi0) if n > 0 else (0, -1)
             if free and jj >= 2:
-                free = _row_free(cz, row_max[gj - sy], slope_bound, jj, res)
+                # Sight lines to rows <= jj and their interpolation neighbours stay within
+                # jj + 2 cells of the camera's cell.
+                t = (jj + 2 + SLOPE_TILE - 1) // SLOPE_TILE
+                if t > reach:
+                    reach = t
+                    s_loc = _square_max(tiles, oi, oj, jj + 2 + SLOPE_TILE)
+                    z_loc = _square_max(top, oi, oj, jj + 2 + SLOPE_TILE)
+                free = _row_free(cz, min(row_max[gj - sy], z_loc), s_loc, jj, res)
             if n > 0:
                 if free:
                     hz = height[gj, ia:ia + n]
@@ -403,9 +416,10 @@ def _row_free(cz, z_prev, slope_bound, jj, res):
 
 
 @nb.njit(cache=True)
-def _all_free(cz, slope_bound, res, box, oj, row_max):
-    """Whether every row of a half sweep over ``box`` from camera row ``oj`` is certainly
-    visible (:func:`_row_free` for the farthest row, with the highest row of the box)."""
+def _all_free(cz, tiles, top, row_max, res, box, oi, oj):
+    """Whether every row of a half sweep over ``box`` from the camera cell (oi, oj) is
+    certainly visible (:func:`_row_free` for the farthest row, with the steepest slope
+    and the highest cell of the tiles it reads)."""
     j0, j1 = min(box[2], oj), max(box[3], oj)
     jj = max(oj - j0, j1 - oj)
     if jj < 2:
@@ -413,20 +427,35 @@ def _all_free(cz, slope_bound, res, box, oj, row_max):
     z = row_max[j0]
     for j in range(j0 + 1, j1 + 1):
         z = max(z, row_max[j])
-    return _row_free(cz, z, slope_bound, jj, res)
+    z = min(z, _box_max(top, box, oi, oj))
+    return _row_free(cz, z, _box_max(tiles, box, oi, oj), jj, res)
 
 
 @nb.njit(cache=True)
-def _box_slope(tiles, box, oi, oj):
-    """The steepest terrain slope (m/m) over the cells a half sweep of ``box`` from the
-    camera cell (oi, oj) reads, from the tile maxima of :func:`slope_tiles` (with a
-    margin of two cells for the interpolation's neighbours)."""
+def _square_max(tiles, oi, oj, r):
+    """The greatest value of the tiles (:func:`slope_tiles`) that meet the square of
+    half-side ``r`` cells around the cell (oi, oj)."""
+    ty, tx = tiles.shape
+    a0, a1 = max((oj - r) // SLOPE_TILE, 0), min((oj + r) // SLOPE_TILE, ty - 1)
+    b0, b1 = max((oi - r) // SLOPE_TILE, 0), min((oi + r) // SLOPE_TILE, tx - 1)
+    s = -np.inf
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            s = max(s, tiles[a, b])
+    return s
+
+
+@nb.njit(cache=True)
+def _box_max(tiles, box, oi, oj):
+    """The greatest value of the tiles (:func:`slope_tiles`) over the cells a half sweep
+    of ``box`` from the camera cell (oi, oj) reads (with a margin of two cells for the
+    interpolation's neighbours)."""
     ty, tx = tiles.shape
     a0 = max((min(box[2], oj) - 2) // SLOPE_TILE, 0)
     a1 = min((max(box[3], oj) + 2) // SLOPE_TILE, ty - 1)
     b0 = max((min(box[0], oi) - 2) // SLOPE_TILE, 0)
     b1 = min((max(box[1], oi) + 2) // SLOPE_TILE, tx - 1)
-    s = 0.0
+    s = -np.inf
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             s = max(s, tiles[a, b])
@@ -451,30 +480,40 @@ def _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep):
     # loop with contiguous loads (no gather), which the compiler vectorises.
     inv_jj = inv[jj]
     g = jj * inv[jj - 1]
-    nl = min(ib_excl(ia, n), oi) - ia  # cells left of the camera's column
-    for c in range(max(nl, 0)):
+    nl = max(min(ib_excl(ia, n), oi) - ia, 0)  # cells left of the camera's column
+    # Slices from the first cell each loop reads, so that every index is the loop's
+    # counter (plus one): no negative-index check per element, which stops LLVM
+    # vectorising.
+    pl = prv[ia - bi0:ia - bi0 + nl + 1]
+    for c in range(nl):
         # From the nearer cell: on the diagonal (t = 1) that is the value itself, never
         # a "far below" neighbour's cancellation.
-        b = prv[ia - bi0 + c + 1]
+        b = pl[c + 1]
         u = (jj - (oi - ia - c)) * inv_jj  # 1 - t, exactly 0 on the diagonal
-        hproj = cz + (b + u * (prv[ia - bi0 + c] - b) - cz) * g
+        hproj = cz + (b + u * (pl[c] - b) - cz) * g
         z = hz[c]
         out[c] = z if z > hproj else hproj
         keep[c] = z >= hproj - tol
-    cs = max(nl, 0)
+    cs = nl
     if cs < n and ia + cs == oi:  # the camera's own column
         hproj = cz + (prv[oi - bi0] - cz) * g
         z = hz[cs]
         out[cs] = z if z > hproj else hproj
         keep[cs] = z >= hproj - tol
         cs += 1
-    for c in range(cs, n):
-        a = prv[ia - bi0 + c - 1]
-        w = (jj - (ia + c - oi)) * inv_jj  # 1 - t, exactly 0 on the diagonal
-        hproj = cz + (a + w * (prv[ia - bi0 + c] - a) - cz) * g
-        z = hz[c]
-        out[c] = z if z > hproj else hproj
-        keep[c] = z >= hproj - tol
+    nr = n - cs
+    if nr <= 0:
+        return
+    pr = prv[ia - bi0 + cs - 1:ia - bi0 + n]
+    hr, outr, keepr = hz[cs:], out[cs:], keep[cs:n]
+    d0 = jj - (ia + cs - oi)
+    for c in range(nr):
+        a = pr[c]
+        w = (d0 - c) * inv_jj  # 1 - t, exactly 0 on the diagonal
+        hproj = cz + (a + w * (pr[c + 1] - a) - cz) * g
+        z = hr[c]
+        outr[c] = z if z > hproj else hproj
+        keepr[c] = z >= hproj - tol
 
 
 @nb.njit(cache=True, inline="always")
@@ -554,18 +593,28 @@ def _population_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan
     """(seen, functional) point counts (P, 2) for a population of plans (P, n, 12)."""
     n_plans = cams.shape[0]
     out = np.zeros((n_plans, 2), dtype=np.int64)
+    # The caller sets the chunk size to 1 (numba.set_parallel_chunksize): plans one at a
+    # time to whichever thread is free, as their costs differ.
     for q in nb.prange(n_plans):
-        mask = np.zeros(n_points, dtype=np.uint8)
-        mask_t = np.zeros(n_points, dtype=np.uint8)
-        count = np.zeros(1, dtype=np.uint16)
-        scratch = _scratch(grid, hbuf_size)
-        _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
-                   occlusion, tol, scratch, mask, count, mask_t, count, 0)
-        _fold_columns(grid[9], mask, mask_t, count, count, False)
-        s, f = _summarise(mask)
-        out[q, 0] = s
-        out[q, 1] = f
+        _score_plan(q, cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h,
+                    rng, cos2, occlusion, tol, hbuf_size, out)
     return out
+
+
+@nb.njit(cache=True)
+def _score_plan(q, cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
+                occlusion, tol, hbuf_size, out):
+    """One plan of :func:`_population_kernel`: its (seen, functional) into ``out[q]``."""
+    mask = np.zeros(n_points, dtype=np.uint8)
+    mask_t = np.zeros(n_points, dtype=np.uint8)
+    count = np.zeros(1, dtype=np.uint16)
+    scratch = _scratch(grid, hbuf_size)
+    _plan_pass(cams[q], valid[q], grid, x0, y0, res, zmin, zmax, tan_w, tan_h, rng, cos2,
+               occlusion, tol, scratch, mask, count, mask_t, count, 0)
+    _fold_columns(grid[9], mask, mask_t, count, count, False)
+    s, f = _summarise(mask)
+    out[q, 0] = s
+    out[q, 1] = f
 
 
 @nb.njit(cache=True)
@@ -660,6 +709,16 @@ def column_ranks(pidx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(out), rank
 
 
+def tile_max(values: np.ndarray, tile: int = SLOPE_TILE) -> np.ndarray:
+    """The greatest of ``values`` (ny, nx) per tile of ``tile`` x ``tile`` cells,
+    (ceil(ny / tile), ceil(nx / tile)) (NaN counts as +inf)."""
+    ny, nx = values.shape
+    ty, tx = -(-ny // tile), -(-nx // tile)
+    pad = np.full((ty * tile, tx * tile), -np.inf)
+    pad[:ny, :nx] = np.nan_to_num(values, nan=np.inf)
+    return np.ascontiguousarray(pad.reshape(ty, tile, tx, tile).max(axis=(1, 3)))
+
+
 def slope_tiles(height: np.ndarray, res: float, tile: int = SLOPE_TILE) -> np.ndarray:
     """Per tile of ``tile`` x ``tile`` cells, the steepest slope (m/m) of the terrain's
     bilinear surface over the cell patches that start in it, (ceil(ny / tile),
@@ -678,11 +737,7 @@ def slope_tiles(height: np.ndarray, res: float, tile: int = SLOPE_TILE) -> np.nd
         dy = np.abs(np.diff(h, axis=0)) / res
         sy[:-1, :] = dy
         sy[:-1, :-1] = np.maximum(dy[:, :-1], dy[:, 1:])
-    patch = np.nan_to_num(np.hypot(sx, sy), nan=np.inf)
-    ty, tx = -(-ny // tile), -(-nx // tile)
-    pad = np.zeros((ty * tile, tx * tile))
-    pad[:ny, :nx] = patch
-    return np.ascontiguousarray(pad.reshape(ty, tile, tx, tile).max(axis=(1, 3)))
+    return tile_max(np.hypot(sx, sy), tile)
 
 
 def cos2_bin_edges() -> np.ndarray:

@@ -295,9 +295,8 @@ def _free_cameras(sc, views):
                                     lo_t, hi_t, boxt)):
             continue
         oi, oj = int(round((cam[0] - x0) / res)), int(round((cam[1] - y0) / res))
-        n += (vis._all_free(cam[2], vis._box_slope(grid[10], box, oi, oj), res, box, oj, grid[12])
-              and vis._all_free(cam[2], vis._box_slope(grid[11], boxt, oj, oi), res, boxt, oi,
-                                grid[13]))
+        n += (vis._all_free(cam[2], grid[10], grid[14], grid[12], res, box, oi, oj)
+              and vis._all_free(cam[2], grid[11], grid[15], grid[13], res, boxt, oj, oi))
     return n
 
 
