@@ -116,8 +116,8 @@ def bench_site(config: str, repeats: int, table: list) -> None:
     row = {"site": config.split(".")[0]}
     for occlusion in (True, False):
         sc = bundle.site.scorer(occlusion=occlusion)
-        new = _median_s(lambda: sc.score_population(pop), repeats)
-        ref = _median_s(lambda: reference_population(sc, pop), repeats)
+        new, new_cpu = _median_wall_cpu(lambda: sc.score_population(pop), repeats)
+        ref, ref_cpu = _median_wall_cpu(lambda: reference_population(sc, pop), repeats)
         same = np.array_equal(reference_population(sc, pop),
                               np.round(np.stack(sc.score_population(pop)[:2], 1)
                                        * max(n_pts, 1)).astype(np.int64))
@@ -126,8 +126,11 @@ def bench_site(config: str, repeats: int, table: list) -> None:
               f"reference {ref * 1e3:8.1f} ms: {ref / new:4.2f} x faster (medians of {repeats}); "
               f"{pop.shape[0] / new:7.1f} plans/s, {tests / new / 1e9:6.2f} G point-camera "
               f"tests/s equivalent; same point counts as the reference: {same}")
+        print(f"    CPU seconds (both threads), medians: population {new_cpu * 1e3:8.1f} ms, "
+              f"reference {ref_cpu * 1e3:8.1f} ms ({load()})")
         if occlusion:
-            row.update(new_ms=new * 1e3, ref_ms=ref * 1e3)
+            row.update(new_ms=new * 1e3, ref_ms=ref * 1e3, new_cpu_ms=new_cpu * 1e3,
+                       ref_cpu_ms=ref_cpu * 1e3)
     sc = bundle.site.scorer()
     views = np.concatenate([pop[0][:16], pop[-1][:16]])  # perturbed grid and random images
     differ, total = pair_disagreement(sc, views)
@@ -191,6 +194,19 @@ def generation_cost(config: str, table: list) -> None:
           f"({load()})")
     table.append({"site": config.split(".")[0] + " GA", "gen_ms": per_gen * 1e3,
                   "hit": 100 * hit})
+
+
+def _median_wall_cpu(fn, repeats: int) -> tuple[float, float]:
+    """Median wall and median CPU seconds (all threads of this process) of ``fn()``: on a
+    shared machine the CPU time is inflated far less by other jobs than the wall time."""
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t, c = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -320,12 +336,13 @@ def cold_call() -> None:
 def print_table(table: list) -> None:
     print("\nsummary (occlusion on; ms are medians, population = 30 plans):")
     print(f"  {'site':<22}{'reference ms':>13}{'current ms':>11}{'x faster':>9}"
-          f"{'pairs != ref':>13}{'!= line of sight':>17}{'load':>6}")
+          f"{'CPU ms ref/cur':>16}{'pairs != ref':>13}{'!= line of sight':>17}{'load':>6}")
     for r in table:
         if "gen_ms" in r:
             continue
+        cpu = f"{r['ref_cpu_ms']:.0f}/{r['new_cpu_ms']:.0f}"
         print(f"  {r['site']:<22}{r['ref_ms']:>13.1f}{r['new_ms']:>11.1f}"
-              f"{r['ref_ms'] / r['new_ms']:>9.2f}{r['ref_differ']:>12.3f}%{r['los']:>16.2f}%"
+              f"{r['ref_ms'] / r['new_ms']:>9.2f}{cpu:>16}{r['ref_differ']:>12.3f}%{r['los']:>16.2f}%"
               f"{r['load']:>6.2f}")
     for r in table:
         if "gen_ms" in r:
