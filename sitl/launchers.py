@@ -70,7 +70,9 @@ def tools_dir() -> Path | None:
     """The shared real-autopilot folder (``FLYPLAN_TOOLS`` or ``../shared/tools``), if any."""
     env = os.environ.get("FLYPLAN_TOOLS")
     cand = Path(env) if env else REPO.parent / "shared" / "tools"
-    return cand if cand.is_dir() else None
+    # resolved: a link under /tmp (../shared beside a clone in /tmp) would vanish behind the
+    # private /tmp of the isolated namespace
+    return cand.resolve() if cand.is_dir() else None
 
 
 def _px4_bin_dir(tools: Path, work: Path) -> Path:
