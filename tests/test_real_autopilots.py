@@ -21,7 +21,7 @@ from sitl.launchers import PX4_CAMERA_GIMBAL, can_isolate, isolated_argv, tools_
 from tests.conftest import REPO
 from tests.helpers import small_demo
 
-TOOLS = REPO.parent / "shared" / "tools"
+TOOLS = (REPO.parent / "shared" / "tools").resolve()  # as tools_dir(): links under /tmp vanish in the namespace
 
 
 def _need(kind: str) -> None:
