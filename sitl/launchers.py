@@ -214,8 +214,12 @@ def can_isolate() -> str | None:
 def isolated_argv(argv: list[str], keep: list[str | Path]) -> list[str]:
     """``argv`` in a fresh network namespace (loopback only) with a private /tmp, where the
     folders ``keep`` (that may live under /tmp) stay visible."""
+    # The tools folder found out here, named by its real path: ``../shared`` linked beside
+    # a clone under /tmp would vanish behind the private /tmp.
+    tools = tools_dir()
+    pin = ["env", f"FLYPLAN_TOOLS={tools}"] if tools is not None else []
     return ["unshare", "--net", "--mount", "--", "sh", "-c", _NS_SCRIPT, "sh",
-            *[str(Path(k).resolve()) for k in keep], "--", *argv]
+            *[str(Path(k).resolve()) for k in keep], "--", *pin, *argv]
 
 
 def _main(argv: list[str] | None = None) -> int:

@@ -316,7 +316,10 @@ def _photo_angles(client: Client, gimbal_pitch_deg: float) -> dict:
     out: dict = {}
     if fb is not None:
         veh = _attitudes_around(client, fb)
-        is_vehicle = any(_close(fb.pitch, a[1]) for a in veh)
+        pitches = [a[1] for a in veh]
+        # the shutter fell between the two: the vehicle's pitch then lies between theirs
+        is_vehicle = (any(_close(fb.pitch, p) for p in pitches)
+                      or min(pitches) - ANGLE_TOL_DEG <= fb.pitch <= max(pitches) + ANGLE_TOL_DEG)
         out["feedback"] = {
             "img_idx": fb.img_idx, "cam_idx": fb.cam_idx, "flags": fb.flags,
             "compid": fb.get_srcComponent(),
