@@ -20,8 +20,7 @@ A = M.MAV_RESULT_ACCEPTED
 # MAV_RESULT_COMMAND_UNSUPPORTED_MAV_FRAME (9): newer MAVLink than pymavlink's dialect.
 RESULT_UNSUPPORTED_MAV_FRAME = 9
 AMSL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT})
-ACCEPTED_ONLY = frozenset({M.MAV_CMD_SET_MESSAGE_INTERVAL,
-                           M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, M.MAV_CMD_DO_SET_HOME,
+ACCEPTED_ONLY = frozenset({M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, M.MAV_CMD_DO_SET_HOME,
                            M.MAV_CMD_IMAGE_STOP_CAPTURE})
 
 
@@ -49,6 +48,9 @@ class Commands:
             M.MAV_CMD_IMAGE_START_CAPTURE: self.image_start_capture,
             M.MAV_CMD_DO_DIGICAM_CONTROL: self.digicam_control,
             M.MAV_CMD_REQUEST_MESSAGE: self.request_message,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL:
+                lambda p, link, frame: self.v.telemetry.set_interval(int(p[0]), p[1]),
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.capabilities,
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self.set_mission_current,
             M.MAV_CMD_DO_REPOSITION: self.reposition,
@@ -165,6 +167,13 @@ class Commands:
     # --- information -----------------------------------------------------------------
     def request_message(self, p, link, frame) -> int:
         return self.v.request_message(int(p[0]), link)
+
+    def get_message_interval(self, p, link, frame) -> int:
+        """MESSAGE_INTERVAL back on the asking link (both autopilots answer ACCEPTED)."""
+        if link is not None:
+            self.v.send(link, M.MAVLink_message_interval_message(
+                int(p[0]), self.v.telemetry.interval_us(int(p[0]))))
+        return A
 
     def capabilities(self, p, link, frame) -> int:
         if link is not None:

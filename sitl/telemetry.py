@@ -3,7 +3,11 @@ gimbal attitude, GPS, system and battery state, landed state, home, mission curr
 
 Paced by the wall clock (as a real autopilot's streams are), never by simulated steps:
 what is sent reads the state of the last step and draws nothing, so the stream rate
-cannot change the flight.
+cannot change the flight. Each streamed message has its own interval, which
+MAV_CMD_SET_MESSAGE_INTERVAL changes as the real autopilots do (PX4's
+``MavlinkReceiver::set_message_interval``, ArduPilot's ``GCS_MAVLINK::set_message_interval``):
+0 restores the default, -1 stops it, a message the vehicle does not stream (and, on PX4,
+HEARTBEAT) is FAILED. Unlike them the intervals are the vehicle's, not one link's.
 """
 
 from __future__ import annotations
@@ -16,6 +20,16 @@ from sitl import personality as P
 from sitl.payload import GIMBAL_DEVICE_ID, component_heartbeats
 
 HEARTBEAT_S, FAST_S, SLOW_S = 1.0, 0.1, 1.0
+# What each stream carries by default (message ids).
+FAST_IDS = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT)
+SLOW_IDS = (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_HOME_POSITION,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT)
+# ArduPilot clamps a requested interval to [1 ms, 60 s] (a negative one other than -1
+# included: it becomes 1 ms).
+MIN_INTERVAL_S, MAX_INTERVAL_S = 0.001, 60.0
 # Every sensor present, enabled and healthy, and the pre-arm checks passed.
 SENSORS = 0x3FFFFF | M.MAV_SYS_STATUS_PREARM_CHECK
 CELLS = 4
@@ -27,8 +41,40 @@ class Telemetry:
 
     def __init__(self, vehicle):
         self.v = vehicle
-        self._last = {"hb": -1.0, "fast": -1.0, "slow": -1.0}
+        self._last = {"hb": -1.0, "log": -1.0}
         self._state = None
+        slow = SLOW_IDS + ((M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS,) if vehicle.px4 else ())
+        # message id -> seconds between two (0: stopped); the defaults to restore
+        self.default_s = {**{i: FAST_S for i in FAST_IDS}, **{i: SLOW_S for i in slow}}
+        self.interval_s = dict(self.default_s)
+        self._sent_at = {i: -1.0 for i in self.default_s}
+
+    def set_interval(self, msg_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; returns the MAV_RESULT."""
+        if msg_id not in self.default_s:
+            return M.MAV_RESULT_FAILED  # not streamed here (HEARTBEAT included)
+        if interval_us == 0:
+            self.interval_s[msg_id] = self.default_s[msg_id]
+        elif interval_us == -1 or (interval_us < 0 and self.v.px4):
+            self.interval_s[msg_id] = 0.0
+        else:
+            self.interval_s[msg_id] = min(MAX_INTERVAL_S, max(MIN_INTERVAL_S, interval_us / 1e6))
+        return M.MAV_RESULT_ACCEPTED
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's value: -1 stopped, 0 not streamed here, else microseconds."""
+        if msg_id not in self.interval_s:
+            return 0
+        s = self.interval_s[msg_id]
+        return -1 if s == 0.0 else int(round(s * 1e6))
+
+    def _due_ids(self, wall_s: float) -> set[int]:
+        due = set()
+        for i, period in self.interval_s.items():
+            if period > 0.0 and wall_s - self._sent_at[i] >= period:
+                self._sent_at[i] = wall_s
+                due.add(i)
+        return due
 
     def _due(self, name: str, wall_s: float, period_s: float) -> bool:
         if wall_s - self._last[name] >= period_s:
@@ -52,10 +98,13 @@ class Telemetry:
             self.v.broadcast(self.heartbeat())
             for compid, hb in component_heartbeats():
                 self.v.broadcast(hb, compid)
-        if self._due("fast", wall_s, FAST_S):
-            self.fast()
-        if self._due("slow", wall_s, SLOW_S):
-            self.slow()
+        due = self._due_ids(wall_s)
+        if due.intersection(FAST_IDS):
+            self.fast(due)
+        if self._due("log", wall_s, FAST_S):
+            self.log_state()
+        if due - set(FAST_IDS):
+            self.slow(due)
 
     # --- messages ----------------------------------------------------------------
     def heartbeat(self):
@@ -89,29 +138,43 @@ class Telemetry:
         yaw = (math.radians(self.v.frame.yaw_deg) + math.pi) % (2 * math.pi) - math.pi
         return math.radians(roll), math.radians(pitch), yaw
 
-    def fast(self) -> None:
+    def fast(self, due) -> None:
+        """The position, attitude, gimbal and GPS messages among ``due`` (ids)."""
         v, f = self.v, self.v.frame
         e, n, u = f.estimate_enu_m()
-        lat, lon, alt = v.home.to_lla(e, n, u)
         tb = int(v.t_s * 1000)
-        vel = f.vel_enu_m_s
-        v.broadcast(M.MAVLink_global_position_int_message(
-            tb, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(u * 1000),
-            int(vel[1] * 100), int(vel[0] * 100), int(-vel[2] * 100),
-            int((f.yaw_deg % 360.0) * 100)))
+        if M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in due:
+            lat, lon, alt = v.home.to_lla(e, n, u)
+            vel = f.vel_enu_m_s
+            v.broadcast(M.MAVLink_global_position_int_message(
+                tb, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(u * 1000),
+                int(vel[1] * 100), int(vel[0] * 100), int(-vel[2] * 100),
+                int((f.yaw_deg % 360.0) * 100)))
         roll, pitch, yaw = self.attitude_rad()
-        v.broadcast(M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0, 0, 0))
-        q = v.quaternion(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
-        v.broadcast(M.MAVLink_attitude_quaternion_message(tb, *q, 0, 0, 0, [0, 0, 0, 0]))
+        if M.MAVLINK_MSG_ID_ATTITUDE in due:
+            v.broadcast(M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0, 0, 0))
+        if M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION in due:
+            q = v.quaternion(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
+            v.broadcast(M.MAVLink_attitude_quaternion_message(tb, *q, 0, 0, 0, [0, 0, 0, 0]))
+        if M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS in due:
+            g = v.gimbal
+            gq = v.quaternion(0.0, g.pitch_deg, g.yaw_deg)
+            v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
+                0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
+        if M.MAVLINK_MSG_ID_GPS_RAW_INT in due:
+            self._gps_raw(e, n, u)
+
+    def log_state(self) -> None:
+        """The onboard log's state record, at its own rate whatever is streamed."""
+        v = self.v
+        if v.onboard is None:
+            return
+        e, n, u = v.frame.estimate_enu_m()
+        lat, lon, alt = v.home.to_lla(e, n, u)
+        roll, pitch, yaw = (math.degrees(a) for a in self.attitude_rad())
         g = v.gimbal
-        gq = v.quaternion(0.0, g.pitch_deg, g.yaw_deg)
-        v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
-            0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
-        self._gps_raw(e, n, u)
-        if v.onboard is not None:
-            v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, math.degrees(roll),
-                            math.degrees(pitch), math.degrees(yaw), g.pitch_deg, g.yaw_deg,
-                            g.yaw_locked)
+        v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, roll, pitch, yaw,
+                        g.pitch_deg, g.yaw_deg, g.yaw_locked)
 
     def _gps_raw(self, e: float, n: float, u: float) -> None:
         """GPS_RAW_INT: the receiver's own fix, which a GPS glitch moves (the estimate
@@ -130,19 +193,26 @@ class Telemetry:
             int(alt * 1000), 80, 120, int(math.hypot(vel[0], vel[1]) * 100), 0, f.gps_satellites,
             int(alt * 1000)))
 
-    def slow(self) -> None:
+    def slow(self, due) -> None:
+        """The system, battery, landed, home, mission and gimbal-manager messages among
+        ``due`` (ids)."""
         v = self.v
         volt = int(1000 * (13.0 + 3.8 * v.battery / 100.0))
-        v.broadcast(M.MAVLink_sys_status_message(
-            SENSORS, SENSORS, SENSORS, 200, volt, 1500 if v.armed else 100, int(v.battery),
-            0, 0, 0, 0, 0, 0))
-        v.broadcast(M.MAVLink_battery_status_message(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
-            [volt // CELLS] * CELLS + [UNUSED_CELL_MV] * 6, 1500, -1, -1, int(v.battery)))
-        v.broadcast(M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,
-                                                         v.landed_state()))
-        v.broadcast(self.home_position())
-        v.send_mission_current()
-        if v.px4:  # PX4's gimbal manager reports who controls the gimbal
+        if M.MAVLINK_MSG_ID_SYS_STATUS in due:
+            v.broadcast(M.MAVLink_sys_status_message(
+                SENSORS, SENSORS, SENSORS, 200, volt, 1500 if v.armed else 100,
+                int(v.battery), 0, 0, 0, 0, 0, 0))
+        if M.MAVLINK_MSG_ID_BATTERY_STATUS in due:
+            v.broadcast(M.MAVLink_battery_status_message(
+                0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
+                [volt // CELLS] * CELLS + [UNUSED_CELL_MV] * 6, 1500, -1, -1, int(v.battery)))
+        if M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE in due:
+            v.broadcast(M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED,
+                                                             v.landed_state()))
+        if M.MAVLINK_MSG_ID_HOME_POSITION in due:
+            v.broadcast(self.home_position())
+        if M.MAVLINK_MSG_ID_MISSION_CURRENT in due:
+            v.send_mission_current()
+        if M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS in due:  # PX4: who controls the gimbal
             v.broadcast(M.MAVLink_gimbal_manager_status_message(
                 int(v.t_s * 1000), v.gimbal.device_flags(), GIMBAL_DEVICE_ID, 0, 0, 0, 0))

@@ -382,3 +382,53 @@ def test_mavproxy_lists_the_uploaded_mission(tmp_path):
     for it in items[1:]:
         wp = loader.wp(it.seq)
         assert wp.command == it.command and wp.x == pytest.approx(it.x, abs=1e-6)
+
+
+def _rate_hz(conn, msg_type: str, seconds: float) -> float:
+    """Messages of ``msg_type`` a wall second, counted for ``seconds``."""
+    end, n = time.monotonic() + seconds, 0
+    while time.monotonic() < end:
+        m = conn.recv_match(blocking=True, timeout=0.05)
+        if m is not None and m.get_type() == msg_type:
+            n += 1
+    return n / seconds
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_set_message_interval_changes_what_is_streamed(autopilot):
+    """SET_MESSAGE_INTERVAL as the real autopilots take it: a rate, -1 stops, 0 the
+    default again, a message not streamed is FAILED, GET_MESSAGE_INTERVAL answers."""
+    from pymavlink import mavutil
+    M = mavutil.mavlink
+    v = start_vehicle(autopilot=autopilot, speedup=1.0)
+    try:
+        conn = pymavlink_gcs(v.cfg.gcs_port)
+        _autopilot_heartbeat(conn)
+
+        def interval(msg_id, us):
+            conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, us,
+                                       0, 0, 0, 0, 0)
+            end = time.monotonic() + 3.0
+            while time.monotonic() < end:  # (GET_MESSAGE_INTERVAL's ACK may come first)
+                ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+                if ack is not None and ack.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    return ack.result
+            raise AssertionError("no COMMAND_ACK for SET_MESSAGE_INTERVAL")
+
+        att = M.MAVLINK_MSG_ID_ATTITUDE
+        assert 7.0 <= _rate_hz(conn, "ATTITUDE", 2.0) <= 12.0  # 10 Hz by default
+        assert interval(att, 500_000) == M.MAV_RESULT_ACCEPTED
+        assert 1.0 <= _rate_hz(conn, "ATTITUDE", 3.0) <= 3.0
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, att,
+                                   0, 0, 0, 0, 0, 0)
+        got = conn.recv_match(type="MESSAGE_INTERVAL", blocking=True, timeout=3)
+        assert got is not None and (got.message_id, got.interval_us) == (att, 500_000)
+        assert interval(att, -1) == M.MAV_RESULT_ACCEPTED
+        assert _rate_hz(conn, "ATTITUDE", 1.5) == 0.0
+        assert 4.0 <= _rate_hz(conn, "GLOBAL_POSITION_INT", 1.0)  # the others go on
+        assert interval(att, 0) == M.MAV_RESULT_ACCEPTED
+        assert 7.0 <= _rate_hz(conn, "ATTITUDE", 2.0) <= 12.0
+        # a message this vehicle does not stream (MOUNT_STATUS) is refused, not faked
+        assert interval(M.MAVLINK_MSG_ID_MOUNT_STATUS, 100_000) == M.MAV_RESULT_FAILED
+    finally:
+        v.stop()
