@@ -253,11 +253,15 @@ def fence_check(link: _Link, px4: bool) -> Check:
 
 def _param(link: _Link, name: str) -> float | None:
     """A parameter, asked up to 4 times (a busy or lossy link drops some answers); once a
-    vehicle has left one unanswered, 2 tries each (it may serve none)."""
-    tries = 2 if getattr(link, "_unanswered", False) else 4
-    v = link.param(name, tries=tries, timeout_s=1.5)
+    vehicle has left one unanswered and answered none, 2 tries each (it may serve none).
+    A vehicle that has answered one serves them: a miss then is the link's, so each
+    keeps its 4 tries (the soak at 20 % loss ended 3 of 20 flights here otherwise)."""
+    silent = getattr(link, "_unanswered", False) and not getattr(link, "_answered", False)
+    v = link.param(name, tries=2 if silent else 4, timeout_s=1.5)
     if v is None:
         link._unanswered = True
+    else:
+        link._answered = True
     return v
 
 
