@@ -86,6 +86,8 @@ class Commands:
         else:      # ArduCopter (GUIDED): param7 is metres above home
             if v.mode != "GUIDED":
                 return M.MAV_RESULT_FAILED
+            if v.landed_state() != M.MAV_LANDED_STATE_ON_GROUND:
+                return M.MAV_RESULT_FAILED  # Mode::do_user_takeoff: "can't takeoff again!"
             alt = p[6] if _finite(p[6]) and p[6] > 0 else v.cfg.takeoff_alt_m
         v.takeoff(float(alt))
         return A

@@ -37,6 +37,9 @@ class Faults:
     gps_fix_type: int = 3             # GPS_RAW_INT.fix_type (3: 3D; 1: no fix)
     gps_satellites: int = 14
     reject_mission_upload: bool = False
+    # the first COMMAND_ACK of each of these MAV_CMDs is lost (a lossy link's worst case:
+    # the command ran, the ground station did not hear it)
+    lose_first_ack_of: tuple[int, ...] = ()
 
     def link_down(self, t_s: float) -> bool:
         """Whether the links are silent at simulated time ``t_s``."""

@@ -128,6 +128,7 @@ class SimVehicle:
         self._mission_ready_step = 0
         self._trigger_free_step = 0
         self.captures: list[dict] = []  # what the vehicle sent, for tests
+        self._acks_lost: set[int] = set()  # Faults.lose_first_ack_of done
         self._texts_next_step: list[str] = []  # STATUSTEXTs due after this step's answers
         self.battery = cfg.faults.battery_start_percent
         self.battery_at_arm = self.battery
@@ -336,6 +337,10 @@ class SimVehicle:
             handler(link, msg)
 
     def _ack(self, link, msg, result: int, compid: int = M.MAV_COMP_ID_AUTOPILOT1) -> None:
+        lose = self.cfg.faults.lose_first_ack_of
+        if msg.command in lose and msg.command not in self._acks_lost:
+            self._acks_lost.add(msg.command)
+            return
         self.send(link, M.MAVLink_command_ack_message(
             msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), compid)
 

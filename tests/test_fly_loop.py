@@ -278,3 +278,33 @@ def test_a_second_ctrl_c_leaves_at_once_with_the_record_intact(tmp_path):
             json.loads(line)
     assert math.isfinite(json.loads(
         (out / "flight" / "captures.jsonl").read_text().splitlines()[0])["lat_deg"])
+
+
+@pytest.mark.parametrize("heeds_effect", [True, False])
+def test_a_lost_takeoff_ack_is_not_a_refused_takeoff(tmp_path, heeds_effect):
+    """The take-off's COMMAND_ACK lost: ArduCopter refuses a second take-off once it has
+    left the ground ("can't takeoff again!", Mode::do_user_takeoff), so the retry's FAILED
+    must not end the flight when the vehicle is seen climbing; without that, it does."""
+    from pymavlink import mavutil
+    from sitl import Faults
+    from tests.helpers import start_vehicle
+    M = mavutil.mavlink
+    v = start_vehicle(autopilot="ardupilot", speedup=5.0,
+                      faults=Faults(lose_first_ack_of=(M.MAV_CMD_NAV_TAKEOFF,)))
+    rec = _recorder(tmp_path, v.cfg.gcs_port)
+    try:
+        rec.wait(lambda st: st.sysid == 1, 10, "the vehicle's heartbeat")
+        link = _Link(rec, 10.0)
+        link.set_mode(4, "GUIDED")
+        link.arm()
+        climbing = (lambda st: (st.relative_alt_m or 0.0) > 1.0) if heeds_effect else None
+        if heeds_effect:
+            link.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10.0), "the take-off",
+                         took_effect=climbing)
+            rec.wait(lambda st: (st.relative_alt_m or 0.0) > 8.0, 30, "the climb")
+        else:
+            with pytest.raises(FlightError, match="refused the take-off"):
+                link.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10.0), "the take-off")
+    finally:
+        rec.stop()
+        v.stop()

@@ -53,7 +53,7 @@ PX4_AUTO_LAND = (4 << 16) | (6 << 24)
 # ArduCopter modes (Copter/mode.h).
 AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 3, 4, 5, 6, 9
 MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1, 2, 5
-LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF = 1, 2, 3  # MAV_LANDED_STATE
 
 
 class SortieCut(FlightError):
@@ -421,7 +421,9 @@ def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
     alt = float(items[1].z) if len(items) > 1 else 10.0
     status.phase = "takeoff"
     on_status(status)
-    ap.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), "the take-off")
+    ap.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), "the take-off",
+               took_effect=lambda st: (st.relative_alt_m or 0.0) > 1.0
+               or st.landed_state in (LANDED_IN_AIR, LANDED_TAKEOFF))
     rec.wait(lambda st: (st.relative_alt_m or 0.0) > min(2.0, 0.5 * alt)
              or st.landed_state == LANDED_IN_AIR, 60, "the vehicle to report it is in the air",
              lt, lambda st: "it disarmed" if not st.armed else None)

@@ -69,10 +69,17 @@ class _Link:
         return self.rec.state.sysid or 1, 1
 
     def command(self, cmd: int, params, what: str, timeout_s: float = 5.0,
-                tries: int = 3) -> None:
-        """COMMAND_LONG until its COMMAND_ACK; a refusal is one line with the vehicle's words."""
+                tries: int = 3, took_effect=None) -> None:
+        """COMMAND_LONG until its COMMAND_ACK; a refusal is one line with the vehicle's words.
+
+        ``took_effect(state) -> bool``, for a command the vehicle will not run twice (a
+        take-off: ArduCopter refuses one in the air): when an answer was lost and the
+        vehicle is seen doing it, it ran; a retry is not sent, or its refusal is not one."""
         p = list(params) + [0.0] * (7 - len(params))
+        unanswered = False
         for _ in range(tries):
+            if unanswered and took_effect is not None and took_effect(self.rec.state):
+                return
             self.rec.flush("COMMAND_ACK")
             self.mav.command_long_send(*self.target, cmd, 0, *p)
             ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
@@ -80,7 +87,11 @@ class _Link:
                 ack = self.rec.take("COMMAND_ACK", timeout_s, lambda a: a.command == cmd)
             self.rec.check(self.lt, what)
             if ack is None:
+                unanswered = True
                 continue
+            if ack.result != 0 and unanswered and took_effect is not None \
+                    and took_effect(self.rec.state):
+                return
             if ack.result != 0:
                 said = self.rec.state.statustexts[-1:] or [""]
                 raise FlightError(f"the vehicle refused {what} "
