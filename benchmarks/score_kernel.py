@@ -132,6 +132,7 @@ def bench_site(config: str, repeats: int, table: list) -> None:
             row.update(new_ms=new * 1e3, ref_ms=ref * 1e3, new_cpu_ms=new_cpu * 1e3,
                        ref_cpu_ms=ref_cpu * 1e3)
     sc = bundle.site.scorer()
+    threads(sc, pop, repeats, row)
     views = np.concatenate([pop[0][:16], pop[-1][:16]])  # perturbed grid and random images
     differ, total = pair_disagreement(sc, views)
     print(f"  current vs reference kernel on {len(views)} images: {differ}/{total} point-camera "
@@ -144,6 +145,22 @@ def bench_site(config: str, repeats: int, table: list) -> None:
     row["los"] = los[1]
     row["load"] = os.getloadavg()[0]
     table.append(row)
+
+
+def threads(sc, pop: np.ndarray, repeats: int, row: dict) -> None:
+    """The population score (occlusion on) on one thread against all of numba's: how
+    much the second core gives (on a busy machine, nothing)."""
+    import numba
+    n = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one, _ = _median_wall_cpu(lambda: sc.score_population(pop), repeats)
+    finally:
+        numba.set_num_threads(n)
+    all_, _ = _median_wall_cpu(lambda: sc.score_population(pop), repeats)
+    print(f"  occlusion on, wall: 1 thread {one * 1e3:8.1f} ms, {n} threads {all_ * 1e3:8.1f} ms "
+          f"({one / all_:.2f} x; {load()})")
+    row["one_thread_ms"] = one * 1e3
 
 
 def generation_cost(config: str, table: list) -> None:
