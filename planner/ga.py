@@ -223,9 +223,10 @@ def _fit_count(views: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarra
 
 
 def random_plan(site: Site, n: int, rng: np.random.Generator, bounds: np.ndarray,
-                max_rounds: int = 200) -> np.ndarray:
-    """n random images, each re-drawn until it sees at least one ROI point."""
-    sc = site.scorer(occlusion=False)
+                max_rounds: int = 200, scorer: Scorer | None = None) -> np.ndarray:
+    """n random images, each re-drawn until it sees at least one ROI point (``scorer``:
+    the site's unoccluded scorer, when the caller has one already)."""
+    sc = site.scorer(occlusion=False) if scorer is None else scorer
     plan = _clip(site, rng.uniform(bounds[:, 0], bounds[:, 1], (n, 5)))
     blind = ~sc.sees_any(plan)
     for _ in range(max_rounds):
@@ -248,12 +249,13 @@ def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Gene
     grid = _fit_count(base, n, rng)
     pop = np.empty((params.population, n, 5))
     n_grid = params.population // 2
+    free = site.scorer(occlusion=False)  # one for all the random plans (its grids are big)
     for k in range(params.population):
         if k < n_grid:
             p = baselines.perturb(grid, rng, params.seed_noise_m, params.seed_noise_deg)
             pop[k] = _clip(site, p)
         else:
-            pop[k] = random_plan(site, n, rng, bounds)
+            pop[k] = random_plan(site, n, rng, bounds, scorer=free)
     return pop
 
 
