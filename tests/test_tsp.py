@@ -162,4 +162,4 @@ def test_blossom_cuts_prove_an_odd_lattice_tour_optimal():
     p = np.stack(np.meshgrid(np.arange(7) * 10.0, np.arange(7) * 6.0), -1).reshape(-1, 2)
     p = np.vstack([[-15.0, -10.0, 0.0], np.column_stack([p, np.full(49, 40.0)])])
     t = solve_tsp(euclidean_matrix(p), time_limit_s=120)
-    assert t.optimal and t.method == "milp"
+    assert t.optimal and t.method == "branch-and-cut"

@@ -1,0 +1,286 @@
+"""Branch-and-cut for the symmetric TSP: a proof of optimality, or the gap at a deadline.
+
+The LP has one variable per edge in [0, 1] and degree 2 at every node (HiGHS, dual
+simplex, warm-started from node to node). At every node of the search tree, violated
+subtour cuts (exact separation, :func:`planner.tsp_cuts.subtour_cuts`) and blossom
+cuts (:func:`planner.tsp_cuts.blossom_cuts`) are added until none is found or the
+bound stops moving; then the node branches on the fractional edge nearest 1/2 (x_e = 1
+first, depth first). All cuts are valid for every tour, so they stay in the LP for the
+rest of the search. Edges whose reduced cost proves they cannot improve on the best
+tour are fixed (at the root for good, at a node for its subtree). The incumbent is the
+heuristic tour; an integral LP solution that passes the subtour separation is a tour
+and replaces it when shorter.
+
+A node is pruned when its bound reaches the incumbent minus ``tol`` (1e-9 of the
+length for metric instances; just under 1 for integral ones), so a finished search
+proves that no tour is shorter than the incumbent by more than ``tol``. At the deadline
+the bound is the smallest bound of an open node (or of a pruned leaf).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.tsp_cuts import blossom_cuts, components, subtour_cuts
+
+
+@dataclass(frozen=True)
+class BranchCutResult:
+    """``order`` (n,) the best tour, its ``length``, the proven ``lower_bound``, whether
+    the search finished (``optimal``) and how many tree ``nodes`` it solved."""
+
+    order: np.ndarray
+    length: float
+    lower_bound: float
+    optimal: bool
+    nodes: int
+    root_bound: float
+
+
+def _new_lp():
+    """A silent HiGHS instance (``highspy.Highs`` prints its banner before any option
+    can be set; the planner prints nothing)."""
+    from highspy import _core
+
+    h = _core._Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    # Re-solves after a bound change or a new cut start from the last basis (dual
+    # simplex); presolve would throw that basis away each time.
+    h.setOptionValue("presolve", "off")
+    h.setOptionValue("solver", "simplex")
+    h.setOptionValue("simplex_strategy", 1)
+    return h
+
+
+class _Model:
+    """The LP relaxation on the complete graph, with its growing pool of cuts."""
+
+    def __init__(self, d: np.ndarray):
+        n = len(d)
+        self.n = n
+        self.d = d
+        self.iu, self.ju = np.triu_indices(n, 1)
+        self.m = len(self.iu)
+        self.edge_id = -np.ones((n, n), dtype=np.int64)
+        self.edge_id[self.iu, self.ju] = np.arange(self.m)
+        self.edge_id[self.ju, self.iu] = np.arange(self.m)
+        self.cost = d[self.iu, self.ju]
+        h = self.h = _new_lp()
+        m = self.m
+        h.addCols(m, self.cost, np.zeros(m), np.ones(m), 0, np.array([], np.int32),
+                  np.array([], np.int32), np.array([], np.float64))
+        rows = [self.edge_id[v][np.arange(n) != v] for v in range(n)]
+        starts = np.arange(0, n * (n - 1), n - 1, dtype=np.int32)
+        h.addRows(n, np.full(n, 2.0), np.full(n, 2.0), n * (n - 1), starts,
+                  np.concatenate(rows).astype(np.int32), np.ones(n * (n - 1)))
+        self.cols = np.arange(m)  # the edge of each LP column
+        self.col_of = np.arange(m)  # the LP column of each edge, -1 once dropped
+        self.cuts = 0
+
+    def restrict(self, keep: np.ndarray) -> None:
+        """Drop the columns of the edges not in ``keep`` (m,) bool, which the caller has
+        proven to be 0 in every tour it still looks for: a smaller LP, the same bound."""
+        drop = np.nonzero(~keep[self.cols])[0].astype(np.int32)
+        if not len(drop):
+            return
+        self.h.deleteCols(len(drop), drop)
+        self.cols = self.cols[keep[self.cols]]
+        self.col_of = -np.ones(self.m, dtype=np.int64)
+        self.col_of[self.cols] = np.arange(len(self.cols))
+
+    def inside(self, nodes: np.ndarray) -> np.ndarray:
+        """Edge indices with both ends in ``nodes``."""
+        return self.edge_id[np.ix_(nodes, nodes)][np.triu_indices(len(nodes), 1)]
+
+    def add_row(self, ids: np.ndarray, rhs: float) -> None:
+        """sum(x_e, e in ids) <= rhs (dropped edges, at 0, left out)."""
+        import highspy
+        c = self.col_of[ids]
+        c = c[c >= 0].astype(np.int32)
+        self.h.addRow(-highspy.kHighsInf, float(rhs), len(c), c, np.ones(len(c)))
+        self.cuts += 1
+
+    def set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Bounds (m,) of every edge (those of dropped edges are ignored)."""
+        k = len(self.cols)
+        self.h.changeColsBounds(k, np.arange(k, dtype=np.int32),
+                                lo[self.cols].astype(np.float64),
+                                hi[self.cols].astype(np.float64))
+
+    def solve(self, deadline: float):
+        """(status, bound, x, reduced costs): status 'ok', 'infeasible' or 'time'."""
+        import highspy
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            return "time", -math.inf, None, None
+        # HiGHS compares its time_limit with its run clock, which adds up over runs.
+        self.h.setOptionValue("time_limit", float(self.h.getRunTime() + remaining))
+        self.h.run()
+        st = self.h.getModelStatus()
+        if st == highspy.HighsModelStatus.kInfeasible:
+            return "infeasible", math.inf, None, None
+        if st != highspy.HighsModelStatus.kOptimal:
+            return "time", -math.inf, None, None
+        sol = self.h.getSolution()
+        x, rc = np.zeros(self.m), np.full(self.m, math.inf)
+        x[self.cols] = sol.col_value
+        rc[self.cols] = sol.col_dual
+        return "ok", float(self.h.getInfo().objective_function_value), x, rc
+
+    def separate(self, x: np.ndarray) -> int:
+        """Add the violated subtour cuts, else the violated blossom cuts; how many."""
+        found = 0
+        for s in subtour_cuts(x, self.iu, self.ju, self.n):
+            self.add_row(self.inside(s), len(s) - 1)
+            found += 1
+        if found:
+            return found
+        for handle, teeth in blossom_cuts(x, self.iu, self.ju, self.n):
+            self.add_row(np.concatenate([self.inside(handle), teeth]),
+                         len(handle) + (len(teeth) - 1) / 2)
+            found += 1
+        return found
+
+
+def _tour_from_x(model: _Model, x: np.ndarray, start: int) -> np.ndarray | None:
+    """The tour of an integral x (degree 2, one component), else None."""
+    if np.any(np.abs(x - np.round(x)) > 1e-6):
+        return None
+    chosen = np.nonzero(x > 0.5)[0]
+    if len(components(model.n, model.iu, model.ju, chosen)) != 1:
+        return None
+    nbr = [[] for _ in range(model.n)]
+    for a, b in zip(model.iu[chosen], model.ju[chosen]):
+        nbr[a].append(b)
+        nbr[b].append(a)
+    order, prev, cur = [start], -1, start
+    for _ in range(model.n - 1):
+        nxt = nbr[cur][0] if nbr[cur][0] != prev else nbr[cur][1]
+        order.append(nxt)
+        prev, cur = cur, nxt
+    return np.array(order, dtype=np.int64)
+
+
+def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: float,
+                   integral: bool = False, max_rounds: int = 50,
+                   strong: int = 0) -> BranchCutResult:
+    """Prove ``incumbent`` (a tour from ``start``) optimal for ``d``, or find a shorter
+    one and prove that, before ``deadline`` (``time.perf_counter()``)."""
+    model = _Model(d)
+    best = np.asarray(incumbent, dtype=np.int64)
+    best_len = float(d[best, np.roll(best, -1)].sum())
+
+    def tol() -> float:
+        return 1.0 - 1e-6 if integral else 1e-9 * max(1.0, best_len)
+
+    lo0, hi0 = np.zeros(model.m), np.ones(model.m)
+    # Each open node: (parent bound, fixings [(edge, value), ...]).
+    stack: list[tuple[float, list[tuple[int, int]]]] = [(-math.inf, [])]
+    leaf_min, nodes, root, root_bound = math.inf, 0, True, -math.inf
+    while stack:
+        parent_bound, fixes = stack.pop()
+        if parent_bound >= best_len - tol():
+            leaf_min = min(leaf_min, parent_bound)
+            continue
+        lo, hi = lo0.copy(), hi0.copy()
+        for e, v in fixes:
+            lo[e] = hi[e] = v
+        model.set_bounds(lo, hi)
+        nodes += 1
+        status, bound, x, rc, last = "time", parent_bound, None, None, -math.inf
+        for rnd in range(max_rounds):
+            status, z, x, rc = model.solve(deadline)
+            if status != "ok":
+                break
+            bound = max(bound, z)
+            if bound >= best_len - tol():
+                break
+            if not model.separate(x):
+                break
+            # Tailing off: a few rounds that raise the bound by almost nothing.
+            if rnd >= 3 and z - last < 1e-4 * tol() + 1e-7 * abs(z):
+                status, z, x, rc = model.solve(deadline)
+                if status == "ok":
+                    bound = max(bound, z)
+                break
+            last = z
+        if status == "time":
+            stack.append((parent_bound, fixes))
+            break
+        if status == "infeasible":  # no tour in this subtree
+            continue
+        if bound >= best_len - tol():
+            leaf_min = min(leaf_min, bound)
+            continue
+        tour = _tour_from_x(model, x, start)
+        if tour is not None:  # no subtour cut is violated: x is a tour
+            length = float(d[tour, np.roll(tour, -1)].sum())
+            if length < best_len:
+                best, best_len = tour, length
+            leaf_min = min(leaf_min, length)
+            continue
+        # Reduced-cost fixing: an edge whose change would push the bound past the best.
+        slack = best_len - tol() - bound
+        free = lo < hi
+        off = free & (x < 1e-9) & (rc > slack)
+        on = free & (x > 1 - 1e-9) & (-rc > slack)
+        if root:
+            hi0[off], lo0[on] = 0.0, 1.0
+            model.restrict(hi0 > 0)
+            root = False
+        else:
+            fixes = fixes + [(int(e), 0) for e in np.nonzero(off)[0]] + \
+                [(int(e), 1) for e in np.nonzero(on)[0]]
+        if nodes == 1:
+            root_bound = bound
+        frac = np.nonzero((x > 1e-6) & (x < 1 - 1e-6))[0]
+        if strong:
+            e, fixed = _strong_branch(model, frac, x, lo, hi, bound, best_len - tol(),
+                                      deadline, strong)
+            if fixed is not None:  # a child is pruned already: the node without it
+                stack.append((bound, fixes + [(e, fixed)]))
+                continue
+        else:
+            e = int(frac[np.argmin(np.abs(x[frac] - 0.5))])
+        stack.append((bound, fixes + [(e, 0)]))
+        stack.append((bound, fixes + [(e, 1)]))
+    lower = min([leaf_min] + [b for b, _ in stack])
+    if integral and math.isfinite(lower):
+        lower = math.ceil(lower - 1e-6)
+    lower = min(lower, best_len)
+    optimal = not stack
+    return BranchCutResult(best, best_len, lower if optimal or math.isfinite(lower) else 0.0,
+                           optimal, nodes, root_bound if nodes > 1 else lower)
+
+
+def _strong_branch(model: _Model, frac: np.ndarray, x: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray, bound: float, cutoff: float, deadline: float, k: int):
+    """The edge to branch on among the ``k`` most fractional: the one whose two
+    children's LP bounds (without new cuts) rise most (product rule). Returns (edge,
+    None), or (edge, value) when the child with the other value is pruned already (the
+    node then goes on with edge = value)."""
+    cand = frac[np.argsort(np.abs(x[frac] - 0.5))[:k]]
+    best_e, best_score = int(cand[0]), -1.0
+    cols = np.zeros(1, dtype=np.int32)
+    for e in cand:
+        cols[0] = e
+        gains = []
+        for v in (0.0, 1.0):
+            model.h.changeColsBounds(1, cols, np.array([v]), np.array([v]))
+            status, z, _, _ = model.solve(deadline)
+            gains.append(math.inf if status == "infeasible" else z if status == "ok"
+                         else bound)
+        model.h.changeColsBounds(1, cols, np.array([lo[e]]), np.array([hi[e]]))
+        if gains[0] >= cutoff:
+            return int(e), 1
+        if gains[1] >= cutoff:
+            return int(e), 0
+        score = max(gains[0] - bound, 1e-6) * max(gains[1] - bound, 1e-6)
+        if score > best_score:
+            best_e, best_score = int(e), score
+    return best_e, None
