@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.tsp_cuts import blossom_cuts, components, subtour_cuts
+from planner.tsp_cuts import blossom_cuts, components, exact_blossom_cuts, subtour_cuts
 
 
 @dataclass(frozen=True)
@@ -132,15 +132,19 @@ class _Model:
         rc[self.cols] = sol.col_dual
         return "ok", float(self.h.getInfo().objective_function_value), x, rc
 
-    def separate(self, x: np.ndarray) -> int:
-        """Add the violated subtour cuts, else the violated blossom cuts; how many."""
+    def separate(self, x: np.ndarray, exact: bool = False) -> int:
+        """Add the violated subtour cuts, else the violated blossom cuts (the heuristic's,
+        then, when ``exact`` and it found none, the exact separation's); how many."""
         found = 0
         for s in subtour_cuts(x, self.iu, self.ju, self.n):
             self.add_row(self.inside(s), len(s) - 1)
             found += 1
         if found:
             return found
-        for handle, teeth in blossom_cuts(x, self.iu, self.ju, self.n):
+        blossoms = blossom_cuts(x, self.iu, self.ju, self.n)
+        if not blossoms and exact:
+            blossoms = exact_blossom_cuts(x, self.iu, self.ju, self.n)
+        for handle, teeth in blossoms:
             self.add_row(np.concatenate([self.inside(handle), teeth]),
                          len(handle) + (len(teeth) - 1) / 2)
             found += 1
@@ -168,7 +172,7 @@ def _tour_from_x(model: _Model, x: np.ndarray, start: int) -> np.ndarray | None:
 
 def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: float,
                    integral: bool = False, max_rounds: int = 50,
-                   strong: int = 0) -> BranchCutResult:
+                   strong: int = 4, exact_depth: int = 0) -> BranchCutResult:
     """Prove ``incumbent`` (a tour from ``start``) optimal for ``d``, or find a shorter
     one and prove that, before ``deadline`` (``time.perf_counter()``)."""
     model = _Model(d)
@@ -179,11 +183,11 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
         return 1.0 - 1e-6 if integral else 1e-9 * max(1.0, best_len)
 
     lo0, hi0 = np.zeros(model.m), np.ones(model.m)
-    # Each open node: (parent bound, fixings [(edge, value), ...]).
-    stack: list[tuple[float, list[tuple[int, int]]]] = [(-math.inf, [])]
+    # Each open node: (parent bound, fixings [(edge, value), ...], depth).
+    stack: list[tuple[float, list[tuple[int, int]], int]] = [(-math.inf, [], 0)]
     leaf_min, nodes, root, root_bound = math.inf, 0, True, -math.inf
     while stack:
-        parent_bound, fixes = stack.pop()
+        parent_bound, fixes, depth = stack.pop()
         if parent_bound >= best_len - tol():
             leaf_min = min(leaf_min, parent_bound)
             continue
@@ -192,25 +196,21 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             lo[e] = hi[e] = v
         model.set_bounds(lo, hi)
         nodes += 1
-        status, bound, x, rc, last = "time", parent_bound, None, None, -math.inf
-        for rnd in range(max_rounds):
+        status, bound, x, rc, history = "time", parent_bound, None, None, []
+        for rnd in range(max_rounds if depth else 4 * max_rounds):
             status, z, x, rc = model.solve(deadline)
             if status != "ok":
                 break
             bound = max(bound, z)
-            if bound >= best_len - tol():
+            # Tailing off: five rounds of cuts that raised the bound by almost nothing.
+            if bound >= best_len - tol() or (
+                    len(history) >= 5 and z - history[-5] < 1e-6 * abs(z) + 1e-9):
                 break
-            if not model.separate(x):
+            history.append(z)
+            if not model.separate(x, exact=depth <= exact_depth):
                 break
-            # Tailing off: a few rounds that raise the bound by almost nothing.
-            if rnd >= 3 and z - last < 1e-4 * tol() + 1e-7 * abs(z):
-                status, z, x, rc = model.solve(deadline)
-                if status == "ok":
-                    bound = max(bound, z)
-                break
-            last = z
         if status == "time":
-            stack.append((parent_bound, fixes))
+            stack.append((parent_bound, fixes, depth))
             break
         if status == "infeasible":  # no tour in this subtree
             continue
@@ -243,13 +243,13 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             e, fixed = _strong_branch(model, frac, x, lo, hi, bound, best_len - tol(),
                                       deadline, strong)
             if fixed is not None:  # a child is pruned already: the node without it
-                stack.append((bound, fixes + [(e, fixed)]))
+                stack.append((bound, fixes + [(e, fixed)], depth))
                 continue
         else:
             e = int(frac[np.argmin(np.abs(x[frac] - 0.5))])
-        stack.append((bound, fixes + [(e, 0)]))
-        stack.append((bound, fixes + [(e, 1)]))
-    lower = min([leaf_min] + [b for b, _ in stack])
+        stack.append((bound, fixes + [(e, 0)], depth + 1))
+        stack.append((bound, fixes + [(e, 1)], depth + 1))
+    lower = min([leaf_min] + [b for b, _, _ in stack])
     if integral and math.isfinite(lower):
         lower = math.ceil(lower - 1e-6)
     lower = min(lower, best_len)

@@ -56,13 +56,93 @@ def _phase_cuts(w, limit):
     return masks[:found], values[:found]
 
 
+@nb.njit(cache=True)
+def _labels(n, a, b):
+    """Component label (its smallest node) of every node of the graph of edges a-b."""
+    root = np.arange(n)
+    for k in range(a.size):
+        u, v = a[k], b[k]
+        while root[u] != u:
+            u = root[u]
+        while root[v] != v:
+            v = root[v]
+        if u != v:
+            root[max(u, v)] = min(u, v)
+    for v in range(n):
+        r = v
+        while root[r] != r:
+            r = root[r]
+        root[v] = r
+    return root
+
+
 def components(n: int, iu: np.ndarray, ju: np.ndarray, sel: np.ndarray) -> list[np.ndarray]:
     """Connected components of the graph of the edges ``sel`` (indices into iu, ju)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    g = coo_matrix((np.ones(len(sel)), (iu[sel], ju[sel])), shape=(n, n))
-    k, labels = connected_components(g, directed=False)
-    return [np.nonzero(labels == c)[0] for c in range(k)]
+    labels = _labels(n, iu[sel], ju[sel])
+    return [np.nonzero(labels == c)[0] for c in np.unique(labels)]
+
+
+@nb.njit(cache=True)
+def _arcs(n, a, b, w):
+    """CSR residual graph of the undirected edges a-b of capacity w: (start (n+1,),
+    head, reverse arc, capacity)."""
+    deg = np.zeros(n + 1, dtype=np.int64)
+    for k in range(a.size):
+        deg[a[k] + 1] += 1
+        deg[b[k] + 1] += 1
+    start = np.cumsum(deg)
+    fill = start[:-1].copy()
+    head = np.empty(2 * a.size, dtype=np.int64)
+    rev = np.empty(2 * a.size, dtype=np.int64)
+    cap = np.empty(2 * a.size)
+    for k in range(a.size):
+        i, j = fill[a[k]], fill[b[k]]
+        head[i], head[j] = b[k], a[k]
+        rev[i], rev[j] = j, i
+        cap[i], cap[j] = w[k], w[k]
+        fill[a[k]] += 1
+        fill[b[k]] += 1
+    return start, head, rev, cap
+
+
+@nb.njit(cache=True)
+def _min_cut(start, head, rev, cap0, s, t, limit):
+    """Maximum s-t flow (Edmonds-Karp) and the source side of a minimum cut (the nodes
+    reachable in the residual graph); stopped at ``limit`` (the side is then no cut)."""
+    n = start.size - 1
+    cap = cap0.copy()
+    flow = 0.0
+    pred = np.empty(n, dtype=np.int64)
+    queue = np.empty(n, dtype=np.int64)
+    while flow < limit:
+        pred[:] = -1
+        pred[s] = -2
+        queue[0], qh, qt = s, 0, 1
+        while qh < qt and pred[t] == -1:
+            u = queue[qh]
+            qh += 1
+            for k in range(start[u], start[u + 1]):
+                v = head[k]
+                if pred[v] == -1 and cap[k] > 1e-12:
+                    pred[v] = k
+                    queue[qt] = v
+                    qt += 1
+        if pred[t] == -1:
+            break
+        push, v = np.inf, t
+        while v != s:
+            k = pred[v]
+            push = min(push, cap[k])
+            v = head[rev[k]]
+        v = t
+        while v != s:
+            k = pred[v]
+            cap[k] -= push
+            cap[rev[k]] += push
+            v = head[rev[k]]
+        flow += push
+    side = pred != -1
+    return flow, side
 
 
 def subtour_cuts(x: np.ndarray, iu: np.ndarray, ju: np.ndarray, n: int,
@@ -130,4 +210,47 @@ def blossom_cuts(x: np.ndarray, iu: np.ndarray, ju: np.ndarray, n: int,
         lhs = x[inner].sum() + x[ones[cross]].sum()
         if lhs > len(members) + (k - 1) / 2 + eps:
             out.append((members, ones[cross]))
+    return out
+
+
+def exact_blossom_cuts(x: np.ndarray, iu: np.ndarray, ju: np.ndarray, n: int,
+                       eps: float = 1e-6) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Violated blossom inequalities by Letchford, Reinelt and Theis's separation
+    (2008, "Odd minimum cut sets and b-matchings revisited"), as (handle, teeth).
+
+    Edge weights min(x_e, 1 - x_e). For every minimum cut delta(H) of the Gomory-Hu
+    tree of those weights (Gusfield: n - 1 maximum flows), the teeth are the edges of delta(H) above 1/2, and
+    when they are even in number the one nearest 1/2 changes side; the inequality is
+    violated when the teeth's shortfall x(delta(H) \\ T) + sum(1 - x_e, T) is below 1.
+    """
+    support = np.nonzero(x > eps)[0]
+    a, b, xs = iu[support], ju[support], x[support]
+    heavy = xs > 0.5
+    w = np.minimum(xs, 1 - xs)
+    arcs = _arcs(n, a, b, w)
+    parent = np.zeros(n, dtype=np.int64)
+    out, seen = [], set()
+    for s in range(1, n):
+        t = int(parent[s])
+        flow, inside = _min_cut(*arcs, s, t, np.inf)
+        later = np.arange(s + 1, n)
+        parent[later[inside[later] & (parent[later] == t)]] = s
+        if flow >= 1 - eps or not 1 < inside.sum() < n - 1:
+            continue  # no cut below 1 separates s and t
+        cross = inside[a] != inside[b]
+        teeth = heavy & cross
+        value = w[cross].sum()
+        if teeth.sum() % 2 == 0:
+            k = np.nonzero(cross)[0]
+            j = k[np.argmin(np.abs(1 - 2 * xs[k]))]
+            value += abs(1 - 2 * xs[j])
+            teeth[j] = not teeth[j]
+        if value < 1 - eps:
+            handle = np.nonzero(inside)[0]
+            if 2 * len(handle) > n:
+                handle = np.nonzero(~inside)[0]
+            key = handle.tobytes()
+            if key not in seen:
+                seen.add(key)
+                out.append((handle, support[teeth]))
     return out

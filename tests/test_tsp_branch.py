@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner.tsp import euclidean_matrix, heuristic_tour, solve_tsp, tour_length
-from planner.tsp_branch import branch_and_cut
+from planner.tsp_branch import _Model, branch_and_cut
 from planner.tsp_cuts import _phase_cuts, subtour_cuts
 
 
@@ -39,19 +39,38 @@ def held_karp(d: np.ndarray) -> float:
     return float((best[full - 1] + d[1:, 0]).min())
 
 
+def heuristic_cut_bound(d: np.ndarray) -> float:
+    """The previous solver's bound: the LP with every subtour cut and the blossom cuts
+    the Padberg-Hong heuristic finds, without branching."""
+    model = _Model(d)
+    while True:
+        status, z, x, _ = model.solve(time.perf_counter() + 30)
+        assert status == "ok"
+        if not model.separate(x, exact=False):
+            return z
+
+
 @pytest.mark.parametrize("grid", [(3, 4, 10.0, 6.0, (12.0, -9.0)),
-                                  (4, 3, 8.0, 14.8, (-5.0, -5.0))])
+                                  (4, 3, 8.0, 14.8, (-5.0, -5.0)),
+                                  (3, 4, 10.0, 6.0, (-20.0, 0.0))])
 def test_lattice_with_home_off_the_grid_proved_optimal(grid):
-    # The subtour + blossom LP alone stops short of the optimum here (root bound below
-    # it), so the proof needs the branching; the length is checked by Held-Karp.
+    # The previous cuts leave the bound short of the optimum here; exact blossom
+    # separation and branching prove it. The length is checked by Held-Karp.
     nx, ny, dx, dy, home = grid
     d = euclidean_matrix(lattice_with_home(nx, ny, dx, dy, home))
     r = branch_and_cut(d, 0, heuristic_tour(d, 0), time.perf_counter() + 60)
-    assert r.optimal and r.nodes > 1
-    assert r.root_bound < r.length - 0.5
-    assert r.length == pytest.approx(held_karp(d), abs=1e-9)
+    optimum = held_karp(d)
+    assert heuristic_cut_bound(d) < optimum - 0.5
+    assert r.optimal and r.length == pytest.approx(optimum, abs=1e-9)
     assert r.lower_bound == pytest.approx(r.length, abs=1e-6)
     assert tour_length(d, r.order) == pytest.approx(r.length)
+
+
+def test_branching_closes_what_the_root_cuts_leave():
+    d = euclidean_matrix(lattice_with_home(3, 4, 10.0, 6.0, (-20.0, 0.0)))
+    r = branch_and_cut(d, 0, heuristic_tour(d, 0), time.perf_counter() + 60, strong=0)
+    assert r.nodes > 1 and r.root_bound < r.length - 0.5
+    assert r.optimal and r.length == pytest.approx(held_karp(d), abs=1e-9)
 
 
 def test_branch_and_cut_finds_a_shorter_tour_than_a_poor_incumbent():
