@@ -1,6 +1,6 @@
 """Tours: time to the proven optimum beside LKH-3 and OR-Tools, and large tours in seconds.
 
-    python benchmarks/tsp.py [--repeats 3] [--limit 120] [--large-limit 5] [--quick]
+    python benchmarks/tsp.py [--repeats 3] [--limit 60] [--large-limit 5] [--quick]
                              [--part exact|large|all]
 
 Part 1, exact (one run, the same instances for every solver): TSPLIB instances of 48-150
@@ -24,6 +24,7 @@ needs ../shared/data/tsp/ for the TSPLIB instances (skipped when absent).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -40,8 +41,8 @@ TSPLIB = ["att48", "berlin52", "st70", "pr76", "kroA100", "lin105", "ch130", "ch
           "kroA150"]
 SITES = ["demo", "case1_spillway", "alexandria_block"]
 LATTICES = [(7, 7), (9, 11), (12, 12)]
-SCALE = 1000.0
-LKH_MAX_NODES = 2500  # elkai passes the matrix as text: 5,000 nodes take minutes to parse  # metre instances go to LKH-3 and OR-Tools as integer millimetres
+SCALE = 1000.0  # metre instances go to LKH-3 and OR-Tools as integer millimetres
+LKH_MAX_NODES = 2500  # elkai passes the matrix as text: 5,000 nodes take minutes to parse
 
 
 def lattice(nx: int, ny: int) -> np.ndarray:
@@ -149,16 +150,21 @@ def exact_instances(quick: bool):
 def part_exact(args, have_lkh: bool, have_ort: bool) -> None:
     from planner.tsp import solve_tsp
 
-    print(f"\n{'instance':<22}{'n':>5}{'optimum':>12}{'fly-plan s':>11}{'proved':>8}"
-          f"{'LKH-3 s (runs)':>16}{'OR-Tools s':>12}")
+    print(f"\n{'instance':<22}{'n':>5}{'tour':>12}{'bound':>12}{'fly-plan s':>11}{'cpu s':>7}"
+          f"{'proved':>8}{'LKH-3 s (runs)':>16}{'OR-Tools s':>12}")
     for name, d, integral, known in exact_instances(args.quick):
-        times, proved, length = [], True, None
+        times, cpus, proved, t = [], [], True, None
         for _ in range(args.repeats):
+            c0 = time.process_time()
             t = solve_tsp(d, time_limit_s=args.limit, integral=integral)
+            cpus.append(time.process_time() - c0)
             times.append(t.seconds)
             proved &= t.optimal
-            length = t.length_m
-        flag = "yes" if proved and (known is None or round(length) == known) else "NO"
+            if not t.optimal:
+                break  # a timeout: once is enough
+        length = t.length_m
+        flag = "yes" if proved and (known is None or round(length) == known) else \
+            f"gap {100 * t.gap:.2f}%" if not proved else "WRONG"
         lkh = ort = "-"
         if have_lkh:
             s, runs = lkh_time_to(d, length, integral, args.limit)
@@ -166,8 +172,9 @@ def part_exact(args, have_lkh: bool, have_ort: bool) -> None:
         if have_ort:
             s = ortools_time_to(d, length, integral, args.limit)
             ort = f"{s:.2f}" if s is not None else f"not in {args.limit:g}"
-        print(f"{name:<22}{len(d):>5}{length:>12.2f}{statistics.median(times):>11.2f}"
-              f"{flag:>8}{lkh:>16}{ort:>12}", flush=True)
+        print(f"{name:<22}{len(d):>5}{length:>12.3f}{t.lower_bound:>12.3f}"
+              f"{statistics.median(times):>11.2f}{statistics.median(cpus):>7.2f}{flag:>8}"
+              f"{lkh:>16}{ort:>12}", flush=True)
 
 
 def part_large(args, have_lkh: bool) -> None:
@@ -200,7 +207,7 @@ def part_large(args, have_lkh: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--limit", type=float, default=120.0,
+    ap.add_argument("--limit", type=float, default=60.0,
                     help="time limit of each exact solve and of the others' searches (s)")
     ap.add_argument("--large-limit", type=float, default=5.0,
                     help="time_limit_s of the large tours (s)")
@@ -208,7 +215,9 @@ def main() -> None:
     ap.add_argument("--part", choices=("exact", "large", "all"), default="all")
     args = ap.parse_args()
     have_lkh, have_ort = _have("elkai"), _have("ortools")
-    print(f"machine: {machine()}; LKH-3 (elkai): {'yes' if have_lkh else 'not installed'}; "
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"machine: {machine()}; load {load:.2f}; LKH-3 (elkai): "
+          f"{'yes' if have_lkh else 'not installed'}; "
           f"OR-Tools: {'yes' if have_ort else 'not installed'}")
     # Warm the numba kernels so that the first instance does not pay their loading.
     from planner.tsp import euclidean_matrix, solve_tsp

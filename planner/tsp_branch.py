@@ -1,15 +1,18 @@
 """Branch-and-cut for the symmetric TSP: a proof of optimality, or the gap at a deadline.
 
 The LP has one variable per edge in [0, 1] and degree 2 at every node (HiGHS, dual
-simplex, warm-started from node to node). At every node of the search tree, violated
-subtour cuts (exact separation, :func:`planner.tsp_cuts.subtour_cuts`) and blossom
-cuts (:func:`planner.tsp_cuts.blossom_cuts`) are added until none is found or the
-bound stops moving; then the node branches on the fractional edge nearest 1/2 (x_e = 1
-first, depth first). All cuts are valid for every tour, so they stay in the LP for the
-rest of the search. Edges whose reduced cost proves they cannot improve on the best
-tour are fixed (at the root for good, at a node for its subtree). The incumbent is the
-heuristic tour; an integral LP solution that passes the subtour separation is a tour
-and replaces it when shorter.
+simplex without presolve, warm-started from node to node). At every node of the search
+tree, violated subtour cuts (exact separation, :func:`planner.tsp_cuts.subtour_cuts`)
+and blossom cuts (the Padberg-Hong heuristic, :func:`planner.tsp_cuts.blossom_cuts`;
+at the root also the exact separation, :func:`planner.tsp_cuts.exact_blossom_cuts`,
+which lifts the bound of survey lattices most) are added until none is found or the
+bound stops moving. Then the node branches on one of the fractional edges nearest 1/2,
+the one whose two children's LP bounds rise most (strong branching), x_e = 1 first,
+depth first. All cuts are valid for every tour, so they stay in the LP for the rest of
+the search. Edges whose reduced cost proves they cannot be in a tour shorter than the
+best are fixed (at the root for good, and dropped from the LP; at a node for its
+subtree). The incumbent is the heuristic tour; an integral LP solution that passes the
+subtour separation is a tour and replaces it when shorter.
 
 A node is pruned when its bound reaches the incumbent minus ``tol`` (1e-9 of the
 length for metric instances; just under 1 for integral ones), so a finished search
@@ -80,7 +83,23 @@ class _Model:
                   np.concatenate(rows).astype(np.int32), np.ones(n * (n - 1)))
         self.cols = np.arange(m)  # the edge of each LP column
         self.col_of = np.arange(m)  # the LP column of each edge, -1 once dropped
-        self.cuts = 0
+        self.cuts = 0  # cuts added in all
+        self.rhs: list[float] = []  # right-hand side of each cut row (rows n, n+1, ...)
+
+    def purge(self, most: int) -> None:
+        """Delete the cut rows slack at the last LP solution once there are more than
+        ``most``: a smaller LP to re-solve at every node. The current bound is unchanged;
+        a deleted cut comes back when it is violated again."""
+        if len(self.rhs) <= most:
+            return
+        act = np.asarray(self.h.getSolution().row_value)[self.n:]
+        if len(act) != len(self.rhs):  # cuts added since the last solve
+            return
+        slack = act < np.asarray(self.rhs) - 1e-6
+        drop = (self.n + np.nonzero(slack)[0]).astype(np.int32)
+        if len(drop):
+            self.h.deleteRows(len(drop), drop)
+            self.rhs = [r for r, sl in zip(self.rhs, slack) if not sl]
 
     def restrict(self, keep: np.ndarray) -> None:
         """Drop the columns of the edges not in ``keep`` (m,) bool, which the caller has
@@ -104,6 +123,7 @@ class _Model:
         c = c[c >= 0].astype(np.int32)
         self.h.addRow(-highspy.kHighsInf, float(rhs), len(c), c, np.ones(len(c)))
         self.cuts += 1
+        self.rhs.append(float(rhs))
 
     def set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Bounds (m,) of every edge (those of dropped edges are ignored)."""
@@ -184,7 +204,8 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
 
     lo0, hi0 = np.zeros(model.m), np.ones(model.m)
     # Each open node: (parent bound, fixings [(edge, value), ...], depth).
-    stack: list[tuple[float, list[tuple[int, int]], int]] = [(-math.inf, [], 0)]
+    stack = _Open()
+    stack.append((-math.inf, [], 0))
     leaf_min, nodes, root, root_bound = math.inf, 0, True, -math.inf
     while stack:
         parent_bound, fixes, depth = stack.pop()
@@ -224,6 +245,7 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
                 best, best_len = tour, length
             leaf_min = min(leaf_min, length)
             continue
+        model.purge(most=6 * model.n)
         # Reduced-cost fixing: an edge whose change would push the bound past the best.
         slack = best_len - tol() - bound
         free = lo < hi
@@ -239,6 +261,9 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
         if nodes == 1:
             root_bound = bound
         frac = np.nonzero((x > 1e-6) & (x < 1 - 1e-6))[0]
+        if not len(frac):  # integral subtours the cut loop stopped on: cut them again
+            stack.append((bound, fixes, depth))
+            continue
         if strong:
             e, fixed = _strong_branch(model, frac, x, lo, hi, bound, best_len - tol(),
                                       deadline, strong)
@@ -249,13 +274,37 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             e = int(frac[np.argmin(np.abs(x[frac] - 0.5))])
         stack.append((bound, fixes + [(e, 0)], depth + 1))
         stack.append((bound, fixes + [(e, 1)], depth + 1))
-    lower = min([leaf_min] + [b for b, _, _ in stack])
+    lower = min([leaf_min] + stack.bounds())
     if integral and math.isfinite(lower):
         lower = math.ceil(lower - 1e-6)
     lower = min(lower, best_len)
     optimal = not stack
     return BranchCutResult(best, best_len, lower if optimal or math.isfinite(lower) else 0.0,
                            optimal, nodes, root_bound if nodes > 1 else lower)
+
+
+class _Open:
+    """The open nodes (bound, fixings, depth), best bound first (deepest, then newest,
+    among equal bounds): the bound that a timeout reports rises as the search goes."""
+
+    def __init__(self):
+        self.heap: list = []
+        self.count = 0
+
+    def append(self, node: tuple[float, list, int]) -> None:
+        import heapq
+        self.count += 1
+        heapq.heappush(self.heap, (node[0], -node[2], -self.count, node))
+
+    def pop(self) -> tuple[float, list, int]:
+        import heapq
+        return heapq.heappop(self.heap)[3]
+
+    def bounds(self) -> list[float]:
+        return [item[0] for item in self.heap]
+
+    def __len__(self) -> int:
+        return len(self.heap)
 
 
 def _strong_branch(model: _Model, frac: np.ndarray, x: np.ndarray, lo: np.ndarray,
