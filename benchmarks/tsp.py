@@ -1,7 +1,7 @@
 """Tours: time to the proven optimum beside LKH-3 and OR-Tools, and large tours in seconds.
 
-    python benchmarks/tsp.py [--repeats 3] [--limit 60] [--large-limit 5] [--quick]
-                             [--part exact|large|all]
+    python benchmarks/tsp.py [--repeats 3] [--limit 60] [--others-limit 20]
+                             [--large-limit 5] [--quick] [--part exact|large|all]
 
 Part 1, exact (one run, the same instances for every solver): TSPLIB instances of 48-150
 nodes and survey-grid (lattice) tours of up to 150 nodes: the grids of the shipped sites
@@ -151,7 +151,7 @@ def part_exact(args, have_lkh: bool, have_ort: bool) -> None:
     from planner.tsp import solve_tsp
 
     print(f"\n{'instance':<22}{'n':>5}{'tour':>12}{'bound':>12}{'fly-plan s':>11}{'cpu s':>7}"
-          f"{'proved':>8}{'LKH-3 s (runs)':>16}{'OR-Tools s':>12}")
+          f"{'proved':>11}{'LKH-3 s (runs)':>16}{'OR-Tools s':>12}")
     for name, d, integral, known in exact_instances(args.quick):
         times, cpus, proved, t = [], [], True, None
         for _ in range(args.repeats):
@@ -167,13 +167,13 @@ def part_exact(args, have_lkh: bool, have_ort: bool) -> None:
             f"gap {100 * t.gap:.2f}%" if not proved else "WRONG"
         lkh = ort = "-"
         if have_lkh:
-            s, runs = lkh_time_to(d, length, integral, args.limit)
+            s, runs = lkh_time_to(d, length, integral, args.others_limit)
             lkh = f"{s:.2f} ({runs})" if s is not None else f"not ({runs})"
         if have_ort:
-            s = ortools_time_to(d, length, integral, args.limit)
-            ort = f"{s:.2f}" if s is not None else f"not in {args.limit:g}"
+            s = ortools_time_to(d, length, integral, args.others_limit)
+            ort = f"{s:.2f}" if s is not None else f"not in {args.others_limit:g}"
         print(f"{name:<22}{len(d):>5}{length:>12.3f}{t.lower_bound:>12.3f}"
-              f"{statistics.median(times):>11.2f}{statistics.median(cpus):>7.2f}{flag:>8}"
+              f"{statistics.median(times):>11.2f}{statistics.median(cpus):>7.2f}{flag:>11}"
               f"{lkh:>16}{ort:>12}", flush=True)
 
 
@@ -208,7 +208,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--limit", type=float, default=60.0,
-                    help="time limit of each exact solve and of the others' searches (s)")
+                    help="time limit of each exact solve (s)")
+    ap.add_argument("--others-limit", type=float, default=20.0,
+                    help="time limit of LKH-3's and OR-Tools' searches for that length (s)")
     ap.add_argument("--large-limit", type=float, default=5.0,
                     help="time_limit_s of the large tours (s)")
     ap.add_argument("--quick", action="store_true", help="a few instances only")

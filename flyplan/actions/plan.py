@@ -215,6 +215,7 @@ def _plan_entry(computed: dict, name: str) -> dict:
     tour = computed["tours"][name]
     return {**computed["scores"][name].summary(), "tour_length_m": round(tour.length_m, 3),
             "tour_optimal": tour.optimal, "tour_gap": round(tour.gap, 6),
+            "tour_seconds": round(tour.seconds, 3),
             "mission": mission_summary(computed["missions"][name])}
 
 
