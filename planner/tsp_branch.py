@@ -219,9 +219,10 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
         nodes += 1
         status, bound, x, rc, history = "time", parent_bound, None, None, []
         for rnd in range(max_rounds if depth else 4 * max_rounds):
-            status, z, x, rc = model.solve(deadline)
+            status, z, x_new, rc_new = model.solve(deadline)
             if status != "ok":
                 break
+            lp, x, rc = z, x_new, rc_new  # the LP value that x and rc belong to
             bound = max(bound, z)
             # Tailing off: five rounds of cuts that raised the bound by almost nothing.
             if bound >= best_len - tol() or (
@@ -246,8 +247,9 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             leaf_min = min(leaf_min, length)
             continue
         model.purge(most=6 * model.n)
-        # Reduced-cost fixing: an edge whose change would push the bound past the best.
-        slack = best_len - tol() - bound
+        # Reduced-cost fixing: an edge whose change would push the LP's value past the
+        # best (the LP's own value: the node's bound may be its parent's, cuts purged).
+        slack = best_len - tol() - lp
         free = lo < hi
         off = free & (x < 1e-9) & (rc > slack)
         on = free & (x > 1 - 1e-9) & (-rc > slack)

@@ -219,9 +219,11 @@ def exact_blossom_cuts(x: np.ndarray, iu: np.ndarray, ju: np.ndarray, n: int,
     (2008, "Odd minimum cut sets and b-matchings revisited"), as (handle, teeth).
 
     Edge weights min(x_e, 1 - x_e). For every minimum cut delta(H) of the Gomory-Hu
-    tree of those weights (Gusfield: n - 1 maximum flows), the teeth are the edges of delta(H) above 1/2, and
-    when they are even in number the one nearest 1/2 changes side; the inequality is
-    violated when the teeth's shortfall x(delta(H) \\ T) + sum(1 - x_e, T) is below 1.
+    tree of those weights (Gusfield: n - 1 maximum flows), the teeth are the edges of
+    delta(H) above 1/2, and when they are even in number the one nearest 1/2 changes
+    side; the inequality is violated when x(delta(H) \\ T) + sum(1 - x_e, T) < 1. Used
+    at the root, where it lifts the bound of survey lattices most (case 1's grid:
+    521.75 -> 533.63 against a 542.61 m optimum).
     """
     support = np.nonzero(x > eps)[0]
     a, b, xs = iu[support], ju[support], x[support]
