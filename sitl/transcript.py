@@ -311,21 +311,17 @@ def _close(a: float, b: float) -> bool:
 
 def _photo_angles(client: Client, gimbal_pitch_deg: float) -> dict:
     """Which attitude a photo message carries: the vehicle's or the camera's."""
-    fb = client.latest.get("CAMERA_FEEDBACK")
-    cap = client.latest.get("CAMERA_IMAGE_CAPTURED")
+    fb, cap = client.latest.get("CAMERA_FEEDBACK"), client.latest.get("CAMERA_IMAGE_CAPTURED")
     out: dict = {}
     if fb is not None:
-        veh = _attitudes_around(client, fb)
-        pitches = [a[1] for a in veh]
-        # the shutter fell between the two: the vehicle's pitch then lies between theirs
-        is_vehicle = (any(_close(fb.pitch, p) for p in pitches)
-                      or min(pitches) - ANGLE_TOL_DEG <= fb.pitch <= max(pitches) + ANGLE_TOL_DEG)
+        veh = _attitudes_around(client, fb)  # the shutter's pitch: between its neighbours'
+        is_vehicle = min(a[1] for a in veh) - ANGLE_TOL_DEG <= fb.pitch \
+            <= max(a[1] for a in veh) + ANGLE_TOL_DEG
         out["feedback"] = {
             "img_idx": fb.img_idx, "cam_idx": fb.cam_idx, "flags": fb.flags,
             "compid": fb.get_srcComponent(),
-            "pitch_is": "vehicle" if is_vehicle and not
-            _close(fb.pitch, gimbal_pitch_deg) else (
-                "camera" if _close(fb.pitch, gimbal_pitch_deg) else "other"),
+            "pitch_is": "camera" if _close(fb.pitch, gimbal_pitch_deg) else (
+                "vehicle" if is_vehicle else "other"),
             "yaw_is_vehicle": any(_close(fb.yaw, a[2]) for a in veh)}
     if cap is not None:
         veh = _attitudes_around(client, cap)
@@ -340,20 +336,14 @@ def _photo_angles(client: Client, gimbal_pitch_deg: float) -> dict:
 
 
 def _attitudes_around(client: Client, msg) -> list[tuple[float, float, float]]:
-    """(roll, pitch, yaw) in degrees of the ATTITUDE messages just before and after ``msg``.
-
-    The photo message carries the attitude at the shutter; the newest ATTITUDE may be
-    from later, after the vehicle has pitched into its next leg (a loaded machine reads
-    the socket late), so the photo is compared with its neighbours in arrival order.
-    """
-    idx = next((i for i in range(len(client.log) - 1, -1, -1) if client.log[i] is msg), None)
-    if idx is None:
-        return [(0.0, 0.0, 0.0)]
-    before = next((m for m in reversed(client.log[:idx]) if m.get_type() == "ATTITUDE"), None)
-    after = next((m for m in client.log[idx + 1:] if m.get_type() == "ATTITUDE"), None)
-    near = [m for m in (before, after) if m is not None]
-    return [(math.degrees(m.roll), math.degrees(m.pitch), math.degrees(m.yaw))
-            for m in near] or [(0.0, 0.0, 0.0)]
+    """(roll, pitch, yaw) in degrees of the ATTITUDEs just before and after ``msg``: the
+    photo carries the shutter's attitude, the newest ATTITUDE may be from the next leg."""
+    idx = max((i for i, m in enumerate(client.log) if m is msg), default=None)
+    near = [] if idx is None else [
+        next((m for m in seq if m.get_type() == "ATTITUDE"), None)
+        for seq in (reversed(client.log[:idx]), client.log[idx + 1:])]
+    return [tuple(math.degrees(a) for a in (m.roll, m.pitch, m.yaw))
+            for m in near if m is not None] or [(0.0, 0.0, 0.0)]
 
 
 # --- the script --------------------------------------------------------------------------
