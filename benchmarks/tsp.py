@@ -153,6 +153,8 @@ def part_exact(args, have_lkh: bool, have_ort: bool) -> None:
     print(f"\n{'instance':<22}{'n':>5}{'tour':>12}{'bound':>12}{'fly-plan s':>11}{'cpu s':>7}"
           f"{'proved':>11}{'LKH-3 s (runs)':>16}{'OR-Tools s':>12}")
     for name, d, integral, known in exact_instances(args.quick):
+        if args.only not in name:
+            continue
         times, cpus, proved, t = [], [], True, None
         for _ in range(args.repeats):
             c0 = time.process_time()
@@ -215,6 +217,8 @@ def main() -> None:
                     help="time_limit_s of the large tours (s)")
     ap.add_argument("--quick", action="store_true", help="a few instances only")
     ap.add_argument("--part", choices=("exact", "large", "all"), default="all")
+    ap.add_argument("--only", default="",
+                    help="exact part: only the instances whose name contains this (e.g. 9x11)")
     args = ap.parse_args()
     have_lkh, have_ort = _have("elkai"), _have("ortools")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

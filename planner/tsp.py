@@ -171,12 +171,18 @@ def heuristic_tour(dist: np.ndarray, start: int = 0, kicks: int | None = None, s
     t0 = time.perf_counter()
     kicks = 8 * n if kicks is None else kicks
     tour = _local_search(dist, _nearest_neighbour(dist, int(start)))
+    return _rotate(_more_kicks(dist, tour, kicks, seed, t0 + time_limit_s), start)
+
+
+def _more_kicks(dist, tour, kicks, seed, deadline):
+    """The iterated local search from ``tour``: ``kicks`` kicks, stopped at ``deadline``
+    (``time.perf_counter()``) between chunks of 50."""
     done, chunk = 0, 50
-    while done < kicks and time.perf_counter() - t0 < time_limit_s:
+    while done < kicks and time.perf_counter() < deadline:
         k = min(chunk, kicks - done)
         tour = _ils(dist, tour, k, int(seed) + done)
         done += k
-    return _rotate(tour, start)
+    return tour
 
 
 # --- exact ---------------------------------------------------------------------------
@@ -210,7 +216,13 @@ def solve_tsp(dist: np.ndarray, start: int = 0, time_limit_s: float = 60.0,
     best = heuristic_tour(d, start, kicks=2 * n, seed=seed, time_limit_s=0.25 * time_limit_s)
     # Leave a little time for a 1-tree bound should the search not finish.
     bc_end = deadline - min(0.05 * time_limit_s, 2.0)
-    r = branch_and_cut(d, start, best, bc_end, integral)
+    # A search that does not finish at once gets a longer local search for its incumbent
+    # (on the 9x11 lattice, 2 n kicks leave the tour 1.1 m above the optimum).
+    def improve(tour):
+        return _more_kicks(d, np.asarray(tour, dtype=np.int64), 30 * n, seed + 1,
+                           time.perf_counter() + 0.1 * time_limit_s)
+
+    r = branch_and_cut(d, start, best, bc_end, integral, improve=improve)
     if r.optimal:
         return Tour(_rotate(r.order, start), r.length, True, r.lower_bound,
                     time.perf_counter() - t0, "branch-and-cut")

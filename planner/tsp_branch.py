@@ -7,11 +7,13 @@ and blossom cuts (the Padberg-Hong heuristic, :func:`planner.tsp_cuts.blossom_cu
 at the root also the exact separation, :func:`planner.tsp_cuts.exact_blossom_cuts`,
 which lifts the bound of survey lattices most) are added until none is found or the
 bound stops moving. Then the node branches on one of the fractional edges nearest 1/2,
-the one whose two children's LP bounds rise most (strong branching), x_e = 1 first,
-depth first. All cuts are valid for every tour, so they stay in the LP for the rest of
+the one whose two children's LP bounds rise most (strong branching; with ``sets`` > 0
+also among node sets S with x(delta(S)) near 3, children x(delta(S)) = 2 | >= 4), best
+bound first. All cuts are valid for every tour, so they stay in the LP for the rest of
 the search. Edges whose reduced cost proves they cannot be in a tour shorter than the
 best are fixed (at the root for good, and dropped from the LP; at a node for its
-subtree). The incumbent is the heuristic tour; an integral LP solution that passes the
+subtree). The incumbent is the heuristic tour (replaced by ``improve``'s tour, when
+shorter, once ``improve_after`` nodes are solved); an integral LP solution that passes the
 subtour separation is a tour and replaces it when shorter.
 
 A node is pruned when its bound reaches the incumbent minus ``tol`` (1e-9 of the
@@ -28,7 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.tsp_cuts import blossom_cuts, components, exact_blossom_cuts, subtour_cuts
+from planner.tsp_cuts import (_phase_cuts, blossom_cuts, components, exact_blossom_cuts,
+                              subtour_cuts)
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,7 @@ class _Model:
         self.col_of = np.arange(m)  # the LP column of each edge, -1 once dropped
         self.cuts = 0  # cuts added in all
         self.rhs: list[float] = []  # right-hand side of each cut row (rows n, n+1, ...)
+        self.branch: list[bool] = []  # whether that row is a branching row of one node
 
     def purge(self, most: int) -> None:
         """Delete the cut rows slack at the last LP solution once there are more than
@@ -95,11 +99,28 @@ class _Model:
         act = np.asarray(self.h.getSolution().row_value)[self.n:]
         if len(act) != len(self.rhs):  # cuts added since the last solve
             return
-        slack = act < np.asarray(self.rhs) - 1e-6
-        drop = (self.n + np.nonzero(slack)[0]).astype(np.int32)
+        self._delete_rows((act < np.asarray(self.rhs) - 1e-6) & ~np.asarray(self.branch))
+
+    def _delete_rows(self, mask: np.ndarray) -> None:
+        """Delete the cut rows where ``mask`` (one flag per cut row) is set."""
+        drop = (self.n + np.nonzero(mask)[0]).astype(np.int32)
         if len(drop):
             self.h.deleteRows(len(drop), drop)
-            self.rhs = [r for r, sl in zip(self.rhs, slack) if not sl]
+            self.rhs = [r for r, k in zip(self.rhs, mask) if not k]
+            self.branch = [b for b, k in zip(self.branch, mask) if not k]
+
+    def set_branch_rows(self, rows: list) -> None:
+        """Replace the branching rows by a node's ``rows``: (edge ids of E(S), lower,
+        upper) each, bounds on x(E(S))."""
+        self._delete_rows(np.asarray(self.branch, dtype=bool))
+        for ids, lo, hi in rows:
+            self.add_row(ids, hi, lo, branch=True)
+
+    def pop_row(self) -> None:
+        """Delete the last row (a trial branching row of strong branching)."""
+        mask = np.zeros(len(self.rhs), dtype=bool)
+        mask[-1] = True
+        self._delete_rows(mask)
 
     def restrict(self, keep: np.ndarray) -> None:
         """Drop the columns of the edges not in ``keep`` (m,) bool, which the caller has
@@ -116,14 +137,17 @@ class _Model:
         """Edge indices with both ends in ``nodes``."""
         return self.edge_id[np.ix_(nodes, nodes)][np.triu_indices(len(nodes), 1)]
 
-    def add_row(self, ids: np.ndarray, rhs: float) -> None:
-        """sum(x_e, e in ids) <= rhs (dropped edges, at 0, left out)."""
+    def add_row(self, ids: np.ndarray, rhs: float, lower: float | None = None,
+                branch: bool = False) -> None:
+        """lower <= sum(x_e, e in ids) <= rhs (dropped edges, at 0, left out)."""
         import highspy
         c = self.col_of[ids]
         c = c[c >= 0].astype(np.int32)
-        self.h.addRow(-highspy.kHighsInf, float(rhs), len(c), c, np.ones(len(c)))
-        self.cuts += 1
+        lo = -highspy.kHighsInf if lower is None else float(lower)
+        self.h.addRow(lo, float(rhs), len(c), c, np.ones(len(c)))
+        self.cuts += not branch
         self.rhs.append(float(rhs))
+        self.branch.append(branch)
 
     def set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
         """Bounds (m,) of every edge (those of dropped edges are ignored)."""
@@ -192,9 +216,12 @@ def _tour_from_x(model: _Model, x: np.ndarray, start: int) -> np.ndarray | None:
 
 def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: float,
                    integral: bool = False, max_rounds: int = 50,
-                   strong: int = 4, exact_depth: int = 0) -> BranchCutResult:
+                   strong: int = 4, exact_depth: int = 0, sets: int = 0,
+                   improve=None, improve_after: int = 10) -> BranchCutResult:
     """Prove ``incumbent`` (a tour from ``start``) optimal for ``d``, or find a shorter
-    one and prove that, before ``deadline`` (``time.perf_counter()``)."""
+    one and prove that, before ``deadline`` (``time.perf_counter()``). ``improve(tour)``,
+    when given, is asked once, after ``improve_after`` nodes (a search that did not finish
+    at once), for a better tour than the best so far."""
     model = _Model(d)
     best = np.asarray(incumbent, dtype=np.int64)
     best_len = float(d[best, np.roll(best, -1)].sum())
@@ -205,10 +232,15 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
     lo0, hi0 = np.zeros(model.m), np.ones(model.m)
     # Each open node: (parent bound, fixings [(edge, value), ...], depth).
     stack = _Open()
-    stack.append((-math.inf, [], 0))
+    stack.append((-math.inf, [], 0, []))
     leaf_min, nodes, root, root_bound = math.inf, 0, True, -math.inf
     while stack:
-        parent_bound, fixes, depth = stack.pop()
+        if improve is not None and nodes == improve_after:  # a hard one: a better incumbent
+            tour = np.asarray(improve(best), dtype=np.int64)
+            length = float(d[tour, np.roll(tour, -1)].sum())
+            if length < best_len and sorted(tour.tolist()) == list(range(model.n)):
+                best, best_len = np.roll(tour, -int(np.nonzero(tour == start)[0][0])), length
+        parent_bound, fixes, depth, rows = stack.pop()
         if parent_bound >= best_len - tol():
             leaf_min = min(leaf_min, parent_bound)
             continue
@@ -216,6 +248,7 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
         for e, v in fixes:
             lo[e] = hi[e] = v
         model.set_bounds(lo, hi)
+        model.set_branch_rows(rows)
         nodes += 1
         status, bound, x, rc, history = "time", parent_bound, None, None, []
         for rnd in range(max_rounds if depth else 4 * max_rounds):
@@ -232,7 +265,7 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             if not model.separate(x, exact=depth <= exact_depth):
                 break
         if status == "time":
-            stack.append((parent_bound, fixes, depth))
+            stack.append((parent_bound, fixes, depth, rows))
             break
         if status == "infeasible":  # no tour in this subtree
             continue
@@ -264,18 +297,19 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             root_bound = bound
         frac = np.nonzero((x > 1e-6) & (x < 1 - 1e-6))[0]
         if not len(frac):  # integral subtours the cut loop stopped on: cut them again
-            stack.append((bound, fixes, depth))
+            stack.append((bound, fixes, depth, rows))
             continue
         if strong:
-            e, fixed = _strong_branch(model, frac, x, lo, hi, bound, best_len - tol(),
-                                      deadline, strong)
-            if fixed is not None:  # a child is pruned already: the node without it
-                stack.append((bound, fixes + [(e, fixed)], depth))
-                continue
+            children = _strong_branch(model, frac, x, lo, hi, bound, best_len - tol(),
+                                      deadline, strong, sets)
         else:
             e = int(frac[np.argmin(np.abs(x[frac] - 0.5))])
-        stack.append((bound, fixes + [(e, 0)], depth + 1))
-        stack.append((bound, fixes + [(e, 1)], depth + 1))
+            children = [([(e, 0)], []), ([(e, 1)], [])]
+        if len(children) == 1:  # the other child is pruned already: the node without it
+            stack.append((bound, fixes + children[0][0], depth, rows + children[0][1]))
+            continue
+        for more_fixes, more_rows in children:
+            stack.append((bound, fixes + more_fixes, depth + 1, rows + more_rows))
     lower = min([leaf_min] + stack.bounds())
     if integral and math.isfinite(lower):
         lower = math.ceil(lower - 1e-6)
@@ -309,29 +343,71 @@ class _Open:
         return len(self.heap)
 
 
+def _branch_sets(model: _Model, x: np.ndarray, k: int) -> list[np.ndarray]:
+    """Up to ``k`` node sets S with x(delta(S)) between 2 and 4, nearest 3 first: the
+    Stoer-Wagner phase cuts of the support graph (each side the smaller one)."""
+    n = model.n
+    sup = np.nonzero(x > 1e-9)[0]
+    w = np.zeros((n, n))
+    w[model.iu[sup], model.ju[sup]] = x[sup]
+    w[model.ju[sup], model.iu[sup]] = x[sup]
+    masks, values = _phase_cuts(w, 4.0 - 1e-3)
+    out, seen = [], set()
+    for j in np.argsort(np.abs(values - 3.0)):
+        if values[j] <= 2.0 + 1e-3:
+            continue
+        side = masks[j] if 2 * masks[j].sum() <= n else ~masks[j]
+        nodes_s = np.nonzero(side)[0]
+        key = nodes_s.tobytes()
+        if len(nodes_s) >= 2 and key not in seen:
+            seen.add(key)
+            out.append(nodes_s)
+            if len(out) == k:
+                break
+    return out
+
+
 def _strong_branch(model: _Model, frac: np.ndarray, x: np.ndarray, lo: np.ndarray,
-                   hi: np.ndarray, bound: float, cutoff: float, deadline: float, k: int):
-    """The edge to branch on among the ``k`` most fractional: the one whose two
-    children's LP bounds (without new cuts) rise most (product rule). Returns (edge,
-    None), or (edge, value) when the child with the other value is pruned already (the
-    node then goes on with edge = value)."""
+                   hi: np.ndarray, bound: float, cutoff: float, deadline: float, k: int,
+                   k_sets: int):
+    """The branching whose two children's LP bounds (without new cuts) rise most
+    (product rule), among the ``k`` most fractional edges (x_e = 0 | x_e = 1) and the
+    ``k`` node sets S whose x(delta(S)) is nearest 3 (x(delta(S)) = 2 | >= 4, since
+    every tour crosses delta(S) an even number of times: on lattices, whose LP is full
+    of odd-parity fractions, these rise far more than an edge's children).
+
+    Returns the children as (fixings [(edge, value)], rows [(E(S) ids, lower, upper)]),
+    or one child alone when the other one's bound reaches ``cutoff`` already."""
     cand = frac[np.argsort(np.abs(x[frac] - 0.5))[:k]]
-    best_e, best_score = int(cand[0]), -1.0
+    options = [[([(int(e), 0)], []), ([(int(e), 1)], [])] for e in cand]
+    for s in _branch_sets(model, x, k_sets) if k_sets else []:
+        ids, size = model.inside(s), len(s)
+        options.append([([], [(ids, None, size - 2.0)]),
+                         ([], [(ids, size - 1.0, size - 1.0)])])
+    best, best_score = options[0], -1.0
     cols = np.zeros(1, dtype=np.int32)
-    for e in cand:
-        cols[0] = e
+    for children in options:
         gains = []
-        for v in (0.0, 1.0):
-            model.h.changeColsBounds(1, cols, np.array([v]), np.array([v]))
+        for fixes, rows in children:
+            if fixes:
+                cols[0] = model.col_of[fixes[0][0]]
+                v = float(fixes[0][1])
+                model.h.changeColsBounds(1, cols, np.array([v]), np.array([v]))
+            else:
+                model.add_row(rows[0][0], rows[0][2], rows[0][1], branch=True)
             status, z, _, _ = model.solve(deadline)
             gains.append(math.inf if status == "infeasible" else z if status == "ok"
                          else bound)
-        model.h.changeColsBounds(1, cols, np.array([lo[e]]), np.array([hi[e]]))
+            if fixes:
+                e = fixes[0][0]
+                model.h.changeColsBounds(1, cols, np.array([lo[e]]), np.array([hi[e]]))
+            else:
+                model.pop_row()
         if gains[0] >= cutoff:
-            return int(e), 1
+            return [children[1]]
         if gains[1] >= cutoff:
-            return int(e), 0
+            return [children[0]]
         score = max(gains[0] - bound, 1e-6) * max(gains[1] - bound, 1e-6)
         if score > best_score:
-            best_e, best_score = int(e), score
-    return best_e, None
+            best, best_score = children, score
+    return best

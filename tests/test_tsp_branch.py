@@ -73,6 +73,26 @@ def test_branching_closes_what_the_root_cuts_leave():
     assert r.optimal and r.length == pytest.approx(held_karp(d), abs=1e-9)
 
 
+def test_cut_branching_proves_the_same_optimum():
+    # Branching on x(delta(S)) = 2 | >= 4 beside the edges (the option sets=k).
+    d = euclidean_matrix(lattice_with_home(3, 4, 10.0, 6.0, (-20.0, 0.0)))
+    r = branch_and_cut(d, 0, heuristic_tour(d, 0), time.perf_counter() + 60, sets=4)
+    assert r.optimal and r.length == pytest.approx(held_karp(d), abs=1e-9)
+    assert r.lower_bound == pytest.approx(r.length, abs=1e-6)
+
+
+def test_a_later_incumbent_improvement_is_used():
+    # The improve hook (solve_tsp's longer local search) replaces a poor incumbent.
+    d = euclidean_matrix(lattice_with_home(3, 4, 10.0, 6.0, (12.0, -9.0)))
+    good, calls = np.roll(heuristic_tour(d, 0), 3), []
+    # A deadline already past: the search stops before its first LP, so the result's
+    # tour can only be the improved one.
+    r = branch_and_cut(d, 0, np.arange(len(d)), time.perf_counter() - 1,
+                       improve=lambda tour: calls.append(tour) or good, improve_after=0)
+    assert len(calls) == 1 and not r.optimal
+    assert r.length == pytest.approx(tour_length(d, good)) and r.order[0] == 0
+
+
 def test_branch_and_cut_finds_a_shorter_tour_than_a_poor_incumbent():
     d = euclidean_matrix(lattice_with_home(3, 4, 10.0, 6.0, (12.0, -9.0)))
     poor = np.arange(len(d))  # row by row: far from optimal
