@@ -236,10 +236,7 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
     leaf_min, nodes, root, root_bound = math.inf, 0, True, -math.inf
     while stack:
         if improve is not None and nodes == improve_after:  # a hard one: a better incumbent
-            tour = np.asarray(improve(best), dtype=np.int64)
-            length = float(d[tour, np.roll(tour, -1)].sum())
-            if length < best_len and sorted(tour.tolist()) == list(range(model.n)):
-                best, best_len = np.roll(tour, -int(np.nonzero(tour == start)[0][0])), length
+            best, best_len = _improved(improve, best, best_len, d, start)
         parent_bound, fixes, depth, rows = stack.pop()
         if parent_bound >= best_len - tol():
             leaf_min = min(leaf_min, parent_bound)
@@ -310,11 +307,25 @@ def branch_and_cut(d: np.ndarray, start: int, incumbent: np.ndarray, deadline: f
             continue
         for more_fixes, more_rows in children:
             stack.append((bound, fixes + more_fixes, depth + 1, rows + more_rows))
-    lower = min([leaf_min] + stack.bounds())
+    return _result(best, best_len, min([leaf_min] + stack.bounds()), integral, not stack,
+                   nodes, root_bound)
+
+
+def _improved(improve, best, best_len: float, d: np.ndarray, start: int):
+    """(tour, length): ``improve(best)``'s tour from ``start`` when it is a shorter tour."""
+    tour = np.asarray(improve(best), dtype=np.int64)
+    length = float(d[tour, np.roll(tour, -1)].sum())
+    if length < best_len and sorted(tour.tolist()) == list(range(len(d))):
+        return np.roll(tour, -int(np.nonzero(tour == start)[0][0])), length
+    return best, best_len
+
+
+def _result(best, best_len: float, lower: float, integral: bool, optimal: bool, nodes: int,
+            root_bound: float) -> BranchCutResult:
+    """The search's answer: the bound is the least over the leaves and the open nodes."""
     if integral and math.isfinite(lower):
         lower = math.ceil(lower - 1e-6)
     lower = min(lower, best_len)
-    optimal = not stack
     return BranchCutResult(best, best_len, lower if optimal or math.isfinite(lower) else 0.0,
                            optimal, nodes, root_bound if nodes > 1 else lower)
 

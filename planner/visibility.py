@@ -30,12 +30,17 @@ import numba as nb
 import numpy as np
 
 from planner.camera import camera_axes
+from planner.footprint import row_ranges as _row_ranges
+# the per-grid tables and the skip bounds of the sweep (names kept here for callers)
+from planner.sweepbounds import SLOPE_TILE, column_ranks, point_spans, slope_tiles  # noqa: F401
+from planner.sweepbounds import tile_max  # noqa: F401
+from planner.sweepbounds import all_free as _all_free
+from planner.sweepbounds import row_free as _row_free, square_max as _square_max
 
 SEEN_BIT = np.uint8(16)
 BIN_EDGES_DEG = (10.0, 20.0, 30.0, 40.0)
 MIN_BINS_FUNCTIONAL = 3
 _FAR_BELOW = -1.0e20  # heights outside the grid: never occlude
-SLOPE_TILE = 16  # cells per side of a tile of the slope bound (:func:`slope_tiles`)
 _SQRT2 = math.sqrt(2.0)
 
 
@@ -52,118 +57,6 @@ def cameras_from_views(views: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     fwd, right, up = camera_axes(np.radians(safe[..., 3]), np.radians(safe[..., 4]))
     cams = np.concatenate([safe[..., :3], fwd, right, up], axis=-1)
     return np.ascontiguousarray(cams), valid
-
-
-@nb.njit(cache=True, fastmath=True)
-def _footprint_hull(cam, tan_w, tan_h, rng, zmin, zmax, hull):
-    """Convex hull (in place, counter-clockwise) of the camera's ground position and the
-    points where its four corner rays cross the terrain's height slab [zmin, zmax].
-
-    Returns the hull's vertex count, 0 when a corner ray never descends to ``zmin``
-    (the footprint is then bounded by the range circle alone).
-    """
-    pts = np.empty((9, 2))
-    pts[0, 0] = cam[0]
-    pts[0, 1] = cam[1]
-    k = 1
-    for su in (-1.0, 1.0):
-        for sv in (-1.0, 1.0):
-            dx = cam[3] + su * tan_w * cam[6] + sv * tan_h * cam[9]
-            dy = cam[4] + su * tan_w * cam[7] + sv * tan_h * cam[10]
-            dz = cam[5] + su * tan_w * cam[8] + sv * tan_h * cam[11]
-            if dz >= 0.0:
-                return 0
-            t0 = max((zmax - cam[2]) / dz, 0.0)
-            t1 = (zmin - cam[2]) / dz
-            for t in (t0, t1):
-                pts[k, 0] = cam[0] + t * dx
-                pts[k, 1] = cam[1] + t * dy
-                k += 1
-    # Andrew's monotone chain on 9 points (insertion sort by x, then y).
-    for a in range(1, 9):
-        x, y = pts[a, 0], pts[a, 1]
-        b = a - 1
-        while b >= 0 and (pts[b, 0] > x or (pts[b, 0] == x and pts[b, 1] > y)):
-            pts[b + 1, 0] = pts[b, 0]
-            pts[b + 1, 1] = pts[b, 1]
-            b -= 1
-        pts[b + 1, 0] = x
-        pts[b + 1, 1] = y
-    m = 0
-    for rev in range(2):
-        start = m
-        for q in range(9):
-            a = q if rev == 0 else 8 - q
-            while m >= start + 2 and (
-                    (hull[m - 1, 0] - hull[m - 2, 0]) * (pts[a, 1] - hull[m - 2, 1])
-                    - (hull[m - 1, 1] - hull[m - 2, 1]) * (pts[a, 0] - hull[m - 2, 0])) <= 0.0:
-                m -= 1
-            hull[m, 0] = pts[a, 0]
-            hull[m, 1] = pts[a, 1]
-            m += 1
-        m -= 1  # the last point of each chain starts the other
-    return m
-
-
-@nb.njit(cache=True, fastmath=True)
-def _row_ranges(cam, tan_w, tan_h, rng, x0, y0, res, nx, ny, zmin, zmax, lo, hi, box):
-    """Per grid row j, the cells lo[j]..hi[j] this camera may see (footprint hull of the
-    frustum over the terrain's height slab and the camera's own cell, inside the range
-    circle, one cell of margin). ``box`` gets [i0, i1, j0, j1]; False when empty.
-    """
-    cx, cy, cz = cam[0], cam[1], cam[2]
-    if cz <= zmin:
-        return False
-    hull = np.empty((20, 2))
-    m = _footprint_hull(cam, tan_w, tan_h, rng, zmin, zmax, hull)
-    ya, yb = cy - rng, cy + rng
-    if m > 0:
-        hy0, hy1 = hull[0, 1], hull[0, 1]
-        for a in range(1, m):
-            hy0 = min(hy0, hull[a, 1])
-            hy1 = max(hy1, hull[a, 1])
-        ya, yb = max(ya, hy0), min(yb, hy1)
-    j0 = max(int(math.floor((ya - y0) / res)) - 1, 0)
-    j1 = min(int(math.ceil((yb - y0) / res)) + 1, ny - 1)
-    i_min, i_max = nx, -1
-    for j in range(j0, j1 + 1):
-        y = y0 + j * res
-        dy = y - cy
-        half = rng * rng - dy * dy
-        if half < 0.0:
-            half = 0.0 if abs(dy) < rng + res else -1.0
-        if half < 0.0:
-            lo[j], hi[j] = 1, 0
-            continue
-        half = math.sqrt(half)
-        xa, xb = cx - half, cx + half
-        if m > 0:
-            # The hull's x-extent on this row, from the edges that cross it (rows just
-            # outside the hull take the extent of its nearest vertex row).
-            ha, hb = np.inf, -np.inf
-            yc = min(max(y, hy0), hy1)
-            for a in range(m):
-                b = a + 1 if a + 1 < m else 0
-                ay, by = hull[a, 1], hull[b, 1]
-                if (ay <= yc <= by) or (by <= yc <= ay):
-                    if ay == by:
-                        xs0, xs1 = hull[a, 0], hull[b, 0]
-                    else:
-                        t = (yc - ay) / (by - ay)
-                        xs0 = xs1 = hull[a, 0] + t * (hull[b, 0] - hull[a, 0])
-                    ha = min(ha, xs0, xs1)
-                    hb = max(hb, xs0, xs1)
-            xa, xb = max(xa, ha), min(xb, hb)
-        ia = max(int(math.floor((xa - x0) / res)) - 1, 0)
-        ib = min(int(math.ceil((xb - x0) / res)) + 1, nx - 1)
-        lo[j], hi[j] = ia, ib
-        if ia <= ib:
-            i_min = min(i_min, ia)
-            i_max = max(i_max, ib)
-    if i_min > i_max:
-        return False
-    box[0], box[1], box[2], box[3] = i_min, i_max, j0, j1
-    return True
 
 
 @nb.njit(cache=True, fastmath=True)
@@ -403,65 +296,6 @@ def _half_sweep(cam, oi, oj, box, lo, hi, height, normal, pidx, span, x0, y0, re
                 _merge_row(gj, pa, m, pidx, bits, keep[pa - ia:], mask, count, with_count)
 
 
-@nb.njit(cache=True, inline="always")
-def _row_free(cz, z_prev, slope_bound, jj, res):
-    """Whether every cell of sweep row ``jj`` (>= 2) is certainly visible, given that the
-    rows before it are: the sight line to a cell crosses row jj - 1 at most
-    (jj - 1) * sqrt(2) cells from the camera and at most ``z_prev`` high, and from there
-    to the cell the terrain cannot rise faster than ``slope_bound`` (m/m). When the sight
-    line there descends more steeply than that, the cell rises above its horizon (also in
-    the sweep, whose horizon there is the terrain of row jj - 1 interpolated). A 0.1 %
-    margin keeps rounding out of it."""
-    return cz - z_prev > slope_bound * (jj - 1) * _SQRT2 * res * 1.001 + 1e-6
-
-
-@nb.njit(cache=True)
-def _all_free(cz, tiles, top, row_max, res, box, oi, oj):
-    """Whether every row of a half sweep over ``box`` from the camera cell (oi, oj) is
-    certainly visible (:func:`_row_free` for the farthest row, with the steepest slope
-    and the highest cell of the tiles it reads)."""
-    j0, j1 = min(box[2], oj), max(box[3], oj)
-    jj = max(oj - j0, j1 - oj)
-    if jj < 2:
-        return True
-    z = row_max[j0]
-    for j in range(j0 + 1, j1 + 1):
-        z = max(z, row_max[j])
-    z = min(z, _box_max(top, box, oi, oj))
-    return _row_free(cz, z, _box_max(tiles, box, oi, oj), jj, res)
-
-
-@nb.njit(cache=True)
-def _square_max(tiles, oi, oj, r):
-    """The greatest value of the tiles (:func:`slope_tiles`) that meet the square of
-    half-side ``r`` cells around the cell (oi, oj)."""
-    ty, tx = tiles.shape
-    a0, a1 = max((oj - r) // SLOPE_TILE, 0), min((oj + r) // SLOPE_TILE, ty - 1)
-    b0, b1 = max((oi - r) // SLOPE_TILE, 0), min((oi + r) // SLOPE_TILE, tx - 1)
-    s = -np.inf
-    for a in range(a0, a1 + 1):
-        for b in range(b0, b1 + 1):
-            s = max(s, tiles[a, b])
-    return s
-
-
-@nb.njit(cache=True)
-def _box_max(tiles, box, oi, oj):
-    """The greatest value of the tiles (:func:`slope_tiles`) over the cells a half sweep
-    of ``box`` from the camera cell (oi, oj) reads (with a margin of two cells for the
-    interpolation's neighbours)."""
-    ty, tx = tiles.shape
-    a0 = max((min(box[2], oj) - 2) // SLOPE_TILE, 0)
-    a1 = min((max(box[3], oj) + 2) // SLOPE_TILE, ty - 1)
-    b0 = max((min(box[0], oi) - 2) // SLOPE_TILE, 0)
-    b1 = min((max(box[1], oi) + 2) // SLOPE_TILE, tx - 1)
-    s = -np.inf
-    for a in range(a0, a1 + 1):
-        for b in range(b0, b1 + 1):
-            s = max(s, tiles[a, b])
-    return s
-
-
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _sweep_row(gj, ia, n, oi, jj, bi0, cz, tol, height, inv, prv, cur, keep):
     """One row of the sweep: the horizon heights of cells (gj, ia..ia+n-1) into ``cur``
@@ -668,76 +502,6 @@ def _sees_any_kernel(cams, valid, grid, n_points, x0, y0, res, zmin, zmax, tan_w
             if out[c]:
                 break
     return out
-
-
-def point_spans(pidx: np.ndarray) -> np.ndarray:
-    """Per grid row j of ``pidx`` (ny, nx), (ny, 6) int64: the first and last column
-    holding a terrain point, then the least first and greatest last column over the rows
-    >= j, then over the rows <= j (nx and -1 where there is none).
-
-    The frustum test and the merge only run between a row's first and last point. The
-    sweep outward from a camera only needs, in a row, the columns that a point in a row
-    further out can look back through: a sight line from the camera's column to a cell
-    crosses the rows between at columns between the two, so a row needs no column beyond
-    the extremes of the points further out (the suffix columns here).
-    """
-    has = pidx >= 0
-    ny, nx = pidx.shape
-    any_ = has.any(axis=1)
-    first = np.where(any_, has.argmax(axis=1), nx)
-    last = np.where(any_, nx - 1 - has[:, ::-1].argmax(axis=1), -1)
-    out = np.empty((ny, 6), dtype=np.int64)
-    out[:, 0], out[:, 1] = first, last
-    out[:, 2] = np.minimum.accumulate(first[::-1])[::-1]
-    out[:, 3] = np.maximum.accumulate(last[::-1])[::-1]
-    out[:, 4] = np.minimum.accumulate(first)
-    out[:, 5] = np.maximum.accumulate(last)
-    return out
-
-
-def column_ranks(pidx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The points of ``pidx`` (ny, nx) numbered column by column: (the transposed index
-    grid (nx, ny) int32 with those numbers, -1 off the points; per point p its number
-    (T,) int32). Along a row of the transposed grid the numbers are consecutive, as the
-    original's are along its rows, so both sweep halves merge into a mask contiguously."""
-    has_t = pidx.T >= 0
-    out = np.full(has_t.shape, -1, dtype=np.int32)
-    ii, jj = np.nonzero(has_t)
-    out[ii, jj] = np.arange(len(ii), dtype=np.int32)
-    rank = np.empty(len(ii), dtype=np.int32)
-    rank[pidx.T[ii, jj]] = np.arange(len(ii), dtype=np.int32)
-    return np.ascontiguousarray(out), rank
-
-
-def tile_max(values: np.ndarray, tile: int = SLOPE_TILE) -> np.ndarray:
-    """The greatest of ``values`` (ny, nx) per tile of ``tile`` x ``tile`` cells,
-    (ceil(ny / tile), ceil(nx / tile)) (NaN counts as +inf)."""
-    ny, nx = values.shape
-    ty, tx = -(-ny // tile), -(-nx // tile)
-    pad = np.full((ty * tile, tx * tile), -np.inf)
-    pad[:ny, :nx] = np.nan_to_num(values, nan=np.inf)
-    return np.ascontiguousarray(pad.reshape(ty, tile, tx, tile).max(axis=(1, 3)))
-
-
-def slope_tiles(height: np.ndarray, res: float, tile: int = SLOPE_TILE) -> np.ndarray:
-    """Per tile of ``tile`` x ``tile`` cells, the steepest slope (m/m) of the terrain's
-    bilinear surface over the cell patches that start in it, (ceil(ny / tile),
-    ceil(nx / tile)): within a patch the slope is at most the hypotenuse of its steepest
-    x edge and its steepest y edge, so this bounds how fast the terrain can rise along any
-    segment in the tile. NaN heights (none in a planning grid) count as infinitely steep."""
-    h = np.asarray(height, dtype=np.float64)
-    ny, nx = h.shape
-    sx = np.zeros((ny, nx))
-    sy = np.zeros((ny, nx))
-    if nx > 1:
-        dx = np.abs(np.diff(h, axis=1)) / res
-        sx[:, :-1] = dx
-        sx[:-1, :-1] = np.maximum(dx[:-1], dx[1:])
-    if ny > 1:
-        dy = np.abs(np.diff(h, axis=0)) / res
-        sy[:-1, :] = dy
-        sy[:-1, :-1] = np.maximum(dy[:, :-1], dy[:, 1:])
-    return tile_max(np.hypot(sx, sy), tile)
 
 
 def cos2_bin_edges() -> np.ndarray:
