@@ -3,8 +3,8 @@
 Known intrinsics (PINHOLE, fixed in bundle adjustment); image pairs from the known
 footprints (:func:`footprint_pairs`) or spatial matching on the GPS tags; then either
 incremental mapping (the realistic run: COLMAP estimates every pose) or triangulation
-from known poses (``fast``). COLMAP's dense stereo needs CUDA and is not used: the
-cloud is COLMAP's sparse one.
+from known poses (``fast``). COLMAP's dense stereo needs CUDA: the dense cloud is
+:mod:`reconstruction.dense`'s (OpenCV).
 
 pycolmap is imported only here.
 """
@@ -20,6 +20,13 @@ import numpy as np
 
 from reconstruction.errors import MappingError
 from reconstruction.render import Intrinsics, project
+
+
+# Global bundle adjustment after every 30 % growth of the model instead of 10 %, and
+# without the points that add no coverage: half of the mapping time on case 1, camera
+# centres still within ~1 cm (local bundle adjustment runs after every image regardless).
+MAPPING: dict = {"ba_global_frames_ratio": 1.3, "ba_global_points_ratio": 1.3,
+                 "mapper.ba_global_ignore_redundant_points3D": True}
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,9 +47,15 @@ class SparseModel:
 
 def footprint_pairs(names: list[str], intr: Intrinsics, centre_enu_m: np.ndarray,
                     R_cam_from_world: np.ndarray, surface_points_enu_m: np.ndarray,
-                    min_overlap: float = 0.1) -> list[tuple[str, str]]:
+                    min_overlap: float = 0.1, max_partners: int | None = None
+                    ) -> list[tuple[str, str]]:
     """Pairs of images whose footprints on the surface overlap by at least
-    ``min_overlap`` of the smaller one (surface points inside both frames)."""
+    ``min_overlap`` of the smaller one (surface points inside both frames).
+
+    ``max_partners``: keep for each image only its ``max_partners`` most-overlapping
+    partners (a pair stays when either image keeps it) -- what GPS priors do for a
+    photogrammetrist: matching cost grows with the pairs, and a photo's far, thin overlaps
+    add little to a well-connected block."""
     uv, z = project(surface_points_enu_m, intr, centre_enu_m, R_cam_from_world)
     inside = (z > 0) & (uv[..., 0] >= 0) & (uv[..., 0] < intr.width_px) & \
         (uv[..., 1] >= 0) & (uv[..., 1] < intr.height_px)
@@ -50,20 +63,30 @@ def footprint_pairs(names: list[str], intr: Intrinsics, centre_enu_m: np.ndarray
     common = v @ v.T
     size = v.sum(axis=1)
     smaller = np.minimum(size[:, None], size[None, :])
-    ok = common >= min_overlap * np.maximum(smaller, 1)
+    share = common / np.maximum(smaller, 1)
+    ok = share >= min_overlap
+    np.fill_diagonal(ok, False)
+    if max_partners is not None and max_partners < len(names) - 1:
+        rank = np.argsort(-np.where(ok, share, -1.0), axis=1, kind="stable")
+        keep = np.zeros_like(ok)
+        np.put_along_axis(keep, rank[:, :max_partners], True, axis=1)
+        ok &= keep | keep.T
     ii, jj = np.nonzero(np.triu(ok, 1))
     return [(names[i], names[j]) for i, j in zip(ii, jj)]
 
 
 def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: Path,
                 pairs: list[tuple[str, str]] | None = None, known_poses: dict | None = None,
-                threads: int = 2, max_features: int = 4096,
-                stage: Callable[[str], None] = lambda s: None) -> SparseModel:
+                threads: int = 2, max_features: int = 2048,
+                stage: Callable[[str], None] = lambda s: None,
+                mapping: dict | None = None) -> SparseModel:
     """Features, matching and mapping of ``names`` in ``image_dir``.
 
     ``pairs``: image pairs to match (None: spatial matching on the photos' GPS tags).
     ``known_poses``: {name: (R_cam_from_world (3, 3), centre (3,))} for the fast mode
     (triangulation from known poses); None: incremental mapping.
+    ``mapping``: COLMAP incremental-pipeline settings over :data:`MAPPING` (``"a.b"``
+    names a nested one).
     """
     import pycolmap
     work_dir = Path(work_dir)
@@ -114,6 +137,12 @@ def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: P
     opts.ba_refine_principal_point = False
     opts.ba_refine_extra_params = False
     opts.random_seed = 1
+    for key, value in {**MAPPING, **(mapping or {})}.items():
+        *path, last = key.split(".")
+        target = opts
+        for part in path:
+            target = getattr(target, part)
+        setattr(target, last, value)
     if known_poses is None:
         recs = pycolmap.incremental_mapping(db_path, image_dir, sparse, options=opts)
         if not recs:

@@ -13,7 +13,11 @@ class SimOptions:
     photos' tags (vertical 1.5x) for plans; ``tolerance_m``: completeness radius (default:
     five rendered GSDs); ``fast``: triangulate from the true poses instead of mapping;
     ``dense``: the dense step (OpenCV semi-global matching from the sparse model's poses,
-    :mod:`reconstruction.dense`) after the sparse one."""
+    :mod:`reconstruction.dense`) after the sparse one. ``max_features``: SIFT features per
+    photo; ``max_partners``: each photo is matched with at most this many others, those
+    whose footprints overlap its own most (None: every overlapping pair). 2048 features and
+    10 partners halve COLMAP's CPU time on case 1 against 4096 and every pair, with the
+    same dense figures (the dense step matches pixels, not features)."""
 
     scale: float = 0.25
     detail_m: float | None = None
@@ -22,7 +26,8 @@ class SimOptions:
     tolerance_m: float | None = None
     fast: bool = False
     dense: bool = True
-    max_features: int = 4096
+    max_features: int = 2048
+    max_partners: int | None = 10
     threads: int = 2
     seed: int = 1
     max_truth_cells: int = 3_000_000

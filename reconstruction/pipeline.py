@@ -53,7 +53,7 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     sample = ref.points[ref.in_roi][:: max(1, int(ref.in_roi.sum() // PAIR_SAMPLE_POINTS))]
     C = np.array([p.centre_enu_m for p in poses])
     R = np.array([p.R for p in poses])
-    pairs = footprint_pairs(names, intr, C, R, sample)
+    pairs = footprint_pairs(names, intr, C, R, sample, max_partners=options.max_partners)
     known = {p.name: (p.R, p.centre_enu_m) for p in poses} if options.fast else None
     metrics = {"plan": label, "n_images": len(poses), "mode": "fast" if options.fast
                else "incremental", "image_pairs": len(pairs),

@@ -251,3 +251,27 @@ def test_an_orthophoto_gives_the_albedo(tmp_path):
                    noise_dn=0)[0].astype(float)
     w = photo.shape[1]
     assert photo[:, : w // 3].mean() < 0.5 * photo[:, -w // 3:].mean()
+
+
+def test_pairs_capped_to_the_most_overlapping_partners():
+    """A strip of nadir photos: every overlapping pair without a cap; with one of 2, each
+    photo keeps its two nearest (most overlapping) and no pair is farther than 2 apart
+    unless a photo at the strip's end needs it."""
+    from reconstruction.colmap import footprint_pairs
+    truth = tiny_truth()
+    ref = ev.reference_surface(truth)
+    intr = intrinsics_for(CAM, 0.05)
+    n = 7
+    centres = np.column_stack([np.linspace(-6.0, 6.0, n), np.zeros(n), np.full(n, 118.0)])
+    R = rotation_cam_from_world(np.zeros(n), np.full(n, -90.0))
+    names = [f"P{k}" for k in range(n)]
+    pts = ref.points[::5]  # the whole 40 m mound: overlaps fall off with the distance
+    every = footprint_pairs(names, intr, centres, R, pts)
+    assert len(every) == n * (n - 1) // 2  # 2 m apart under a ~20 m footprint: all overlap
+    capped = footprint_pairs(names, intr, centres, R, pts, max_partners=2)
+    gaps = sorted(abs(int(a[1:]) - int(b[1:])) for a, b in capped)
+    assert set(capped) <= set(every) and max(gaps) == 2
+    for k in range(n):
+        partners = {int(b[1:]) for a, b in capped if a == names[k]} | \
+            {int(a[1:]) for a, b in capped if b == names[k]}
+        assert {j for j in (k - 1, k + 1) if 0 <= j < n} <= partners
