@@ -77,7 +77,7 @@ def footprint_pairs(names: list[str], intr: Intrinsics, centre_enu_m: np.ndarray
 
 def reconstruct(image_dir: Path, names: list[str], intr: Intrinsics, work_dir: Path,
                 pairs: list[tuple[str, str]] | None = None, known_poses: dict | None = None,
-                threads: int = 2, max_features: int = 2048,
+                threads: int = 2, max_features: int = 4096,
                 stage: Callable[[str], None] = lambda s: None,
                 mapping: dict | None = None) -> SparseModel:
     """Features, matching and mapping of ``names`` in ``image_dir``.

@@ -15,9 +15,10 @@ class SimOptions:
     ``dense``: the dense step (OpenCV semi-global matching from the sparse model's poses,
     :mod:`reconstruction.dense`) after the sparse one. ``max_features``: SIFT features per
     photo; ``max_partners``: each photo is matched with at most this many others, those
-    whose footprints overlap its own most (None: every overlapping pair). 2048 features and
-    10 partners halve COLMAP's CPU time on case 1 against 4096 and every pair, with the
-    same dense figures (the dense step matches pixels, not features)."""
+    whose footprints overlap its own most (None: every overlapping pair): 10 partners halve
+    the pairs of case 1 and with :data:`reconstruction.colmap.MAPPING` half of COLMAP's
+    CPU time, with the same dense figures (2048 features would save another third, at
+    ~0.1 cm of dense accuracy: the poses are a little worse)."""
 
     scale: float = 0.25
     detail_m: float | None = None
@@ -26,7 +27,7 @@ class SimOptions:
     tolerance_m: float | None = None
     fast: bool = False
     dense: bool = True
-    max_features: int = 2048
+    max_features: int = 4096
     max_partners: int | None = 10
     threads: int = 2
     seed: int = 1
