@@ -108,6 +108,11 @@ def run_site(config: str, seeds: list[int], model, control: bool) -> None:
     print(f"    {'nominal loss (paired)':34s} {_stats(loss)}, max {100 * loss.max():+.2f}")
     print(f"    worst robust {100 * min(col['rob_model']):.2f} vs best nominal "
           f"{100 * max(col['nom_model']):.2f} under the model")
+    spread = 100 * max(np.ptp(col["nom_model"]), np.ptp(col["rob_model"]))
+    print(f"    strict reading: smallest paired gain {100 * gain.min():+.2f} and mean gain "
+          f"{100 * gain.mean():+.2f} vs the larger max-min spread under the model "
+          f"(nominal or robust plans) {spread:.2f}: "
+          f"{'beats it' if 100 * gain.min() > spread else 'does not beat it'}")
     if control:
         print(f"    {'control (nominal moves), model':34s} {_stats(col['ctl_model'])}")
 

@@ -41,30 +41,40 @@ class RobustRefineParams:
     risen by more than ``stall_tolerance`` in ``stall_rounds`` rounds. ``step_m`` /
     ``step_deg``: the moves' initial standard deviations (one-fifth success rule, as the
     nominal refiner); ``jump``: share of candidates re-drawn as a moved copy of another
-    image of the plan. ``max_nominal_loss``: the most nominal functional coverage (a
-    fraction) a move may cost below the starting plan's; None: no bound."""
+    image of the plan; ``restart``: share re-drawn anywhere in the search space (so an
+    image that adds little is not held where the plan put it). ``restarts``: times a
+    stalled run widens its steps back to ``step_m`` / ``step_deg`` and goes on (the steps
+    have shrunk onto a local optimum; a stall after the last restart ends the run).
+    ``max_nominal_loss``: the most nominal functional coverage (a fraction) a move may
+    cost below the starting plan's; None: no bound."""
 
-    copies: int = 16
-    max_rounds: int = 150
+    copies: int = 32
+    max_rounds: int = 800
     stall_rounds: int = 25
     stall_tolerance: float = 1e-4
     step_m: float = 1.0
     step_deg: float = 3.0
     jump: float = 0.1
+    restart: float = 0.05
+    restarts: int = 2
     max_nominal_loss: float | None = 0.005
     seed: int = 0
 
     def __post_init__(self) -> None:
         if not 1 <= self.copies <= 256:
             raise PlanError(f"robust copies {self.copies!r}: use 1 to 256")
-        for name in ("max_rounds", "stall_rounds"):
+        for name in ("max_rounds", "stall_rounds", "restarts"):
             if not isinstance(getattr(self, name), (int, np.integer)) or getattr(self, name) < 0:
                 raise PlanError(f"robust {name} = {getattr(self, name)!r}: an integer >= 0")
         for name in ("step_m", "step_deg"):
             if not getattr(self, name) > 0:
                 raise PlanError(f"robust {name} = {getattr(self, name)!r}: must be > 0")
-        if not 0.0 <= self.jump <= 1.0:
-            raise PlanError(f"robust jump = {self.jump!r}: must be between 0 and 1")
+        for name in ("jump", "restart"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise PlanError(f"robust {name} = {getattr(self, name)!r}: must be between 0 "
+                                f"and 1")
+        if self.jump + self.restart > 1.0:
+            raise PlanError(f"robust jump + restart = {self.jump + self.restart!r}: at most 1")
         if self.max_nominal_loss is not None and not self.max_nominal_loss >= 0:
             raise PlanError(f"robust max_nominal_loss = {self.max_nominal_loss!r}: >= 0 or None")
 
@@ -218,9 +228,9 @@ def refine_robust(site: Site, views: np.ndarray, model: ErrorModel,
     passes = (params.copies + 1) * n
     w = scorer.weights
     reason = f"round cap ({params.max_rounds})"
-    r = 0
+    r, since, restarts = 0, 0, 0  # since: the round the current step schedule began
     for r in range(1, params.max_rounds + 1):
-        cand = _candidates(site, views, scale, params.jump, rng)
+        cand = _candidates(site, views, scale, params.jump, params.restart, rng)
         new = cp.image_lists(cand)
         passes += (params.copies + 1) * n
         old = cp.lists
@@ -241,8 +251,12 @@ def refine_robust(site: Site, views: np.ndarray, model: ErrorModel,
         if progress is not None:
             progress(r, fit, fc)
         k = params.stall_rounds
-        if k and r >= k and hist[-1] - hist[-1 - k] <= params.stall_tolerance:
-            reason = f"stall: expected fitness rose <= {params.stall_tolerance:g} in {k} rounds"
+        if k and r - since >= k and hist[-1] - hist[-1 - k] <= params.stall_tolerance:
+            if restarts < params.restarts:
+                restarts, since, scale = restarts + 1, r, step0.copy()
+                continue
+            reason = (f"stall: expected fitness rose <= {params.stall_tolerance:g} in {k} "
+                      f"rounds (after {restarts} restarts)")
             break
     fit, fc = cp.fitness(weight)
     return RobustRefineResult(views, fit0, fit, fc0, fc, nom0 / T, int(cp.n_func[0]) / T, r,
@@ -251,16 +265,20 @@ def refine_robust(site: Site, views: np.ndarray, model: ErrorModel,
 
 
 def _candidates(site: Site, views: np.ndarray, scale: np.ndarray, jump: float,
-                rng: np.random.Generator) -> np.ndarray:
+                restart: float, rng: np.random.Generator) -> np.ndarray:
     """One candidate move per image: a Gaussian step, or (share ``jump``) a moved copy of
     another image of the plan, so that an image that adds little can go where the plan
-    is thin."""
+    is thin, or (share ``restart``) a view drawn anywhere in the search space."""
     n = len(views)
     cand = views + rng.normal(0.0, 1.0, (n, 5)) * scale
-    hop = rng.random(n) < jump
+    u = rng.random(n)
+    hop = u < jump
     if hop.any():
         src = views[rng.integers(0, n, int(hop.sum()))]
         cand[hop] = src + rng.normal(0.0, 1.0, src.shape) * scale
+    anew = (u >= jump) & (u < jump + restart)
+    if anew.any():
+        cand[anew] = site.random_views(int(anew.sum()), rng)
     cand[:, 3] %= 360.0
     baselines.fold_elevation(cand)
     return clip_to_site(site, cand)

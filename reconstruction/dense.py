@@ -39,7 +39,7 @@ SGBM_MODES = {"sgbm": 0, "hh": 1, "3way": 2, "hh4": 3}  # cv2.STEREO_SGBM_MODE_*
 class DenseOptions:
     """Neighbour choice, matching and fusion settings (defaults for rendered photos)."""
 
-    max_neighbours: int = 4
+    max_neighbours: int = 6        # 4 left the optimised plan of case 2 at 78.6 % (86.2 with 6)
     min_angle_deg: float = 4.0
     max_angle_deg: float = 40.0
     min_overlap: float = 0.3       # share of the reference's scene points the neighbour sees

@@ -84,9 +84,22 @@ def test_same_seed_same_plan_and_a_progress_call_a_round(site):
     assert np.array_equal(a.views, b.views) and calls == [1, 2, 3]
 
 
+def test_a_stalled_run_widens_its_steps_and_goes_on(site):
+    """A stall ends the run only after the restarts: each restart runs at least
+    ``stall_rounds`` more rounds, and the expected fitness never falls."""
+    quick = replace(PARAMS, max_rounds=200, stall_rounds=3, stall_tolerance=1.0)
+    once = refine_robust(site, baselines.grid(site), _model(), replace(quick, restarts=0))
+    thrice = refine_robust(site, baselines.grid(site), _model(), replace(quick, restarts=2))
+    assert once.rounds == 3 and thrice.rounds == 9 and "after 2 restarts" in thrice.stop_reason
+    assert np.all(np.diff(thrice.history) >= -1e-12)
+    assert thrice.expected_fitness >= once.expected_fitness
+
+
 @pytest.mark.parametrize("change, match", [
     ({"copies": 0}, "copies"), ({"max_rounds": -1}, "max_rounds"), ({"step_m": 0.0}, "step_m"),
-    ({"jump": 1.5}, "jump"), ({"max_nominal_loss": -0.1}, "max_nominal_loss")])
+    ({"jump": 1.5}, "jump"), ({"max_nominal_loss": -0.1}, "max_nominal_loss"),
+    ({"restart": -0.1}, "restart"), ({"jump": 0.6, "restart": 0.6}, "jump \\+ restart"),
+    ({"restarts": -1}, "restarts")])
 def test_bad_settings_are_refused(change, match):
     with pytest.raises(PlanError, match=match):
         RobustRefineParams(**change)
