@@ -8,7 +8,8 @@ Plans the site first when ``OUT/plan.json`` is missing (not timed), then runs
 ``fly-plan simulate``'s pipeline on every plan and prints, per plan, the seconds of each
 stage (render, features, matching, mapping, evaluation), the total, the per-image render
 time (median of ``--render-repeats`` single-image renders) and the Table 11 row.
-Target: the four-plan case-1 comparison in <= 15 min on a 2-core machine.
+Target: the four-plan case-1 comparison (plan and simulate, dense on) in <= 20 min on a
+2-core machine.
 """
 
 from __future__ import annotations

@@ -184,7 +184,8 @@ def test_bad_plan_name_is_one_line(tmp_path):
 @pytest.mark.slow  # flies the demo in the built-in SITL first
 def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     """The loop closed: the built-in SITL's camera makes the photos; rescore reads them
-    like a drone's and simulate --flight rebuilds the site from them."""
+    like a drone's and simulate --flight rebuilds the site from them (sparse: the dense
+    step has its own tests and would double this one's time)."""
     from flyplan.actions.fly import run_flight
     site = small_demo(tmp_path)
     out = tmp_path / "out"
@@ -200,7 +201,7 @@ def test_sitl_flight_renders_photos_that_the_post_flight_tools_read(tmp_path):
     assert doc["executed"]["functional_coverage"] == pytest.approx(
         result["executed"]["functional_coverage"], abs=0.005)
     r = subprocess.run([sys.executable, "-m", "flyplan", "simulate", str(site), "--out",
-                        str(out), "--flight", str(out / "flight"), "--fast"],
+                        str(out), "--flight", str(out / "flight"), "--fast", "--no-dense"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr[-2000:]
     m = json.loads((out / "sim" / "flight" / "metrics.json").read_text())
