@@ -55,7 +55,7 @@ class Pilot:
 
 
 def planned(tmp_path_factory):
-    """The demo with a 2.5-minute battery (three sorties: 8, 8 and 2 photos), planned once."""
+    """The demo with a 2.5-minute battery (three sorties of its 18 photos), planned once."""
     from mission.site import load_site
     tmp = tmp_path_factory.mktemp("operator")
     site = small_demo(tmp, vehicle={"autopilot": "px4", "cruise_speed_m_s": 5,
@@ -161,8 +161,11 @@ def test_a_real_vehicle_is_armed_only_once_the_pilot_says_yes(planned, tmp_path)
         pilot = Pilot(site, "--out", out, "--rerun", "off", "--connect",
                       f"udpin://0.0.0.0:{v.cfg.api_port}")
         q = pilot.said("ready to arm: sortie 1/3", 90)
-        assert "8 photos" in q and " min " in q and "battery 100 %" in q, q
+        assert " min " in q and "battery 100 %" in q and "(the plan: 18 in 3" in q, q
         assert len(v.missions[0]) > 0 and not v.armed  # uploaded, not armed
+        # the photos the pilot is told of are those of the sortie on the vehicle
+        shots = sum(1 for it in v.missions[0] if it["command"] in (203, 2000))
+        assert 0 < shots < 18 and f"sortie 1/3, {shots} photos" in q, (shots, q)
         pilot.key("n")
         assert pilot.finish() == 130
         assert not v.armed and v.landed
