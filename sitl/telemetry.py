@@ -24,6 +24,7 @@ HEARTBEAT_S, FAST_S, SLOW_S = 1.0, 0.1, 1.0
 FAST_IDS = (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
             M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS,
             M.MAVLINK_MSG_ID_GPS_RAW_INT)
+_FAST = frozenset(FAST_IDS)
 SLOW_IDS = (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_HOME_POSITION,
             M.MAVLINK_MSG_ID_MISSION_CURRENT)
@@ -99,11 +100,10 @@ class Telemetry:
             for compid, hb in component_heartbeats():
                 self.v.broadcast(hb, compid)
         due = self._due_ids(wall_s)
-        if due.intersection(FAST_IDS):
-            self.fast(due)
-        if self._due("log", wall_s, FAST_S):
-            self.log_state()
-        if due - set(FAST_IDS):
+        log = self._due("log", wall_s, FAST_S) and self.v.onboard is not None
+        if log or not _FAST.isdisjoint(due):
+            self.fast(due, log)
+        if not due <= _FAST:
             self.slow(due)
 
     # --- messages ----------------------------------------------------------------
@@ -138,43 +138,36 @@ class Telemetry:
         yaw = (math.radians(self.v.frame.yaw_deg) + math.pi) % (2 * math.pi) - math.pi
         return math.radians(roll), math.radians(pitch), yaw
 
-    def fast(self, due) -> None:
-        """The position, attitude, gimbal and GPS messages among ``due`` (ids)."""
-        v, f = self.v, self.v.frame
+    def fast(self, due, log: bool = False) -> None:
+        """The position, attitude, gimbal and GPS messages among ``due`` (ids), and with
+        ``log`` the onboard log's state record (at its own rate, whatever is streamed),
+        from one reading of the state."""
+        v, f, g = self.v, self.v.frame, self.v.gimbal
         e, n, u = f.estimate_enu_m()
+        lat, lon, alt = v.home.to_lla(e, n, u)
         tb = int(v.t_s * 1000)
+        roll, pitch, yaw = self.attitude_rad()
         if M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in due:
-            lat, lon, alt = v.home.to_lla(e, n, u)
             vel = f.vel_enu_m_s
             v.broadcast(M.MAVLink_global_position_int_message(
                 tb, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(u * 1000),
                 int(vel[1] * 100), int(vel[0] * 100), int(-vel[2] * 100),
                 int((f.yaw_deg % 360.0) * 100)))
-        roll, pitch, yaw = self.attitude_rad()
         if M.MAVLINK_MSG_ID_ATTITUDE in due:
             v.broadcast(M.MAVLink_attitude_message(tb, roll, pitch, yaw, 0, 0, 0))
         if M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION in due:
             q = v.quaternion(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
             v.broadcast(M.MAVLink_attitude_quaternion_message(tb, *q, 0, 0, 0, [0, 0, 0, 0]))
         if M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS in due:
-            g = v.gimbal
             gq = v.quaternion(0.0, g.pitch_deg, g.yaw_deg)
             v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
                 0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
         if M.MAVLINK_MSG_ID_GPS_RAW_INT in due:
             self._gps_raw(e, n, u)
-
-    def log_state(self) -> None:
-        """The onboard log's state record, at its own rate whatever is streamed."""
-        v = self.v
-        if v.onboard is None:
-            return
-        e, n, u = v.frame.estimate_enu_m()
-        lat, lon, alt = v.home.to_lla(e, n, u)
-        roll, pitch, yaw = (math.degrees(a) for a in self.attitude_rad())
-        g = v.gimbal
-        v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, roll, pitch, yaw,
-                        g.pitch_deg, g.yaw_deg, g.yaw_locked)
+        if log:
+            v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, math.degrees(roll),
+                            math.degrees(pitch), math.degrees(yaw), g.pitch_deg, g.yaw_deg,
+                            g.yaw_locked)
 
     def _gps_raw(self, e: float, n: float, u: float) -> None:
         """GPS_RAW_INT: the receiver's own fix, which a GPS glitch moves (the estimate

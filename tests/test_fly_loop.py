@@ -297,10 +297,9 @@ def test_a_lost_takeoff_ack_is_not_a_refused_takeoff(tmp_path, heeds_effect):
         link = _Link(rec, 10.0)
         link.set_mode(4, "GUIDED")
         link.arm()
-        climbing = (lambda st: (st.relative_alt_m or 0.0) > 1.0) if heeds_effect else None
         if heeds_effect:
             link.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10.0), "the take-off",
-                         took_effect=climbing)
+                         took_effect=lambda st: (st.relative_alt_m or 0.0) > 1.0)
             rec.wait(lambda st: (st.relative_alt_m or 0.0) > 8.0, 30, "the climb")
         else:
             with pytest.raises(FlightError, match="refused the take-off"):
