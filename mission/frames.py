@@ -10,6 +10,8 @@ meridian convergence (a fraction of a degree inside a UTM zone);
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from functools import cached_property
@@ -123,7 +125,55 @@ def lonlat_to_local_offset_m(ref_lon_deg: float, ref_lat_deg: float, lon_deg, la
     return np.asarray(east), np.asarray(north)
 
 
+def horizontal_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float,
+                          lon2_deg: float) -> float:
+    """Horizontal distance (metres) between two WGS84 points (the projection above)."""
+    east, north = lonlat_to_local_offset_m(lon1_deg, lat1_deg, lon2_deg, lat2_deg)
+    return math.hypot(float(east), float(north))
+
+
 def gps_to_unix_s(week: int, ms_of_week: float) -> float:
     """GPS week + milliseconds of week -> UTC seconds since the Unix epoch."""
     return (GPS_EPOCH + timedelta(weeks=int(week), milliseconds=float(ms_of_week))
             ).timestamp() - GPS_UTC_LEAP_S
+
+
+# --- the camera's direction: vehicle attitude composed with a body-frame mount ------------
+def _rot_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """NED rotation Rz(yaw) Ry(pitch) Rx(roll) (aerospace order: body -> earth)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def camera_direction_deg(vehicle_roll_deg: float, vehicle_pitch_deg: float,
+                         vehicle_yaw_deg: float, mount_roll_deg: float = 0.0,
+                         mount_tilt_deg: float = -90.0, mount_pan_deg: float = 0.0
+                         ) -> tuple[float, float, float]:
+    """(azimuth, elevation, roll) in degrees of a camera on a body-frame mount.
+
+    The camera's rotation is the vehicle's (NED, Rz(yaw) Ry(pitch) Rx(roll)) times the
+    mount's servo angles in the body frame (the same order: pan, tilt, roll, as
+    ArduPilot's ``AP_Mount_Servo`` demands them); its optical axis is the rotated body x,
+    so with no lean ``d = (cos t, 0, -sin t)`` for a tilt ``t`` (-90: straight down).
+    Azimuth is compass, elevation -90 is nadir; looking straight down, the azimuth is the
+    direction of the image's top (the camera's forward before the tilt)."""
+    r = _rot_zyx(*np.radians([vehicle_roll_deg, vehicle_pitch_deg, vehicle_yaw_deg])) @ \
+        _rot_zyx(*np.radians([mount_roll_deg, mount_tilt_deg, mount_pan_deg]))
+    d = r[:, 0]  # the optical axis, NED
+    el = math.degrees(math.asin(max(-1.0, min(1.0, -d[2]))))
+    if math.hypot(d[0], d[1]) < 1e-6:  # straight down or up: the image's top gives the azimuth
+        up = -r[:, 2] if d[2] > 0 else r[:, 2]
+        return math.degrees(math.atan2(up[1], up[0])) % 360.0, el, 0.0
+    az = math.degrees(math.atan2(d[1], d[0])) % 360.0
+    return az, el, math.degrees(math.atan2(r[2, 1], r[2, 2]))  # the ZYX Euler roll
+
+
+def angle_between_deg(az1_deg: float, el1_deg: float, az2_deg: float, el2_deg: float) -> float:
+    """The angle between two view directions (azimuth, elevation), degrees."""
+    a1, e1, a2, e2 = np.radians([az1_deg, el1_deg, az2_deg, el2_deg])
+    c = math.sin(e1) * math.sin(e2) + math.cos(e1) * math.cos(e2) * math.cos(a1 - a2)
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))

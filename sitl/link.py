@@ -40,6 +40,12 @@ class Faults:
     # the first COMMAND_ACK of each of these MAV_CMDs is lost (a lossy link's worst case:
     # the command ran, the ground station did not hear it)
     lose_first_ack_of: tuple[int, ...] = ()
+    # A pilot on the transmitter: from this photo on, the mode switch goes to each of
+    # pilot_modes in turn (ArduCopter names: LOITER, LAND, RTL, AUTO; PX4 gets Position,
+    # Land, Return, Mission), pilot_mode_hold_s apart, as an RC switch does: no STATUSTEXT.
+    pilot_takeover_at_photo: int | None = None
+    pilot_modes: tuple[str, ...] = ("LOITER", "LAND")
+    pilot_mode_hold_s: float = 5.0
 
     def link_down(self, t_s: float) -> bool:
         """Whether the links are silent at simulated time ``t_s``."""

@@ -36,6 +36,7 @@ from sitl.errors import SitlError
 from sitl.executor import MissionRunner
 from sitl.geo import Home, xy_scale
 from sitl.link import Faults, Link, Links
+from sitl.pilot import Pilot
 from sitl.onboard_log import OnboardLog, quaternion_ned
 from sitl.payload import CAMERA_COMPID, GIMBAL_COMPID, Camera, Gimbal, Shot
 from sitl.protocol import MissionServer, Params
@@ -134,6 +135,7 @@ class SimVehicle:
         self.battery_at_arm = self.battery
         self._low_batt_rtl = False
         self._glitch_told = False
+        self.pilot = Pilot(self)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -264,6 +266,7 @@ class SimVehicle:
                 self.statustext(None, M.MAV_SEVERITY_CRITICAL,
                                 "Low battery: returning to launch")
                 self.set_mode(P.rtl_mode(self.px4))
+        self.pilot.step()
         if self.runner.active:
             self.runner.step()
         elif self.mode in ("AUTO.RTL", "RTL"):

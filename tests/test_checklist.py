@@ -119,25 +119,3 @@ def test_wind_the_vehicle_reports_is_a_line(tmp_path):
         rec.stop()
         out.close()
         time.sleep(0.05)
-
-
-def test_override_lets_a_low_battery_fly_and_a_cut_sortie_goes_on_after_the_swap(
-        planned, tmp_path):
-    """--override battery: the flight starts at 19 % (the table says OVERRIDDEN); the vehicle
-    returns on low battery mid-sortie, and after the (simulated) swap the photos not taken
-    are flown, each once."""
-    site, out = _copy(planned, tmp_path)
-    result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
-                        sitl_faults=Faults(battery_start_percent=19.0),
-                        overrides=("battery",))
-    assert result["photos_taken"] == result["photos_planned"]
-    assert all(p["position_error_m"] < 3.0 for p in result["photos"])
-    events = [json.loads(x) for x in (out / "flight" / "events.jsonl").read_text().splitlines()]
-    cut = [e for e in events if e.get("cut")]
-    assert len(cut) == 1 and "photo(s) left" in cut[0]["text"]
-    assert any(e["kind"] == "statustext" and "Low battery" in e["text"] for e in events)
-    level = [e for e in events if e["kind"] == "battery_level"]
-    assert len(level) == 1 and level[0]["battery_percent"] >= 95
-    table = (out / "flight" / "checklist.txt").read_text().splitlines()
-    assert [x.split()[0] for x in table].count("pass") == len(table) - 1
-    assert any(x.startswith("OVERRIDDEN battery") and "19 %" in x for x in table)

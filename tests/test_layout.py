@@ -127,3 +127,54 @@ def test_the_check_catches_long_modules_and_functions(tmp_path):
     (tmp_path / "mission" / "long.py").write_text("def f():\n" + body + "\n" * 600)
     found = size_violations(tmp_path)
     assert len(found) == 2 and "long.py: 701 lines" in found[0] and "f(): 101" in found[1]
+
+
+def module_imports(path: Path, package: str) -> set[str]:
+    """Modules of ``package`` (dotted) that a module imports, nested imports included
+    (not those under ``if TYPE_CHECKING:``, which never run)."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            node.body = []
+    out = set()
+    for node in ast.walk(tree):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+            [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
+        out.update(n for n in names if n.startswith(package + ".") and n != package)
+    return out
+
+
+def import_cycles(root: Path, package: str) -> list[list[str]]:
+    """Cycles in the import graph of the modules of ``package`` (a DFS over the AST)."""
+    folder = root / package.replace(".", "/")
+    graph = {f"{package}.{p.stem}": module_imports(p, package)
+             for p in folder.glob("*.py") if p.stem != "__init__"}
+    cycles, state = [], {}
+
+    def visit(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                cycles.append(stack[stack.index(nxt):] + [nxt])
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = "done"
+    for node in sorted(graph):
+        if node not in state:
+            visit(node, [node])
+    return cycles
+
+
+@pytest.mark.parametrize("package", ["mission.flight", "mission.logs", "mission.files",
+                                     "sitl", "flyplan.actions", "reconstruction"])
+def test_imports_inside_a_package_run_one_way(package):
+    """Issue 25 item 5: no module of a package imports one that imports it back."""
+    assert import_cycles(REPO, package) == []
+
+
+def test_the_cycle_check_catches_a_circle(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("from pkg.b import x\n")
+    (pkg / "b.py").write_text("def f():\n    from pkg.a import y\n")
+    assert import_cycles(tmp_path, "pkg") == [["pkg.a", "pkg.b", "pkg.a"]]

@@ -24,8 +24,9 @@ from mission.build import Mission
 from mission.errors import MissionError
 from mission.files.atomic import write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
-from mission.flight.fly import (FlightAborted, FlightError, FlightStatus, FlyOptions,
-                                fly_mission, parse_connect_url, pymavlink_url)
+from mission.flight.errors import FlightAborted, FlightError, TakenOver
+from mission.flight.fly import (FlightStatus, FlyOptions, fly_mission, parse_connect_url,
+                                pymavlink_url)
 from mission.flight.gaps import recover_lost_photos
 from mission.flight.mqtt import MqttConfig, MqttPublisher, check_broker, mqtt_from_url
 from mission.flight.record import FlightRecord, LinkRecorder
@@ -250,7 +251,7 @@ def _publisher(bundle: SiteBundle, mqtt_cfg: MqttConfig | None, record: FlightRe
 
 def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: Callable,
          hooks: FlightHooks, start_text: str, reused: bool, opts: FlightOptions,
-         flight_dir: Path, terrain_max_m: float | None = None, remaining=None
+         flight_dir: Path, terrain_max_m: float | None = None
          ) -> tuple[FlightStatus | None, FlightAborted | None]:
     """Start the recorder (and the built-in vehicle), fly every sortie, stop them all;
     (the last status, the interrupt when there was one)."""
@@ -272,8 +273,7 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
                           home_path_terrain_max_amsl_m=terrain_max_m,
                           on_checklist=lambda checks: _show_checklist(checks, flight_dir,
                                                                       operator),
-                          before_arm=getattr(operator, "confirm_arming", None),
-                          remaining=remaining)
+                          before_arm=getattr(operator, "confirm_arming", None))
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:
@@ -295,8 +295,8 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
             status = fly_mission(mission, link.url, recorder, on_status,
                                  battery_change=battery_change, forward_to=link.forward_to,
                                  options=fly_opts)
-        except FlightAborted as e:
-            aborted = e
+        except FlightAborted as e:  # or TakenOver: the vehicle is down, its log fetched
+            aborted, status = e, getattr(e, "status", None)
             record.event("aborted", str(e), action=e.action)
         except FlightError as e:
             hint = mismatch_hint([recorder.conn if link.signing_key else None,
@@ -458,7 +458,7 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
             opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
-            aborted: FlightAborted | None = None, live=None) -> dict:
+            aborted: FlightAborted | None = None, live=None, site_file: str = "SITE") -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
     the report's flight section."""
     flight_dir = out / "flight"
@@ -475,6 +475,8 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
                                                         record.captures)
     if aborted is not None:
         result["aborted"] = str(aborted)
+        result["interruption"] = _interruption(aborted, site_file, out, result)
+        result["resume_command"] = result["interruption"]["resume_command"]
     from flyplan.actions.rescore import write_error_model
     write_error_model(result, flight_dir, bundle.config.vehicle.autopilot)  # labels it too
     write_json_atomic(flight_dir / "rescore.json", result)
@@ -525,8 +527,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
                                f"flying {bundle.site.name}: {mission.n_photos} photos in "
                                f"{len(mission.sorties)} sortie(s), autopilot {ap}", reused,
                                opts, out / "flight",
-                               home_path_terrain_max_amsl_m(bundle, mission),
-                               lambda taken: make_mission(bundle, views[taken:]))
+                               home_path_terrain_max_amsl_m(bundle, mission))
         recover_lost_photos(record, _vehicle_logs(link, status), mission.n_photos)
     finally:
         if publisher is not None:
@@ -534,11 +535,29 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
         record.close()
     if link.vehicle is not None:
         _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
-    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live)
-    if aborted is not None:  # after the re-score of what was flown: exit 130
-        left = len(views) - len(record.captures)
-        if left > 0:
-            raise FlightAborted(f"{aborted}; {left} photo(s) left: fly-plan fly "
-                                f"{site_file} --resume {out}", aborted.action)
-        raise aborted
+    result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live,
+                     site_file)
+    if aborted is not None:  # after the re-score of what was flown: exit 130 (4)
+        raise _with_resume_hint(aborted, result)
     return result
+
+
+def _with_resume_hint(aborted: FlightAborted, result: dict) -> FlightAborted:
+    """The error that ends the run, with the photos left and the command that flies them."""
+    left = result["photos_planned"] - result["photos_taken"]
+    if left <= 0:
+        return aborted
+    aborted.args = (f"{aborted}; {left} photo(s) left: {result['resume_command']}",)
+    return aborted
+
+
+def _interruption(aborted: FlightAborted, site_file: str, out: Path, result: dict) -> dict:
+    """What ended the flight early, for rescore.json and the report."""
+    out_d = {"text": str(aborted), "action": aborted.action,
+             "photos_taken": result["photos_taken"],
+             "photos_left": result["photos_planned"] - result["photos_taken"],
+             "resume_command": f"fly-plan fly {site_file} --resume {out}"}
+    if isinstance(aborted, TakenOver):
+        out_d.update(by=aborted.by, reason=aborted.reason, mode=aborted.mode,
+                     sortie=aborted.sortie)
+    return out_d

@@ -12,6 +12,7 @@ EXIT_OK = 0
 EXIT_FAILURE = 1  # an unexpected error
 EXIT_USAGE = 2  # bad input: a command-line value, a site file, a log, a plan file
 EXIT_UNSAFE = 3  # planned (files written), but the mission to fly or export is not safe
+EXIT_TAKEN_OVER = 4  # a pilot, another ground station or a failsafe took the vehicle
 EXIT_INTERRUPTED = 130  # stopped by SIGINT/SIGTERM (128 + SIGINT, as shells do)
 
 
@@ -19,13 +20,13 @@ def known_errors() -> tuple[tuple[type[BaseException], int], ...]:
     """(error class, exit status) for each error root, first match wins."""
     from mission.build import MissionSafetyError
     from mission.errors import MissionError
-    from mission.flight.fly import FlightAborted
+    from mission.flight.errors import FlightAborted, TakenOver
     from planner.errors import PlannerError
     from reconstruction.errors import ReconstructionError
     from sitl.errors import SitlError
     from flyplan.interrupts import Interrupted
     return ((click.UsageError, EXIT_USAGE), (MissionSafetyError, EXIT_UNSAFE),
-            (FlightAborted, EXIT_INTERRUPTED), (Interrupted, EXIT_INTERRUPTED),
+            (TakenOver, EXIT_TAKEN_OVER), (FlightAborted, EXIT_INTERRUPTED), (Interrupted, EXIT_INTERRUPTED),
             (MissionError, EXIT_USAGE),
             (PlannerError, EXIT_USAGE), (ReconstructionError, EXIT_USAGE),
             (SitlError, EXIT_USAGE))

@@ -76,6 +76,9 @@ def _print_autopilot_log(log: dict | None) -> None:
 @click.option("--rerun", "rerun_mode", type=click.Choice(["save", "spawn", "connect", "off"]),
               default="save", show_default=True,
               help="Write DIR/flight/flight.rrd (and spawn or connect a viewer).")
+@click.option("--sitl-pilot-at-photo", type=click.IntRange(min=1), metavar="N",
+              help="Fault drill: at photo N a pilot on the built-in vehicle's transmitter "
+                   "switches to LOITER (PX4: Position), then to LAND.")
 @click.option("--sitl-link-drop-at-s", type=click.FloatRange(min=0),
               help="Fault drill: the built-in vehicle goes silent at this simulated time.")
 @click.option("--render-photos", is_flag=True,
@@ -107,7 +110,7 @@ def _print_autopilot_log(log: dict | None) -> None:
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         mqtt_cert_file, mqtt_key_file, rerun_mode,
-        sitl_link_drop_at_s, render_photos, on_interrupt, set_params, signing_key_file,
+        sitl_pilot_at_photo, sitl_link_drop_at_s, render_photos, on_interrupt, set_params, signing_key_file,
         no_log_download, overrides, assume_yes, resume_dir, rerun_url, as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
@@ -123,9 +126,10 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         raise click.UsageError(f"--resume {resume_dir} goes on in that folder; drop --out "
                                f"{out_dir}")
     faults = None
-    if sitl_link_drop_at_s is not None:
+    if sitl_link_drop_at_s is not None or sitl_pilot_at_photo is not None:
         from sitl import Faults
-        faults = Faults(link_drop_at_s=sitl_link_drop_at_s)
+        faults = Faults(link_drop_at_s=sitl_link_drop_at_s,
+                        pilot_takeover_at_photo=sitl_pilot_at_photo)
     with ConsoleProgress(as_json) as bar:
         plan_task = bar.task("optimising")
         fly_task = bar.task("flying", visible=False)

@@ -14,7 +14,7 @@ import queue
 import select
 import sys
 import threading
-from mission.flight.record import Interrupted
+from mission.flight.errors import Interrupted
 
 QUIT_KEYS = ("q", "\x04")  # q, Ctrl-D
 
@@ -70,6 +70,7 @@ class Operator:
         self._base = len(rec.record.captures)  # a resumed run's earlier photos
         if self.photo_lines:
             rec.record.listeners.append(self._photo_line)
+        rec.record.listeners.append(self._takeover_line)
         if not self.interactive:
             return
         self._cbreak()
@@ -125,7 +126,8 @@ class Operator:
                 self._key(key.lower())
 
     def _key(self, key: str) -> None:
-        from mission.flight.link import FlightError, _Link
+        from mission.flight.errors import FlightError
+        from mission.flight.link import _Link
         from mission.flight.operator import KEYS, command_action
         if key in QUIT_KEYS:
             self.say("q: returning to launch and leaving (as Ctrl-C)")
@@ -137,6 +139,13 @@ class Operator:
         phase = getattr(self.status, "phase", None)
         if phase != "mission":
             self.say(f"{key}: {action} only while the mission flies (now: {phase})")
+            return
+        st = self.rec.state
+        if st.custom_mode != st.commanded_mode:  # someone else has the vehicle
+            from mission.flight.takeover import vehicle_mode_name
+            self.say(f"{key}: {action} NOT sent - the vehicle is in "
+                     f"{vehicle_mode_name(self.px4, st.custom_mode)}, which fly-plan did "
+                     f"not command")
             return
         try:
             name = command_action(_Link(self.rec, 3.0), self.px4, action)
@@ -194,6 +203,11 @@ class Operator:
         if not self._ask(f"sortie {k - 1} landed: battery swapped? press Enter to fly "
                          f"sortie {k} (q: stop here; the rest can be flown with --resume)"):
             raise Interrupted("the pilot stopped at the battery swap")
+
+    def _takeover_line(self, kind: str, rec: dict) -> None:
+        """Who took the vehicle, the moment it is seen, and how the following ended."""
+        if kind == "events" and rec.get("kind") in ("takeover", "takeover_end"):
+            self.say(("TAKEN OVER: " if rec["kind"] == "takeover" else "") + rec["text"])
 
     # --- a plain terminal: one line per photo ---------------------------------------------
     def _photo_line(self, kind: str, rec: dict) -> None:

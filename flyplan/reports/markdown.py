@@ -124,7 +124,26 @@ def rescore_markdown(result: dict) -> str:
     if src:
         lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
                   f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
+    lines += _interruption_lines(result.get("interruption"))
     return "\n".join(lines) + "\n"
+
+
+def _interruption_lines(it: dict | None) -> list[str]:
+    """What ended the flight before its last photo, by whose command, what is left."""
+    if it is None:
+        return []
+    lines = ["", "### The flight ended early", ""]
+    if "by" in it:
+        lines += [f"- taken over by {it['by']} in sortie {it['sortie']}, after photo "
+                  f"{it['photos_taken']}: mode {it['mode']}",
+                  f"- the autopilot's reason: {it['reason']}",
+                  "- from then on fly-plan commanded nothing; it followed the vehicle down"]
+    else:
+        lines.append(f"- interrupted: {it['text']}")
+    lines.append(f"- photos left: {it['photos_left']}")
+    if it["photos_left"] > 0:
+        lines.append(f"- to fly them: `{it['resume_command']}`")
+    return lines
 
 
 

@@ -31,7 +31,9 @@ import time
 from dataclasses import dataclass
 
 from mission.build import Mission
-from mission.flight.link import FlightError, _Link
+from mission.flight.errors import FlightError
+from mission.flight.link import _Link
+from mission.frames import horizontal_distance_m
 
 CHECKS = ("link", "gps", "home", "battery", "health", "camera", "gimbal", "fence",
           "rtl_alt", "failsafe", "wind")
@@ -128,8 +130,7 @@ def home_check(m: Mission, home: tuple[float, float] | None) -> Check:
     need = f"set, within {HOME_TOLERANCE_M:g} m of the site's home"
     if home is None:
         return Check("home", False, "no home position", need)
-    from mission.flight.fly import _distance_m
-    d = _distance_m(m.home_lat_deg, m.home_lon_deg, *home)
+    d = horizontal_distance_m(m.home_lat_deg, m.home_lon_deg, *home)
     return Check("home", d <= HOME_TOLERANCE_M,
                  f"({home[0]:.6f}, {home[1]:.6f}), {d:.0f} m from the site's home "
                  f"({m.home_lat_deg:.6f}, {m.home_lon_deg:.6f})", need)

@@ -31,17 +31,17 @@ from pathlib import Path
 from typing import Callable
 
 from mission import encode
-from mission.errors import MissionError
 from mission.build import Mission, Sortie
 from mission.flight.checklist import ChecklistError as PreflightError
 from mission.flight.checklist import check_new_battery, preflight
-from mission.flight.link import FlightError, _Link, parse_connect_url, pymavlink_url
+from mission.flight.errors import FlightAborted, FlightError, Interrupted, TakenOver
+from mission.flight.link import _Link, parse_connect_url, pymavlink_url
 from mission.flight.mavsdk_calls import call as _await, command
 from mission.flight.px4_items import px4_upload_items
 from mission.flight.px4_log import download_px4_log
-from mission.flight.record import Interrupted, LinkRecorder
+from mission.flight.record import LinkRecorder
+from mission.flight.takeover import GRACE_S, Watch, follow_down, taken_over
 from mission.flight.upload import set_current_item
-from mission.frames import lonlat_to_local_offset_m
 
 ON_INTERRUPT = ("rtl", "hold", "land", "none")
 
@@ -54,20 +54,6 @@ PX4_AUTO_LAND = (4 << 16) | (6 << 24)
 AP_AUTO, AP_GUIDED, AP_LOITER, AP_RTL, AP_LAND = 3, 4, 5, 6, 9
 MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_COMPLETE = 1, 2, 5
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF = 1, 2, 3  # MAV_LANDED_STATE
-
-
-class SortieCut(FlightError):
-    """The vehicle landed before the end of its sortie (a failsafe, such as low battery)."""
-
-
-class FlightAborted(MissionError, RuntimeError):
-    """The user interrupted the flight; the vehicle was told ``action`` and acknowledged."""
-
-    exit_code = 130  # 128 + SIGINT, as a shell expects
-
-    def __init__(self, text: str, action: str):
-        super().__init__(text)
-        self.action = action
 
 
 @dataclass
@@ -100,14 +86,6 @@ class FlyOptions:
     home_path_terrain_max_amsl_m: float | None = None
     on_checklist: Callable | None = None
     before_arm: Callable | None = None  # (k, sortie, status): the pilot's go, or Interrupted
-    # (photos recorded) -> the Mission of the photos not yet taken: a sortie cut short is
-    # flown on from there after a battery swap (None: a cut sortie is an error)
-    remaining: Callable | None = None
-
-
-def _distance_m(lat1, lon1, lat2, lon2) -> float:
-    east, north = lonlat_to_local_offset_m(lon1, lat1, lon2, lat2)
-    return math.hypot(float(east), float(north))
 
 
 # --- shared steps -----------------------------------------------------------------------
@@ -117,12 +95,17 @@ def _flight_timeout_s(s: Sortie) -> float:
 
 
 def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: int,
-                 n_photos: int, start_photos: int, timeout_s: float, lt: float) -> None:
-    """Follow the mission until the vehicle has landed and disarmed after its last item."""
+                 n_photos: int, start_photos: int, timeout_s: float, lt: float,
+                 watch: Watch) -> None:
+    """Follow the mission until the vehicle has landed and disarmed after its last item;
+    a mode fly-plan did not command, or a landing before the end, is a take-over."""
     t0 = last = time.monotonic()
     flew = False
     while True:
         st = rec.state
+        seen = watch.check()
+        if seen is not None:
+            raise _taken(rec, seen, status)
         rec.check(lt, "the mission to complete")
         if st.custom_mode in (PX4_AUTO_LOITER, AP_LOITER) and status.phase == "mission":
             t0 += time.monotonic() - last  # the pilot's pause does not count
@@ -143,16 +126,29 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                                     f"sortie {status.sortie}/{status.sorties}: landed with "
                                     f"{rec.photos - start_photos} of {n_photos} photos",
                                     rec.operator_action)
-            if not at_end:
-                raise SortieCut(f"the vehicle landed and disarmed at mission item "
-                                  f"{st.mission_seq} of {n_items} ({rec.photos - start_photos}"
-                                  f" of {n_photos} photos)")
+            if not at_end:  # landed where fly-plan did not plan it: never armed again
+                time.sleep(GRACE_S)  # a crash check's or failsafe's text can trail
+                raise _taken(rec, watch.takeover(landed=True), status)
             return
         if time.monotonic() - t0 > timeout_s:
             raise FlightError(f"timed out after {timeout_s:.0f} s waiting for the mission to "
                               f"complete (item {st.mission_seq} of {n_items}, "
                               f"{rec.photos - start_photos} of {n_photos} photos)")
         time.sleep(0.1)
+
+
+def _taken(rec: LinkRecorder, seen, status: FlightStatus) -> TakenOver:
+    return taken_over(rec, seen, status.sortie, status.sorties, rec.photos)
+
+
+def _still_ours(rec: LinkRecorder, px4: bool, mode: int, status: FlightStatus) -> None:
+    """Before fly-plan's next command: the vehicle is armed and in the mode fly-plan left
+    it in, or someone else has it (a take-over: nothing more is commanded)."""
+    st = rec.state
+    if st.armed and st.custom_mode == mode:
+        return
+    time.sleep(GRACE_S)  # the autopilot's reason can trail its mode change
+    raise _taken(rec, Watch(rec, px4, 0, mode).takeover(landed=not rec.state.armed), status)
 
 
 def _at_end(st, n_items: int) -> bool:
@@ -200,6 +196,7 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     if rec.state.custom_mode == PX4_AUTO_MISSION:
         # PX4 stays in Mission mode after it has landed a mission; there, a reset mission
         # finishes again at once ("Mission finished, landed"). Hold first, as a pilot would.
+        rec.state.commanded_mode = PX4_AUTO_LOITER
         await command(act.hold, 10, "mode HOLD (leaving the finished mission)")
         await _wait(rec, lambda st: st.custom_mode == PX4_AUTO_LOITER, 10,
                     "the vehicle to report mode HOLD", lt)
@@ -226,8 +223,11 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     on_status(status)
     if before_arm is not None:
         await asyncio.to_thread(before_arm, k, sortie, status)
+    on_ground_mode = rec.state.custom_mode
     await command(act.arm, 20, "arming")
     await _wait(rec, lambda st: st.armed, 10, "the vehicle to report armed", lt)
+    await asyncio.to_thread(_still_ours, rec, True, on_ground_mode, status)
+    rec.state.commanded_mode = PX4_AUTO_MISSION
     for attempt in range(3):
         try:
             await _await(raw.start_mission(), 10, "the mission start")
@@ -246,7 +246,7 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
-                            _flight_timeout_s(sortie), lt)
+                            _flight_timeout_s(sortie), lt, Watch(rec, True, n, PX4_AUTO_MISSION))
     status.phase = "landed"
     on_status(status)
     await asyncio.to_thread(_settle_photos, rec, start, n_photos, k)
@@ -254,11 +254,12 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
 
 async def _px4_interrupt(action: str, act, rec: LinkRecorder, lt: float) -> None:
     """Command the interrupt action and wait until the vehicle reports it."""
-    if action == "none" or not rec.state.armed:
+    if action == "none" or not rec.state.armed or not _ours(rec, PX4_AUTO_MISSION):
         return
     call, mode = {"rtl": (act.return_to_launch, PX4_AUTO_RTL),
                   "hold": (act.hold, PX4_AUTO_LOITER),
                   "land": (act.land, PX4_AUTO_LAND)}[action]
+    rec.state.commanded_mode = mode
     await command(call, 10, f"the vehicle's acknowledgement of {action.upper()}")
     await _wait(rec, lambda st: st.custom_mode == mode or not st.armed, 10,
                 f"the vehicle to report {action.upper()}", lt)
@@ -297,30 +298,48 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         health = await _px4_health(tel, rec)
         await asyncio.to_thread(preflight, m, _Link(rec, lt), True, opts, home, health)
         try:
-            todo = _Sorties(m)
-            for k, sortie in todo:
+            for k, sortie in enumerate(m.sorties, 1):
                 _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts,
-                              todo.mission.vehicle)
-                try:
-                    await _px4_sortie(todo.mission, k, sortie, raw, act, rec, status,
-                                      on_status, lt, opts.before_arm)
-                except SortieCut as e:
-                    todo.cut(await asyncio.to_thread(_after_cut, e, k, opts, rec, status))
+                              m.vehicle)
+                await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt,
+                                  opts.before_arm)
         except Interrupted:
             rec.abort.clear()
             await _px4_interrupt(opts.on_interrupt, act, rec, lt)
             raise FlightAborted(_aborted_text(opts.on_interrupt, status, rec),
                                 opts.on_interrupt)
-        if opts.download_log and opts.log_dir is not None:
-            status.phase = "log download"
-            on_status(status)
-            path = await download_px4_log(logs, opts.log_dir, rec)
-            if path is not None:
-                status.logs.append(path)
+        except TakenOver as e:
+            await asyncio.to_thread(_followed_down, e, rec, status, on_status, lt)
+            await _px4_log(logs, rec, status, on_status, opts)
+            raise
+        await _px4_log(logs, rec, status, on_status, opts)
     finally:
         del raw, act, tel, logs, system  # MAVSDK aborts if Mavsdk dies before these
         gc.collect()
         del mav
+
+
+async def _px4_log(logs, rec: LinkRecorder, status: FlightStatus, on_status,
+                   opts: FlyOptions) -> None:
+    if opts.download_log and opts.log_dir is not None and not rec.state.armed:
+        status.phase = "log download"
+        on_status(status)
+        path = await download_px4_log(logs, opts.log_dir, rec)
+        if path is not None:
+            status.logs.append(path)
+
+
+def _followed_down(e: TakenOver, rec: LinkRecorder, status: FlightStatus, on_status,
+                   lt: float) -> None:
+    """Follow the taken vehicle down; the error then says how it ended."""
+    ended = follow_down(rec, status, on_status, lt)
+    e.args = (f"{e.args[0]}; {ended}",)
+    e.status = status
+
+
+def _ours(rec: LinkRecorder, mission_mode: int) -> bool:
+    """Whether the vehicle is in a mode fly-plan commanded (else nothing more is sent)."""
+    return rec.state.custom_mode in (mission_mode, rec.state.commanded_mode)
 
 
 def _quiet_mavsdk(recorder: LinkRecorder) -> None:
@@ -364,36 +383,6 @@ async def _px4_health(tel, rec: LinkRecorder) -> dict | None:
     return {k: bool(v) for k, v in vars(h).items() if k.startswith("is_")}
 
 
-class _Sorties:
-    """The sorties still to fly, numbered on from 1: the mission's, until a cut sortie
-    replaces the rest by the mission of the photos not yet taken (:meth:`cut`)."""
-
-    def __init__(self, m: Mission):
-        self.mission, self._queue, self._k = m, list(m.sorties), 0
-
-    def __iter__(self):
-        while self._queue:
-            self._k += 1
-            yield self._k, self._queue.pop(0)
-
-    def cut(self, rest: Mission) -> None:
-        self.mission, self._queue = rest, list(rest.sorties)
-
-
-def _after_cut(e: SortieCut, k: int, opts: FlyOptions, rec: LinkRecorder,
-               status: FlightStatus) -> Mission:
-    """Sortie ``k`` ended early: the mission of the photos not taken (from the record),
-    flown from the next sortie on; without ``opts.remaining``, the error."""
-    if opts.remaining is None:
-        raise e
-    time.sleep(1.0)  # the last photo events can trail the disarm
-    rest = opts.remaining(len(rec.record.captures))
-    rec.record.event("sortie", f"sortie {k} cut short ({e}): {rest.n_photos} photo(s) "
-                     f"left, in {len(rest.sorties)} sortie(s)", cut=True)
-    status.sorties = k + len(rest.sorties)
-    return rest
-
-
 def _begin_sortie(k: int, sortie: Sortie, status: FlightStatus, on_status, battery_change,
                   rec: LinkRecorder, opts: FlyOptions, vehicle) -> None:
     """Announce sortie k; before every sortie but the first, the battery is changed (the
@@ -432,29 +421,38 @@ def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
     # take off, then AUTO, as a pilot would.
     ap.set_mode(AP_GUIDED, "GUIDED")
     ap.arm()
+    _still_ours(rec, False, AP_GUIDED, status)
     alt = float(items[1].z) if len(items) > 1 else 10.0
     status.phase = "takeoff"
     on_status(status)
     ap.command(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, alt), "the take-off",
                took_effect=lambda st: (st.relative_alt_m or 0.0) > 1.0
                or st.landed_state in (LANDED_IN_AIR, LANDED_TAKEOFF))
-    rec.wait(lambda st: (st.relative_alt_m or 0.0) > min(2.0, 0.5 * alt)
-             or st.landed_state == LANDED_IN_AIR, 60, "the vehicle to report it is in the air",
-             lt, lambda st: "it disarmed" if not st.armed else None)
+    try:
+        rec.wait(lambda st: (st.relative_alt_m or 0.0) > min(2.0, 0.5 * alt)
+                 or st.landed_state == LANDED_IN_AIR, 60,
+                 "the vehicle to report it is in the air", lt,
+                 lambda st: "it left GUIDED" if not st.armed or st.custom_mode != AP_GUIDED
+                 else None)
+    except FlightError:
+        if rec.state.armed and rec.state.custom_mode == AP_GUIDED:
+            raise
+    _still_ours(rec, False, AP_GUIDED, status)  # a switch during the climb is the pilot's
     ap.mav.mission_set_current_send(*ap.target, 1)
     rec.wait(lambda st: st.mission_seq == 1, 10, "the vehicle to make item 1 current", lt)
+    _still_ours(rec, False, AP_GUIDED, status)
     ap.set_mode(AP_AUTO, "AUTO")
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     _wait_sortie(rec, status, on_status, len(items), n_photos, start,
-                 _flight_timeout_s(sortie), lt)
+                 _flight_timeout_s(sortie), lt, Watch(rec, False, len(items), AP_AUTO))
     status.phase = "landed"
     on_status(status)
     _settle_photos(rec, start, n_photos, k)
 
 
 def _ap_interrupt(action: str, ap: _Link) -> None:
-    if action == "none" or not ap.rec.state.armed:
+    if action == "none" or not ap.rec.state.armed or not _ours(ap.rec, AP_AUTO):
         return
     mode, name = {"rtl": (AP_RTL, "RTL"), "hold": (AP_LOITER, "LOITER"),
                   "land": (AP_LAND, "LAND")}[action]
@@ -478,19 +476,22 @@ def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
         home = None  # no fix, no home: the checklist says so
     preflight(m, ap, False, opts, home, None)
     try:
-        todo = _Sorties(m)
-        for k, sortie in todo:
-            _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts,
-                          todo.mission.vehicle)
-            try:
-                _ap_sortie(todo.mission, k, sortie, ap, rec, status, on_status, opts.before_arm)
-            except SortieCut as e:
-                todo.cut(_after_cut(e, k, opts, rec, status))
+        for k, sortie in enumerate(m.sorties, 1):
+            _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts, m.vehicle)
+            _ap_sortie(m, k, sortie, ap, rec, status, on_status, opts.before_arm)
     except Interrupted:
         rec.abort.clear()
         _ap_interrupt(opts.on_interrupt, ap)
         raise FlightAborted(_aborted_text(opts.on_interrupt, status, rec), opts.on_interrupt)
-    if opts.download_log and opts.log_dir is not None:
+    except TakenOver as e:
+        _followed_down(e, rec, status, on_status, opts.link_timeout_s)
+        _ap_log(ap, status, on_status, opts)
+        raise
+    _ap_log(ap, status, on_status, opts)
+
+
+def _ap_log(ap: _Link, status: FlightStatus, on_status, opts: FlyOptions) -> None:
+    if opts.download_log and opts.log_dir is not None and not ap.rec.state.armed:
         status.phase = "log download"
         on_status(status)
         time.sleep(1.0)  # ArduPilot closes the log a moment after the disarm

@@ -7,21 +7,9 @@ import struct
 import time
 from pathlib import Path
 
-from mission.errors import MissionError
+from mission.flight.errors import MAV_RESULTS, FlightError
 from mission.flight.record import LinkRecorder
-
-MISSION_RESULTS = {1: "ERROR", 2: "UNSUPPORTED_FRAME", 3: "UNSUPPORTED", 4: "NO_SPACE",
-                   5: "INVALID", 6: "INVALID_PARAM1", 7: "INVALID_PARAM2",
-                   8: "INVALID_PARAM3", 9: "INVALID_PARAM4", 10: "INVALID_PARAM5_X",
-                   11: "INVALID_PARAM6_Y", 12: "INVALID_PARAM7", 13: "INVALID_SEQUENCE",
-                   14: "DENIED", 15: "OPERATION_CANCELLED"}
-MAV_RESULTS = {1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-               5: "IN_PROGRESS", 6: "CANCELLED"}
-
-
-class FlightError(MissionError, RuntimeError):
-    """The flight could not go on (vehicle lost, refused command, wrong home)."""
-
+from mission.flight.upload import upload_mission
 
 # --- connection URLs ------------------------------------------------------------------
 def parse_connect_url(url: str) -> tuple[str, str, int]:
@@ -101,6 +89,7 @@ class _Link:
         raise FlightError(f"no answer to {what} after {tries} tries")
 
     def set_mode(self, mode: int, name: str, timeout_s: float = 10.0) -> None:
+        self.rec.state.commanded_mode = mode  # fly-plan's own: not a take-over
         self.command(self.M.MAV_CMD_DO_SET_MODE, (1, mode), f"mode {name}")
         self.rec.wait(lambda st: st.custom_mode == mode, timeout_s,
                       f"the vehicle to report mode {name}", self.lt)
@@ -167,7 +156,6 @@ class _Link:
     def upload(self, items, what: str = "the mission upload") -> int:
         """The mission upload handshake, retried over a lossy link
         (:func:`mission.flight.upload.upload_mission`); returns the transfers it took."""
-        from mission.flight.upload import upload_mission
         return upload_mission(self, items, what)
 
     def arm(self, timeout_s: float = 90.0) -> None:

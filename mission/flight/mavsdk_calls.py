@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import asyncio
 
-from mission.flight.link import FlightError
-from mission.flight.record import Interrupted
+from mission.flight.errors import FlightError, Interrupted
 
 COMMAND_TRIES = 3  # of MAVSDK's own three tries (0.5 s each): 20 % loss each way fails 5 %
 

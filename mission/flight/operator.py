@@ -9,7 +9,8 @@ mode, mode number) (GCS_MAVLINK::handle_command_do_set_mode).
 
 from __future__ import annotations
 
-from mission.flight.link import FlightError, _Link
+from mission.flight.errors import FlightError
+from mission.flight.link import _Link
 
 KEYS = {"p": "hold", "r": "resume", "h": "rtl", "l": "land"}
 # (custom_mode the vehicle then reports, DO_SET_MODE params 2 and 3, the mode's name)
@@ -33,6 +34,7 @@ def command_action(link: _Link, px4: bool, action: str, timeout_s: float = 10.0)
     """Command ``action`` (hold, resume, rtl, land) and wait until the vehicle reports its
     mode; the mode's name, or a one-line FlightError (refused, or never reported)."""
     mode, (p2, p3), name = (PX4_MODES if px4 else AP_MODES)[action]
+    link.rec.state.commanded_mode = mode  # the pilot's key, through fly-plan: not a take-over
     link.command(link.M.MAV_CMD_DO_SET_MODE, (1, p2, p3), f"mode {name}")
     if action in ("rtl", "land"):
         link.rec.operator_action = action  # the sortie ends early: the pilot's choice

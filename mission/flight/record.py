@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mission.flight.errors import FlightError, Interrupted
 from mission.frames import LocalFrame
 
 
@@ -127,10 +128,6 @@ class FlightRecord:
             self._tlog.close()
 
 
-class Interrupted(Exception):
-    """The user asked the flight to stop (Ctrl-C / SIGTERM) while fly-plan waited."""
-
-
 class VehicleState:
     """What the vehicle last said about itself, one field per confirmation we wait for."""
 
@@ -146,6 +143,11 @@ class VehicleState:
         self.mission_state: int | None = None  # MISSION_STATE (1 none ... 5 complete)
         self.reached: int | None = None
         self.statustexts: list[str] = []
+        # (monotonic time, severity, text) of the last STATUSTEXTs: a failsafe's reason is
+        # the text the autopilot sent around its mode change
+        self.statustext_log: list[tuple[float, int, str]] = []
+        self.mode_changed_at: float | None = None  # monotonic time of the last change
+        self.commanded_mode: int | None = None  # the last mode fly-plan itself commanded
         self.heartbeats = 0
         self.mission_currents = 0  # MISSION_CURRENT messages so far (to wait for a fresh one)
 
@@ -241,7 +243,6 @@ class LinkRecorder:
         if self.abort.is_set():
             raise Interrupted(what)
         if self.heard.is_set() and self.silence_s > link_timeout_s:
-            from mission.flight.fly import FlightError
             raise FlightError(f"lost the vehicle: no MAVLink for {self.silence_s:.1f} s "
                               f"while waiting for {what} ({self.photos} photos recorded)")
 
@@ -251,7 +252,6 @@ class LinkRecorder:
 
         ``fail(state)``: a reason (str) to give up at once (a refusal the vehicle sent).
         """
-        from mission.flight.fly import FlightError
         t0 = time.monotonic()
         with self._cond:
             while True:
@@ -385,6 +385,8 @@ class LinkRecorder:
             st.armed, st.custom_mode = bool(msg.base_mode & 128), msg.custom_mode
             mode = (msg.base_mode & 128, msg.custom_mode)
             if mode != self._mode:
+                if self._mode is not None and mode[1] != self._mode[1]:
+                    st.mode_changed_at = time.monotonic()
                 self._mode = mode
                 self.record.event("mode", f"custom_mode {msg.custom_mode}, "
                                   f"{'armed' if msg.base_mode & 128 else 'disarmed'}",
@@ -393,6 +395,8 @@ class LinkRecorder:
         elif t == "STATUSTEXT":
             st.statustexts.append(msg.text)
             del st.statustexts[:-50]
+            st.statustext_log.append((time.monotonic(), msg.severity, msg.text))
+            del st.statustext_log[:-50]
             self.record.event("statustext", msg.text, severity=msg.severity)
         self._track(now)
 

@@ -35,6 +35,7 @@ import threading
 from pathlib import Path
 
 from mission.errors import MissionError
+from mission.flight.errors import FlightError
 
 KEY_BYTES = 32
 HEX_PREFIX = "hex:"
@@ -159,7 +160,6 @@ class SigningRelay:
                                                    source_component=190,
                                                    dialect="ardupilotmega")
         except OSError as e:  # refused TCP, missing serial device, port in use
-            from mission.flight.link import FlightError
             raise FlightError(f"cannot open {vehicle}: {e.strerror or e}") from None
         sign_link(self.conn, key)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

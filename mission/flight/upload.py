@@ -22,6 +22,7 @@ from __future__ import annotations
 import time
 
 from mission import encode
+from mission.flight.errors import MISSION_RESULTS, FlightError
 
 KINDS = ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
 ACCEPTED, ERROR, INVALID_SEQUENCE, OPERATION_CANCELLED = 0, 1, 13, 15
@@ -42,7 +43,6 @@ def upload_mission(link, items: list[encode.RawItem], what: str = "the mission u
     """Upload ``items`` (seq 0..n-1) over ``link`` (a :class:`mission.flight.link._Link`);
     returns the number of transfers it took. One-line FlightError on a refusal, or when
     ``attempts`` transfers all died."""
-    from mission.flight.link import FlightError
     why = ""
     for attempt in range(1, attempts + 1):
         try:
@@ -94,7 +94,6 @@ def _send_item(link, it: encode.RawItem) -> None:
 
 def _transfer(link, items, what: str) -> None:
     """One transfer; returns on MAV_MISSION_ACCEPTED, raises _Retry or FlightError."""
-    from mission.flight.link import MISSION_RESULTS, FlightError
     rec, n, mine = link.rec, len(items), _for_us(link)
     rec.flush(KINDS)
     link.mav.mission_count_send(*link.target, n, 0)
@@ -144,7 +143,6 @@ def set_current_item(link, seq: int, ready, timeout_s: float = 15.0,
                      what: str = "the mission's current item reset") -> None:
     """MISSION_SET_CURRENT, resent (it has no acknowledgement of its own) until
     ``ready(state)`` holds, as MAVSDK's SetCurrentWorkItem waits for MISSION_CURRENT."""
-    from mission.flight.link import FlightError
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:
         link.mav.mission_set_current_send(*link.target, seq)
