@@ -15,12 +15,13 @@ from pathlib import Path
 
 from mission.errors import InputFileError
 from mission.logs.common import (ExecutedPose, NoPoseError, PoseLog, finish, iso_utc)
+from mission.logs.jpeg import trailer_bytes
 from mission.logs.xmp import dji_fields, num, tag_attitude, xmp_fields
 
 PHOTO_SUFFIXES = (".jpg", ".jpeg", ".tif", ".tiff", ".png")
-JPEG_END = b"\xff\xd9"
 _STAMP = re.compile(r"(\d{14})(\d{2})?Z")
 NADIR_NOTE = "no camera attitude in its tags: nadir assumed"
+NO_POSITION = "no GPS position in its tags"
 
 
 def photo_time_s(path: Path, exif: dict) -> tuple[float | None, bool]:
@@ -62,15 +63,10 @@ def _dms(v, ref) -> float | None:
 
 
 def _check_complete(path: Path) -> None:
-    """A JPEG must end with its end-of-image marker (trailing zero padding allowed)."""
-    if path.suffix.lower() not in (".jpg", ".jpeg"):
-        return
-    size = path.stat().st_size
-    with open(path, "rb") as f:
-        f.seek(max(0, size - 4096))
-        tail = f.read().rstrip(b"\x00")
-    if not tail.endswith(JPEG_END):
-        raise InputFileError(f"{path}: truncated JPEG (no end-of-image marker)")
+    """A file named .jpg must be a JPEG whose image is whole; what follows the image (a
+    DJI thermal block, a motion photo's video) is no concern of ours."""
+    if path.suffix.lower() in (".jpg", ".jpeg"):
+        trailer_bytes(path)
 
 
 def read_photo_tags(path: Path) -> dict:
@@ -220,7 +216,8 @@ def _one(p: Path, clock_offset_s: float, log: PoseLog | None, tally: _Tally):
     try:
         got = read_photo(p, clock_offset_s)
     except InputFileError as exc:
-        tally.skip(p.name, "unreadable", str(exc).split(": ", 1)[-1])
+        # the kind (truncated, not a JPEG) goes in the summary, the why on its own line
+        tally.skip(p.name, getattr(exc, "kind", "unreadable"), str(exc).split(": ", 1)[-1])
         return None
     if got.t_unix_s is not None and not got.time_is_utc:
         tally.not_utc.append(p.name)
@@ -251,7 +248,7 @@ def _one(p: Path, clock_offset_s: float, log: PoseLog | None, tally: _Tally):
 def _own(p: Path, got: PhotoRead, tally: _Tally):
     """A photo scored by its own tags alone."""
     if got.pose is None:
-        tally.skip(p.name, "without a position", "no GPS position in its tags")
+        tally.skip(p.name, "without a position", NO_POSITION)
         return None
     if got.pose.alt_amsl_m is None and got.pose.alt_rel_m is None:
         tally.skip(p.name, "without an altitude",
@@ -297,7 +294,9 @@ def read_one_photo(path: Path, clock_offset_s: float = 0.0) -> PoseLog:
     if got.t_unix_s is not None and not got.time_is_utc:
         notes.append(utc_assumed_note([path.name], clock_offset_s))
     pose = got.pose
-    if pose is not None and pose.alt_amsl_m is None and pose.alt_rel_m is None:
+    if pose is None:
+        notes.append(f"{path.name}: {NO_POSITION}")
+    elif pose.alt_amsl_m is None and pose.alt_rel_m is None:
         notes.append(f"{path.name}: GPS position but no altitude (no GPSAltitude, no XMP "
                      f"altitude)")
         pose = None
