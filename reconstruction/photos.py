@@ -66,11 +66,13 @@ def flight_poses(bundle: SiteBundle, flight_dir: Path) -> list[SimPose]:
     """Photos of a flight: from its captures.jsonl, rendered at the vehicle's true pose
     where the simulator recorded it (``true_*`` keys), tagged with the recorded one."""
     from mission.flight.record import read_captures
+    from mission.logs.record import read_records, record_time_s
     from mission.rescore import captures_to_views
     path = Path(flight_dir) / "captures.jsonl"
     if not path.is_file():
         raise InputFileError(f"{path}: no flight record (give DIR/flight of a flown site)")
-    recs = read_captures(path)
+    # checked as rescore checks it; both altitudes filled (the tags carry both)
+    recs = read_records(path, bundle.home_alt_amsl_m)
     if not recs:
         raise ConfigError(f"{path}: no capture records")
     tagged = captures_to_views(recs, bundle)
@@ -84,14 +86,14 @@ def flight_poses(bundle: SiteBundle, flight_dir: Path) -> list[SimPose]:
         if "true_lat_deg" in r:
             e, n = bundle.frame.lonlat2enu(r["true_lon_deg"], r["true_lat_deg"])
             true[k, :3] = [float(e), float(n), r["true_alt_amsl_m"]]
-    R = rotation_cam_from_world(true[:, 3], true[:, 4], [r.get("roll_deg", 0.0) for r in recs])
+    R = rotation_cam_from_world(true[:, 3], true[:, 4], [r["roll_deg"] for r in recs])
     out = []
     for k, r in enumerate(recs):
-        t = datetime.fromisoformat(r["time_utc"]).timestamp() if r.get("time_utc") else 0.0
+        t = record_time_s(r) or 0.0
         out.append(SimPose(f"IMG_{r['image_index'] + 1:04d}.jpg", true[k, :3], R[k],
                            tagged[k, :3], r["lat_deg"], r["lon_deg"], r["alt_amsl_m"],
-                           r.get("alt_rel_m", r["alt_amsl_m"] - bundle.home_alt_amsl_m),
-                           r["azimuth_deg"], r["elevation_deg"], r.get("roll_deg", 0.0), t))
+                           r["alt_rel_m"], r["azimuth_deg"], r["elevation_deg"],
+                           r["roll_deg"], t))
     return out
 
 

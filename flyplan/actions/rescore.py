@@ -3,7 +3,6 @@ a tlog, an ArduPilot .bin, or a folder of geotagged photos) against the plan."""
 
 from __future__ import annotations
 
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +13,8 @@ from flyplan.reports.markdown import rescore_markdown
 from mission.errors import ConfigError, InputFileError
 from mission.files.atomic import write_bytes_atomic, write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
-from mission.flight.record import read_captures
 from mission.logs import ExecutedPose, NoPoseError, PoseLog, fill_altitudes, read_source
+from mission.logs.record import read_records, record_time_s
 from mission.rescore import captures_to_views, rescore
 from mission.site import SiteBundle, load_site
 
@@ -28,11 +27,11 @@ def load_poses(source: str | Path, photos: str | Path | None = None,
     source = Path(source)
     if source.is_file() and source.suffix == ".jsonl":
         poses = []
-        for r in read_captures(source):
-            t = datetime.fromisoformat(r["time_utc"]).timestamp() if r.get("time_utc") else None
-            poses.append(ExecutedPose(t, r["lat_deg"], r["lon_deg"], r.get("alt_amsl_m"),
-                                      r.get("alt_rel_m"), r["azimuth_deg"], r["elevation_deg"],
-                                      r.get("roll_deg", 0.0), f"{FLIGHT_RECORD} {r['source']}",
+        for r in read_records(source):  # the missing altitude is filled in usable_poses
+            poses.append(ExecutedPose(record_time_s(r), r["lat_deg"], r["lon_deg"],
+                                      r["alt_amsl_m"], r["alt_rel_m"], r["azimuth_deg"],
+                                      r["elevation_deg"], r["roll_deg"],
+                                      f"{FLIGHT_RECORD} {r['source']}",
                                       f"image {r['image_index']}"))
         return PoseLog(source, FLIGHT_RECORD, tuple(poses), None,
                        () if poses else ("no capture records",))
