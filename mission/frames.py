@@ -149,6 +149,9 @@ def _rot_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
+MAX_EULER_ROLL_DEG = 45.0  # beyond, a near-nadir camera is described by its image's top
+
+
 def camera_direction_deg(vehicle_roll_deg: float, vehicle_pitch_deg: float,
                          vehicle_yaw_deg: float, mount_roll_deg: float = 0.0,
                          mount_tilt_deg: float = -90.0, mount_pan_deg: float = 0.0
@@ -156,20 +159,26 @@ def camera_direction_deg(vehicle_roll_deg: float, vehicle_pitch_deg: float,
     """(azimuth, elevation, roll) in degrees of a camera on a body-frame mount.
 
     The camera's rotation is the vehicle's (NED, Rz(yaw) Ry(pitch) Rx(roll)) times the
-    mount's servo angles in the body frame (the same order: pan, tilt, roll, as
-    ArduPilot's ``AP_Mount_Servo`` demands them); its optical axis is the rotated body x,
+    mount's in the body frame, outer axis first: pan, roll, tilt (a roll servo carries the
+    tilt servo; ``AP_Mount_Servo`` takes the vehicle's roll out on the roll servo and its
+    pitch on the tilt servo); its optical axis is the rotated body x,
     so with no lean ``d = (cos t, 0, -sin t)`` for a tilt ``t`` (-90: straight down).
-    Azimuth is compass, elevation -90 is nadir; looking straight down, the azimuth is the
-    direction of the image's top (the camera's forward before the tilt)."""
+    Azimuth is compass, elevation -90 is nadir; the roll is the camera's Euler roll about
+    its axis. Near nadir (an Euler roll beyond 45 deg: the axis leans sideways from a
+    straight-down view), the azimuth is the direction of the image's top instead."""
+    pan, roll, tilt = np.radians([mount_pan_deg, mount_roll_deg, mount_tilt_deg])
     r = _rot_zyx(*np.radians([vehicle_roll_deg, vehicle_pitch_deg, vehicle_yaw_deg])) @ \
-        _rot_zyx(*np.radians([mount_roll_deg, mount_tilt_deg, mount_pan_deg]))
+        _rot_zyx(0.0, 0.0, pan) @ _rot_zyx(roll, 0.0, 0.0) @ _rot_zyx(0.0, tilt, 0.0)
     d = r[:, 0]  # the optical axis, NED
     el = math.degrees(math.asin(max(-1.0, min(1.0, -d[2]))))
-    if math.hypot(d[0], d[1]) < 1e-6:  # straight down or up: the image's top gives the azimuth
+    roll = math.degrees(math.atan2(r[2, 1], r[2, 2]))  # the ZYX Euler roll
+    if math.hypot(d[0], d[1]) < 1e-6 or abs(roll) > MAX_EULER_ROLL_DEG:
+        # Near nadir the axis's azimuth turns with any lean while the image does not: the
+        # azimuth is then the image's top (a camera without roll, as the planner models
+        # it, is oriented by its azimuth), its roll left out.
         up = -r[:, 2] if d[2] > 0 else r[:, 2]
         return math.degrees(math.atan2(up[1], up[0])) % 360.0, el, 0.0
-    az = math.degrees(math.atan2(d[1], d[0])) % 360.0
-    return az, el, math.degrees(math.atan2(r[2, 1], r[2, 2]))  # the ZYX Euler roll
+    return math.degrees(math.atan2(d[1], d[0])) % 360.0, el, roll
 
 
 def angle_between_deg(az1_deg: float, el1_deg: float, az2_deg: float, el2_deg: float) -> float:
@@ -177,3 +186,9 @@ def angle_between_deg(az1_deg: float, el1_deg: float, az2_deg: float, el2_deg: f
     a1, e1, a2, e2 = np.radians([az1_deg, el1_deg, az2_deg, el2_deg])
     c = math.sin(e1) * math.sin(e2) + math.cos(e1) * math.cos(e2) * math.cos(a1 - a2)
     return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def wind_components_m_s(speed_m_s: float, from_deg: float) -> tuple[float, float]:
+    """(east, north) m/s of the air's velocity for a wind blowing from compass ``from_deg``."""
+    a = math.radians(from_deg)
+    return -speed_m_s * math.sin(a), -speed_m_s * math.cos(a)

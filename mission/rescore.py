@@ -98,11 +98,14 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
     d = executed[ei, :3] - planned_views[pi, :3]
     az_err = np.abs((executed[ei, 3] - planned_views[pi, 3] + 180.0) % 360.0 - 180.0)
     el_err = np.abs(executed[ei, 4] - planned_views[pi, 4])
+    miss = direction_miss_deg(executed[ei, 3:5], planned_views[pi, 3:5])
     photos = [{"image_index": captures[e].get("image_index", int(e)),
                "name": captures[e].get("name"), "planned_index": int(p),
                "position_error_m": round(float(np.linalg.norm(d[k])), 3),
                "azimuth_error_deg": round(float(az_err[k]), 3),
-               "elevation_error_deg": round(float(el_err[k]), 3)}
+               "elevation_error_deg": round(float(el_err[k]), 3),
+               "direction_miss_deg": round(float(miss[k]), 2),
+               "miss_reasons": _miss_reasons(captures[e], float(miss[k]))}
               for k, (e, p) in enumerate(pairs)]
     fitted = _error_model(executed[ei], planned_views[pi], match)
     return {
@@ -116,6 +119,35 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
             "position_m": _stats(np.linalg.norm(d, axis=1)),
             "horizontal_m": _stats(np.linalg.norm(d[:, :2], axis=1)),
             "vertical_m": _stats(np.abs(d[:, 2])),
-            "azimuth_deg": _stats(az_err), "elevation_deg": _stats(el_err)},
+            "azimuth_deg": _stats(az_err), "elevation_deg": _stats(el_err),
+            "direction_miss_deg": _stats(miss)},
         "photos": photos,
+        **_shortfall(planned.summary(), result["executed"]),
     }
+
+
+REFLY_SHORTFALL = 0.03  # executed reconstructable this far below the plan: say how to re-fly
+
+
+def direction_miss_deg(exec_az_el_deg: np.ndarray, plan_az_el_deg: np.ndarray) -> np.ndarray:
+    """(n,) angles between executed and planned view directions, (n, 2) (azimuth,
+    elevation) each: the camera's miss, whatever the azimuth of a nadir view."""
+    a1, e1 = np.radians(exec_az_el_deg[:, 0]), np.radians(exec_az_el_deg[:, 1])
+    a2, e2 = np.radians(plan_az_el_deg[:, 0]), np.radians(plan_az_el_deg[:, 1])
+    c = np.sin(e1) * np.sin(e2) + np.cos(e1) * np.cos(e2) * np.cos(a1 - a2)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def _miss_reasons(capture: dict, miss_deg: float) -> list[str]:
+    """Why a photo's camera was off its planned direction (the record's mount limits,
+    the airframe's lean), or nothing when it was within a few degrees."""
+    from mission.mount import miss_reasons
+    rpy = capture.get("vehicle_rpy_deg") or (0.0, 0.0, 0.0)
+    return miss_reasons(tuple(capture.get("mount_limits") or ()), rpy, miss_deg)
+
+
+def _shortfall(planned: dict, executed: dict) -> dict:
+    """{"refly_needed": points} when the executed reconstructable share falls more than
+    REFLY_SHORTFALL below the plan's."""
+    short = planned["functional_coverage"] - executed["functional_coverage"]
+    return {"refly_needed_points": round(100 * short, 2)} if short > REFLY_SHORTFALL else {}

@@ -21,6 +21,9 @@ from dataclasses import dataclass
 GRAVITY_M_S2 = 9.80665   # free fall after a kill, and the tilt that an acceleration needs
 KP_POS = 1.2             # position controller gain (1/s)
 GUST_TAU_S = 3.0         # gust correlation time
+# Drag per air speed squared (1/m): a copter leans about 15 deg to hold in 9 m/s of wind
+# (the real ArduCopter leaned 14-23 deg in 9 m/s with gusts: issue 25).
+DRAG_PER_M = 0.032
 GPS_BIAS_TAU_S = 60.0    # GPS bias correlation time
 LIFTOFF_M = 0.3          # height above which the vehicle counts as airborne
 # Targets below any ground: "descend until touchdown" (land, RTL's last leg).
@@ -40,8 +43,9 @@ class Airframe:
     """State of the vehicle's body in ENU about home; ``step`` advances it by ``dt_s``."""
 
     def __init__(self, limits: Limits, seed: int, gust_m_s: float, gps_noise_m: float,
-                 gps_bias_m: float):
+                 gps_bias_m: float, wind_en_m_s: tuple[float, float] = (0.0, 0.0)):
         self.lim = limits
+        self.wind_en_m_s = tuple(wind_en_m_s)  # the steady wind, where the air goes
         self.seed = seed
         self.gust_sigma_m_s = gust_m_s
         self.gps_noise_m = gps_noise_m
@@ -84,9 +88,15 @@ class Airframe:
         return p[0] + b[0] + w[0], p[1] + b[1] + w[1], p[2] + w[2]
 
     def tilt_deg(self) -> tuple[float, float]:
-        """(roll, pitch) the airframe holds to produce its horizontal acceleration: a
-        multicopter tilts towards where it accelerates (pitch down to speed up ahead)."""
+        """(roll, pitch) the airframe holds to produce its horizontal acceleration and to
+        hold against the drag of the air it moves through: a multicopter tilts towards
+        where it accelerates (pitch down to speed up ahead) and into the wind."""
         a_e, a_n = self.accel_enu_m_s2[0], self.accel_enu_m_s2[1]
+        if not self.landed:
+            air_e = self.vel_enu_m_s[0] - self.wind_en_m_s[0]
+            air_n = self.vel_enu_m_s[1] - self.wind_en_m_s[1]
+            k = DRAG_PER_M * math.hypot(air_e, air_n)
+            a_e, a_n = a_e + k * air_e, a_n + k * air_n
         yaw = math.radians(self.yaw_deg)
         fwd = a_n * math.cos(yaw) + a_e * math.sin(yaw)
         right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)

@@ -117,6 +117,16 @@ def quaternion_ned(roll_deg: float, pitch_deg: float, yaw_deg: float) -> list[fl
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
 
 
+def logged_euler_deg(roll_deg: float, pitch_deg: float, yaw_deg: float
+                     ) -> tuple[float, float, float]:
+    """Z-Y-X Euler angles as a quaternion gives them back (pitch within +-90 deg)."""
+    w, x, y, z = quaternion_ned(roll_deg, pitch_deg, yaw_deg)
+    sp = max(-1.0, min(1.0, 2 * (w * y - z * x)))
+    return (math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))),
+            math.degrees(math.asin(sp)),
+            math.degrees(math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))))
+
+
 def _gps_week_ms(t_unix_s: float) -> tuple[int, int]:
     g = t_unix_s + GPS_UTC_LEAP_S - GPS_EPOCH_S
     week = int(g // (7 * 86400))
@@ -156,13 +166,21 @@ class OnboardLog:
                 "MNT": ("QBffffffff", "TimeUS,I,DRoll,Roll,DPitch,Pitch,DYawB,YawB,DYawE,YawE"),
                 "CAM": ("QBHIHLLeeeccC",
                         "TimeUS,I,Img,GPSTime,GPSWeek,Lat,Lng,Alt,RelAlt,GPSAlt,R,P,Y"),
+                "PARM": ("QNf", "TimeUS,Name,Value"),
             })
+
+    def params(self, values: dict[str, float]) -> None:
+        """ArduPilot logs every parameter (PARM) when its log starts."""
+        if not self.px4:
+            for name, v in sorted(values.items()):
+                self.w.write("PARM", 0, name, float(v))
 
     def state(self, t_boot_s: float, t_unix_s: float, lat: float, lon: float,
               alt_amsl_m: float, alt_rel_m: float, roll_deg: float, pitch_deg: float,
               yaw_deg: float, gimbal_pitch_deg: float, gimbal_yaw_deg: float,
-              gimbal_yaw_earth: bool) -> None:
-        """One telemetry sample: GPS clock, position, attitude, gimbal."""
+              gimbal_yaw_earth: bool, mount_demand_deg=None) -> None:
+        """One telemetry sample: GPS clock, position, attitude, gimbal (a servo mount:
+        ``mount_demand_deg``, its body-frame demand)."""
         us = int(t_boot_s * 1e6)
         yaw = yaw_deg % 360.0
         # A photo taken at this very instant has logged the gimbal already (with the
@@ -183,7 +201,9 @@ class OnboardLog:
                          0.0, 0.0, 1)
             self.w.write("POS", us, lat, lon, alt_amsl_m, alt_rel_m, alt_rel_m)
             self.w.write("ATT", us, roll_deg, roll_deg, pitch_deg, pitch_deg, yaw, yaw, 0, 0, 1)
-            if not gimbal_logged:
+            if mount_demand_deg is not None and not gimbal_logged:
+                self.servo_mount(t_boot_s, mount_demand_deg, yaw)
+            elif not gimbal_logged:
                 self.mount(t_boot_s, gimbal_pitch_deg,
                            gimbal_yaw_deg if not gimbal_yaw_earth else gimbal_yaw_deg - yaw,
                            yaw)
@@ -194,9 +214,18 @@ class OnboardLog:
         self.w.write("MNT", int(t_boot_s * 1e6), 0, 0.0, 0.0, pitch_deg, pitch_deg,
                      yaw_body_deg, yaw_body_deg, yaw_e, yaw_e)
 
+    def servo_mount(self, t_boot_s: float, demand_deg, vehicle_yaw_deg: float) -> None:
+        """A servo mount's MNT: the demanded body-frame angles, as AP_Mount_Backend logs
+        them (get_attitude_euler of the quaternion: a tilt past -90 deg comes out as roll
+        180, pitch -180 - tilt, yaw + 180)."""
+        roll, pitch, yaw_b = logged_euler_deg(*demand_deg)
+        yaw_e = (vehicle_yaw_deg + yaw_b) % 360.0
+        self.w.write("MNT", int(t_boot_s * 1e6), 0, roll, roll, pitch, pitch, yaw_b, yaw_b,
+                     yaw_e, yaw_e)
+
     def capture(self, t_boot_s: float, t_unix_s: float, image_index: int, lat: float,
                 lon: float, alt_amsl_m: float, alt_rel_m: float, vehicle_rpy_deg,
-                camera_az_deg: float, camera_el_deg: float) -> None:
+                camera_az_deg: float, camera_el_deg: float, mount_demand_deg=None) -> None:
         """One photo: PX4 the gimbal at the shutter then the capture record; ArduPilot the
         CAM record then the MNT of that instant (AP_Camera logs both, CAM first)."""
         us = int(t_boot_s * 1e6)
@@ -211,7 +240,11 @@ class OnboardLog:
             week, ms = _gps_week_ms(t_unix_s)
             self.w.write("CAM", us, 0, image_index + 1, ms, week, lat, lon, alt_amsl_m,
                          alt_rel_m, alt_amsl_m, roll, pitch, yaw % 360.0)
-            self.mount(t_boot_s, camera_el_deg, (camera_az_deg - yaw + 180) % 360 - 180, yaw)
+            if mount_demand_deg is not None:
+                self.servo_mount(t_boot_s, mount_demand_deg, yaw)
+            else:
+                self.mount(t_boot_s, camera_el_deg, (camera_az_deg - yaw + 180) % 360 - 180,
+                           yaw)
 
     def close(self) -> None:
         self.w.close()

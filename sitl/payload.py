@@ -39,6 +39,7 @@ class Gimbal:
         self.yaw_locked = False
         self.pitch_target_deg = 0.0
         self.yaw_target_deg = 0.0
+        self.servo = None  # sitl.mount.ServoMount: ArduPilot's MNT1_TYPE 1 (no feedback)
 
     def point(self, pitch_deg: float | None, yaw_deg: float | None, yaw_locked: bool) -> None:
         """New targets; a NaN/None angle keeps its current target (MAVLink "not used")."""
@@ -58,10 +59,25 @@ class Gimbal:
         dy = (self.yaw_target_deg - self.yaw_deg + 180.0) % 360.0 - 180.0
         self.yaw_deg = (self.yaw_deg + max(-step, min(step, dy))) % 360.0
 
-    def camera_attitude_deg(self, vehicle_yaw_deg: float) -> tuple[float, float, float]:
-        """(azimuth, elevation, roll) of the camera: vehicle yaw composed with the gimbal."""
+    def camera_attitude_deg(self, vehicle_yaw_deg: float, vehicle_roll_deg: float = 0.0,
+                            vehicle_pitch_deg: float = 0.0) -> tuple[float, float, float]:
+        """(azimuth, elevation, roll) of the camera: a gimbal holds its pitch in the earth
+        frame; a servo mount turns the leaning vehicle's camera by its clamped servos."""
+        if self.servo is not None:
+            return self.servo.camera_deg(self.reported_rpy_deg(vehicle_roll_deg,
+                                                               vehicle_pitch_deg),
+                                         (vehicle_roll_deg, vehicle_pitch_deg, vehicle_yaw_deg))
         yaw = self.yaw_deg if self.yaw_locked else vehicle_yaw_deg + self.yaw_deg
         return yaw % 360.0, self.pitch_deg, 0.0
+
+    def reported_rpy_deg(self, vehicle_roll_deg: float = 0.0, vehicle_pitch_deg: float = 0.0
+                         ) -> tuple[float, float, float]:
+        """The (roll, pitch, yaw) the mount reports: a gimbal its earth-frame attitude, a
+        servo mount its body-frame demand (AP_Mount_Servo::get_attitude_quaternion)."""
+        if self.servo is not None:
+            return self.servo.demand_deg(self.pitch_deg, self.yaw_deg, vehicle_roll_deg,
+                                         vehicle_pitch_deg)
+        return 0.0, self.pitch_deg, self.yaw_deg
 
     def device_flags(self) -> int:
         return (M.GIMBAL_DEVICE_FLAGS_ROLL_LOCK | M.GIMBAL_DEVICE_FLAGS_PITCH_LOCK

@@ -115,7 +115,13 @@ def _default_params(px4: bool, takeoff_alt_m: float, rtl_alt_m: float) -> dict[s
     return {"RTL_ALT": rtl_alt_m * 100, "WPNAV_SPEED": 500.0, "FS_GCS_ENABLE": 0.0,
             "FRAME_CLASS": 1.0, "BATT_LOW_VOLT": 14.0, "SYSID_THISMAV": 1.0,
             "MNT1_TYPE": 1.0, "CAM1_TYPE": 1.0, "MNT1_PITCH_MIN": -90.0,
-            "MNT1_PITCH_MAX": 10.0, "AUTO_OPTIONS": 0.0}
+            "MNT1_PITCH_MAX": 10.0, "AUTO_OPTIONS": 0.0, **AP_SERVO_FUNCTIONS}
+
+
+# A quad's motors on SERVO1-4 (33-36), the mount's tilt servo on 6 (7) and the camera
+# trigger on 7 (10), as ../shared/tools/ardupilot-sitl/mount_camera.parm sets them.
+AP_SERVO_FUNCTIONS = {f"SERVO{i}_FUNCTION": float({1: 33, 2: 34, 3: 35, 4: 36, 6: 7,
+                                                   7: 10}.get(i, 0)) for i in range(1, 17)}
 
 
 def rtl_mode(px4: bool) -> str:

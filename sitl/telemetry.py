@@ -44,7 +44,8 @@ class Telemetry:
         self.v = vehicle
         self._last = {"hb": -1.0, "log": -1.0}
         self._state = None
-        slow = SLOW_IDS + ((M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS,) if vehicle.px4 else ())
+        slow = SLOW_IDS + ((M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS, M.MAVLINK_MSG_ID_WIND_COV)
+                           if vehicle.px4 else (M.MAVLINK_MSG_ID_WIND,))
         # message id -> seconds between two (0: stopped); the defaults to restore
         self.default_s = {**{i: FAST_S for i in FAST_IDS}, **{i: SLOW_S for i in slow}}
         self.interval_s = dict(self.default_s)
@@ -159,7 +160,7 @@ class Telemetry:
             q = v.quaternion(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
             v.broadcast(M.MAVLink_attitude_quaternion_message(tb, *q, 0, 0, 0, [0, 0, 0, 0]))
         if M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS in due:
-            gq = v.quaternion(0.0, g.pitch_deg, g.yaw_deg)
+            gq = v.quaternion(*g.reported_rpy_deg(math.degrees(roll), math.degrees(pitch)))
             v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
                 0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
         if M.MAVLINK_MSG_ID_GPS_RAW_INT in due:
@@ -167,7 +168,9 @@ class Telemetry:
         if log:
             v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, math.degrees(roll),
                             math.degrees(pitch), math.degrees(yaw), g.pitch_deg, g.yaw_deg,
-                            g.yaw_locked)
+                            g.yaw_locked, g.reported_rpy_deg(math.degrees(roll),
+                                                             math.degrees(pitch))
+                            if g.servo is not None else None)
 
     def _gps_raw(self, e: float, n: float, u: float) -> None:
         """GPS_RAW_INT: the receiver's own fix, which a GPS glitch moves (the estimate
@@ -185,6 +188,18 @@ class Telemetry:
             int(v.t_s * 1e6), f.gps_fix_type, int(lat * 1e7), int(lon * 1e7),
             int(alt * 1000), 80, 120, int(math.hypot(vel[0], vel[1]) * 100), 0, f.gps_satellites,
             int(alt * 1000)))
+
+    def _wind(self) -> None:
+        """The wind estimate: the steady wind once airborne, none on the ground (both
+        estimators need flight: ArduPilot's EKF wind states, PX4's wind estimator)."""
+        v = self.v
+        e, n = v.frame.wind_en_m_s if not v.frame.landed else (0.0, 0.0)
+        if v.px4:  # WIND_COV: the air's velocity, north and east
+            v.broadcast(M.MAVLink_wind_cov_message(int(v.t_s * 1e6), n, e, 0.0, 0.5, 0.5,
+                                                   0.0, 0.0, 0.0))
+        else:  # WIND: where it blows from, compass
+            v.broadcast(M.MAVLink_wind_message(math.degrees(math.atan2(-e, -n)) % 360.0,
+                                               math.hypot(e, n), 0.0))
 
     def slow(self, due) -> None:
         """The system, battery, landed, home, mission and gimbal-manager messages among
@@ -206,6 +221,8 @@ class Telemetry:
             v.broadcast(self.home_position())
         if M.MAVLINK_MSG_ID_MISSION_CURRENT in due:
             v.send_mission_current()
+        if M.MAVLINK_MSG_ID_WIND in due or M.MAVLINK_MSG_ID_WIND_COV in due:
+            self._wind()
         if M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS in due:  # PX4: who controls the gimbal
             v.broadcast(M.MAVLink_gimbal_manager_status_message(
                 int(v.t_s * 1000), v.gimbal.device_flags(), GIMBAL_DEVICE_ID, 0, 0, 0, 0))

@@ -36,6 +36,7 @@ from sitl.errors import SitlError
 from sitl.executor import MissionRunner
 from sitl.geo import Home, xy_scale
 from sitl.link import Faults, Link, Links
+from sitl.mount import ServoMount
 from sitl.pilot import Pilot
 from sitl.onboard_log import OnboardLog, quaternion_ned
 from sitl.payload import CAMERA_COMPID, GIMBAL_COMPID, Camera, Gimbal, Shot
@@ -118,7 +119,8 @@ class SimVehicle:
         self._wall0 = time.monotonic()
         self.frame = Airframe(Limits(cfg.max_speed_m_s, cfg.max_accel_m_s2, cfg.max_climb_m_s,
                                      cfg.max_descent_m_s, cfg.max_yaw_rate_deg_s),
-                              cfg.seed, cfg.gust_m_s, cfg.gps_noise_m, cfg.gps_bias_m)
+                              cfg.seed, cfg.gust_m_s, cfg.gps_noise_m, cfg.gps_bias_m,
+                              (cfg.wind_e_m_s, cfg.wind_n_m_s))
         self.gimbal = Gimbal(cfg.gimbal_pitch_rate_deg_s)
         self.camera = Camera()
         self.armed = False
@@ -156,6 +158,10 @@ class SimVehicle:
         self._utc0 = time.time()  # the onboard log's clock: UTC at boot + simulated time
         self.onboard = OnboardLog(Path(cfg.onboard_log), cfg.autopilot) \
             if cfg.onboard_log else None
+        if not self.px4:  # AP_Mount picks its backend at boot from MNT1_TYPE
+            self.gimbal.servo = ServoMount.from_params(defaults)
+        if self.onboard is not None:
+            self.onboard.params(defaults)
 
     # --- lifecycle ---------------------------------------------------------------
     def start(self) -> "SimVehicle":
@@ -532,13 +538,14 @@ class SimVehicle:
         rng = random.Random(f"shot:{self.cfg.seed}:{idx}")
         e, n, u = self.frame.estimate_enu_m()
         lat, lon, alt = self.home.to_lla(e, n, u)
-        az, el, roll = self.gimbal.camera_attitude_deg(self.frame.yaw_deg)
+        v_roll, v_pitch = self.frame.tilt_deg()
+        az, el, roll = self.gimbal.camera_attitude_deg(self.frame.yaw_deg, v_roll, v_pitch)
+        demand = self.gimbal.reported_rpy_deg(v_roll, v_pitch)
         az += rng.gauss(0.0, 0.3)
         # Never exactly nadir: Euler angles of a quaternion at -90 deg pitch lose the yaw
         # (gimbal lock), and ground stations (MAVSDK included) then report it 180 deg off.
         el = max(-89.9, el + rng.gauss(0.0, 0.2))
         roll += rng.gauss(0.0, 0.2)
-        v_roll, v_pitch = self.frame.tilt_deg()
         shot = Shot(idx, self.t_s, int(time.time() * 1e6), lat, lon, alt, u, (az, el, roll),
                     (v_roll, v_pitch, self.frame.yaw_deg))
         t_lat, t_lon, t_alt = self.home.to_lla(*self.frame.pos_enu_m)
@@ -552,7 +559,8 @@ class SimVehicle:
             "true_lat_deg": t_lat, "true_lon_deg": t_lon, "true_alt_amsl_m": t_alt})
         if self.onboard is not None:
             self.onboard.capture(self.t_s, self._utc0 + self.t_s, idx, lat, lon, alt, u,
-                                 shot.vehicle_deg, az, el)
+                                 shot.vehicle_deg, az, el,
+                                 demand if self.gimbal.servo is not None else None)
         if self.px4:
             self.broadcast(self.camera.image_captured(shot, self.quaternion(roll, el, az)))
         else:
@@ -562,9 +570,10 @@ class SimVehicle:
             # simulated time old when the shutter fires.
             g = self.gimbal
             yaw = az if g.yaw_locked else (az - self.frame.yaw_deg + 180.0) % 360.0 - 180.0
+            q = self.quaternion(*demand) if g.servo is not None else \
+                self.quaternion(0.0, el, yaw)
             self.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
-                0, 0, int(self.t_s * 1000), g.device_flags(), self.quaternion(0.0, el, yaw),
-                0, 0, 0, 0, 0, 0, 1))
+                0, 0, int(self.t_s * 1000), g.device_flags(), q, 0, 0, 0, 0, 0, 0, 1))
             self.broadcast(self.camera.feedback(shot))
 
 

@@ -10,6 +10,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from mission.frames import angle_between_deg
 import yaml
 
 from mission.logs import (NoPoseError, camera_attitude_deg, gps_to_unix_s, read_log,
@@ -187,8 +189,10 @@ def test_sitl_logs_give_back_the_flight_records_captures(flown):
             assert p.lat_deg == pytest.approx(rec["lat_deg"], abs=2e-7)
             assert p.lon_deg == pytest.approx(rec["lon_deg"], abs=2e-7)
             assert p.alt_amsl_m == pytest.approx(rec["alt_amsl_m"], abs=0.02)
-            assert (p.azimuth_deg - rec["azimuth_deg"] + 180) % 360 - 180 == \
-                pytest.approx(0, abs=0.02)
+            # the direction, not the azimuth: near nadir a servo camera's azimuth turns
+            # with the DataFlash CAM's 0.01 deg attitude steps
+            assert angle_between_deg(p.azimuth_deg, p.elevation_deg, rec["azimuth_deg"],
+                                     rec["elevation_deg"]) == pytest.approx(0, abs=0.02)
             assert p.elevation_deg == pytest.approx(rec["elevation_deg"], abs=0.02)
         assert log.track is not None and len(log.track) > 20
 

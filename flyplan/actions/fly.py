@@ -68,6 +68,7 @@ class FlightOptions:
     rerun_mode: str = "save"
     record_url: str | None = None
     sitl_faults: Faults | None = None
+    sitl_wind: tuple[float, float, float] | None = None  # m/s, from deg, gust m/s
     render_photos: bool = False
     on_interrupt: str = "rtl"
     set_params: bool = False
@@ -193,6 +194,10 @@ def _builtin_vehicle(home: dict, autopilot: str, opts: FlightOptions, battery_mi
                     signing_key=key)
     if opts.sitl_faults is not None:
         cfg.faults = opts.sitl_faults
+    if opts.sitl_wind is not None:
+        from mission.frames import wind_components_m_s
+        speed, from_deg, cfg.gust_m_s = opts.sitl_wind
+        cfg.wind_e_m_s, cfg.wind_n_m_s = wind_components_m_s(speed, from_deg)
     record = api if autopilot == "ardupilot" else gcs
     return _FlightLink(f"udpin://0.0.0.0:{api}", f"udpin:127.0.0.1:{record}", None,
                        SimVehicle(cfg))
@@ -418,7 +423,10 @@ def _write_sitl_truth(vehicle: SimVehicle, flight_dir: Path, offset: int = 0,
         json.dumps({"image_index": c["image_index"] + offset,
                     "true_lat_deg": c["true_lat_deg"],
                     "true_lon_deg": c["true_lon_deg"],
-                    "true_alt_amsl_m": c["true_alt_amsl_m"]}) + "\n"
+                    "true_alt_amsl_m": c["true_alt_amsl_m"],
+                    # the camera's true direction (a servo mount's, composed)
+                    "true_azimuth_deg": round(c["azimuth_deg"] % 360.0, 3),
+                    "true_elevation_deg": round(c["elevation_deg"], 3)}) + "\n"
         for c in vehicle.captures))
 
 
@@ -473,6 +481,9 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
     if status is not None and status.logs:
         result["autopilot_log"] = rescore_autopilot_log(bundle, views, status.logs[-1],
                                                         record.captures)
+    if "refly_needed_points" in result:  # the command that recovers what was missed
+        result["refly_command"] = (f"fly-plan refly {site_file} --executed "
+                                   f"{flight_dir / 'captures.jsonl'} --out {out / 'refly'}")
     if aborted is not None:
         result["aborted"] = str(aborted)
         result["interruption"] = _interruption(aborted, site_file, out, result)

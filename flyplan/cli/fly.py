@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from flyplan.cli.options import json_option, site_argument
+from flyplan.cli.options import WindType, json_option, site_argument
 from flyplan.cli.operator import Operator
 from flyplan.cli.progress import ConsoleProgress
 from mission.flight.checklist import CHECKS
@@ -34,6 +34,23 @@ def _print_result(result: dict) -> None:
                    f"(p95 {pe['position_m']['p95']:.2f}), azimuth median "
                    f"{pe['azimuth_deg']['median']:.2f} deg, elevation median "
                    f"{pe['elevation_deg']['median']:.2f} deg")
+        _print_misses(result["photos"], pe.get("direction_miss_deg"))
+    if "refly_command" in result:
+        click.echo(f"executed reconstructable is {result['refly_needed_points']:.2f} points "
+                   f"below the plan: {result['refly_command']}")
+
+
+def _print_misses(photos: list[dict], stats: dict | None) -> None:
+    """The camera's direction against the plan: median, worst, and why photos missed."""
+    if not stats:
+        return
+    off = [p for p in photos if p.get("miss_reasons")]
+    click.echo(f"camera direction off the plan: median {stats['median']:.1f} deg, max "
+               f"{stats['max']:.1f} deg" + (f"; {len(off)} photo(s) off by 3 deg or more"
+                                            if off else ""))
+    for p in off[:10]:
+        click.echo(f"  photo {p['image_index']}: {p['direction_miss_deg']:.1f} deg - "
+                   f"{'; '.join(p['miss_reasons'])}")
 
 
 def _print_autopilot_log(log: dict | None) -> None:
@@ -79,6 +96,8 @@ def _print_autopilot_log(log: dict | None) -> None:
 @click.option("--sitl-pilot-at-photo", type=click.IntRange(min=1), metavar="N",
               help="Fault drill: at photo N a pilot on the built-in vehicle's transmitter "
                    "switches to LOITER (PX4: Position), then to LAND.")
+@click.option("--sitl-wind", type=WindType(),
+              help="The built-in vehicle's wind: SPEED,FROM_DEG[,GUST] in m/s, e.g. 9,270,3.")
 @click.option("--sitl-link-drop-at-s", type=click.FloatRange(min=0),
               help="Fault drill: the built-in vehicle goes silent at this simulated time.")
 @click.option("--render-photos", is_flag=True,
@@ -110,7 +129,7 @@ def _print_autopilot_log(log: dict | None) -> None:
 @json_option("rescore.json")
 def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
         mqtt_cert_file, mqtt_key_file, rerun_mode,
-        sitl_pilot_at_photo, sitl_link_drop_at_s, render_photos, on_interrupt, set_params, signing_key_file,
+        sitl_pilot_at_photo, sitl_wind, sitl_link_drop_at_s, render_photos, on_interrupt, set_params, signing_key_file,
         no_log_download, overrides, assume_yes, resume_dir, rerun_url, as_json) -> None:
     """Plan, fly in the built-in SITL (or --connect), record, re-score."""
     from flyplan.actions.fly import FlightHooks, check_connect_url, run_flight
@@ -151,7 +170,8 @@ def fly(site_file, out_dir, connect, autopilot, speedup, mqtt_url, mqtt_ca_file,
                             mqtt_url=mqtt_url, rerun_mode=rerun_mode,
                             mqtt_ca_file=mqtt_ca_file, mqtt_cert_file=mqtt_cert_file,
                             mqtt_key_file=mqtt_key_file,
-                            sitl_faults=faults, render_photos=render_photos,
+                            sitl_faults=faults, sitl_wind=sitl_wind,
+                            render_photos=render_photos,
                             on_interrupt=on_interrupt, set_params=set_params,
                             download_log=not no_log_download,
                             signing_key_file=signing_key_file)

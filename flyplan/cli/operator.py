@@ -208,6 +208,8 @@ class Operator:
         """Who took the vehicle, the moment it is seen, and how the following ended."""
         if kind == "events" and rec.get("kind") in ("takeover", "takeover_end"):
             self.say(("TAKEN OVER: " if rec["kind"] == "takeover" else "") + rec["text"])
+        elif kind == "events" and rec.get("kind") == "wind_aloft" and not rec.get("ok"):
+            self.say("WARNING: " + rec["text"])
 
     # --- a plain terminal: one line per photo ---------------------------------------------
     def _photo_line(self, kind: str, rec: dict) -> None:

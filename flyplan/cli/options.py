@@ -30,6 +30,29 @@ class HomeType(click.ParamType):
         return lat, lon, alt
 
 
+class WindType(click.ParamType):
+    """``SPEED,FROM_DEG[,GUST]``: the built-in vehicle's steady wind (m/s, the compass
+    direction it blows from) and its gusts (m/s, standard deviation)."""
+
+    name = "SPEED,FROM_DEG[,GUST]"
+
+    def convert(self, value, param, ctx) -> tuple[float, float, float]:
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).split(",")
+        try:
+            nums = [float(x) for x in parts]
+        except ValueError:
+            nums = []
+        if len(nums) not in (2, 3) or not all(math.isfinite(x) for x in nums):
+            self.fail(f"{value!r}: expected SPEED,FROM_DEG[,GUST] (m/s, compass degrees, "
+                      f"m/s), e.g. 9,270,3", param, ctx)
+        speed, frm, gust = (*nums, 0.5)[:3]
+        if not (0 <= speed <= 30 and 0 <= gust <= 15):
+            self.fail(f"{value!r}: wind speed 0 to 30 m/s, gusts 0 to 15 m/s", param, ctx)
+        return speed, frm % 360.0, gust
+
+
 def json_option(what: str):
     """``--json``: print ``what`` as JSON instead of the table."""
     return click.option("--json", "as_json", is_flag=True,

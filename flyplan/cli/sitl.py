@@ -6,7 +6,7 @@ import time
 
 import click
 
-from flyplan.cli.options import HomeType
+from flyplan.cli.options import HomeType, WindType
 
 PX4_DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's Zurich home
 LOW_BATTERY_PERCENT = 16.0  # below the return threshold of both personalities
@@ -39,10 +39,13 @@ FULL_BATTERY_PERCENT = 100.0
 @click.option("--reject-upload", is_flag=True, help="Refuse mission uploads.")
 @click.option("--signing-key-file", metavar="FILE",
               help="Sign MAVLink 2 and drop unsigned messages (the key file of fly-plan fly).")
+@click.option("--wind", type=WindType(),
+              help="Steady wind and gusts the airframe leans against, e.g. 9,270,3 (m/s from "
+                   "270 deg, gusts 3 m/s; default 1.1 m/s, gusts 0.5).")
 @click.option("--real", is_flag=True, help="Launch real PX4 SIH / ArduCopter SITL instead.")
 def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_loss, latency_s,
          link_drop_at_s, gps_glitch_at_s, low_battery, reject_upload, signing_key_file,
-         real) -> None:
+         wind, real) -> None:
     """Run a simulated vehicle that MAVSDK, MAVProxy and QGroundControl can fly."""
     if real:
         _run_real(autopilot, home or PX4_DEFAULT_HOME, speedup, duration)
@@ -62,6 +65,10 @@ def sitl(autopilot, speedup, home, seed, api_port, gcs_port, duration, packet_lo
                         reject_mission_upload=reject_upload))
     if home:
         cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_amsl_m = home
+    if wind:
+        from mission.frames import wind_components_m_s
+        cfg.wind_e_m_s, cfg.wind_n_m_s = wind_components_m_s(wind[0], wind[1])
+        cfg.gust_m_s = wind[2]
     click.echo(f"built-in {autopilot} SITL: sysid 1, sending to udp 127.0.0.1:{api_port} "
                f"(MAVSDK: udpin://0.0.0.0:{api_port}) and 127.0.0.1:{gcs_port} (ground "
                f"station), speed-up {speedup:g}{', signed' if key else ''}; Ctrl-C stops it")

@@ -124,8 +124,24 @@ def rescore_markdown(result: dict) -> str:
     if src:
         lines += ["", f"Source: {src['path']} ({src['kind']}), {len(result.get('poses', []))} "
                   f"poses" + (f"; {'; '.join(src['notes'])}" if src["notes"] else "") + "."]
+    lines += _miss_lines(result)
     lines += _interruption_lines(result.get("interruption"))
     return "\n".join(lines) + "\n"
+
+
+def _miss_lines(result: dict) -> list[str]:
+    """Photos whose camera missed its planned direction by 3 degrees or more, and why;
+    the re-fly command when the executed share falls short of the plan."""
+    off = [p for p in result.get("photos", []) if p.get("miss_reasons")]
+    lines = []
+    if off:
+        lines += ["", "| Photo | direction off the plan (deg) | why |", "| ---: | ---: | --- |"]
+        lines += [f"| {p['image_index']} | {p['direction_miss_deg']:.1f} | "
+                  f"{'; '.join(p['miss_reasons'])} |" for p in off]
+    if "refly_command" in result:
+        lines += ["", f"The executed reconstructable share is {result['refly_needed_points']:.2f}"
+                  f" points below the plan: `{result['refly_command']}` recovers it."]
+    return lines
 
 
 def _interruption_lines(it: dict | None) -> list[str]:

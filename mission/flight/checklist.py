@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from mission.build import Mission
 from mission.flight.errors import FlightError
@@ -182,17 +182,24 @@ def health_check(rec, mavsdk_health: dict | None) -> Check:
 
 
 def wind_check(rec) -> Check:
+    """The wind the vehicle estimates. Its estimators see wind only in flight (ArduPilot's
+    from the drag it measures, PX4's from the airframe's tilt): on the ground they report
+    0, which is "unknown until airborne" (the flight checks again once in the air)."""
     w, cov = rec.latest.get("WIND"), rec.latest.get("WIND_COV")
     need = f"<= {WIND_MAX_M_S:g} m/s"
+    speed = frm = src = None
     if w is not None:  # ArduPilot: the direction it blows from
-        return Check("wind", w.speed <= WIND_MAX_M_S,
-                     f"{w.speed:.1f} m/s from {w.direction % 360:.0f} deg (WIND)", need)
-    if cov is not None and math.isfinite(cov.wind_x) and math.isfinite(cov.wind_y):
+        speed, frm, src = w.speed, w.direction % 360, "WIND"
+    elif cov is not None and math.isfinite(cov.wind_x) and math.isfinite(cov.wind_y):
         speed = math.hypot(cov.wind_x, cov.wind_y)  # PX4: north, east components
-        frm = math.degrees(math.atan2(-cov.wind_y, -cov.wind_x)) % 360
-        return Check("wind", speed <= WIND_MAX_M_S,
-                     f"{speed:.1f} m/s from {frm:.0f} deg (WIND_COV)", need)
-    return Check("wind", True, "not reported by the vehicle", need)
+        frm, src = math.degrees(math.atan2(-cov.wind_y, -cov.wind_x)) % 360, "WIND_COV"
+    if speed is None:
+        return Check("wind", True, "not reported by the vehicle", need)
+    if speed < 0.05 and not rec.state.armed:
+        return Check("wind", True, f"unknown until airborne (the vehicle on the ground "
+                     f"reports {speed:.1f} m/s; checked again in the air)", need)
+    return Check("wind", speed <= WIND_MAX_M_S, f"{speed:.1f} m/s from {frm:.0f} deg ({src})",
+                 need)
 
 
 def rtl_check(m: Mission, param: str, rtl_rel_m: float | None,
@@ -311,6 +318,7 @@ def ap_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check,
     lo, hi = _pitch_range(m)
     have = {n: _param(link, n) for n in ("CAM1_TYPE", "MNT1_TYPE", "MNT1_PITCH_MIN",
                                        "MNT1_PITCH_MAX")}
+    link.rec.mount = _ap_mount(link, have)
     problems, done = {}, []
     if have["CAM1_TYPE"] == 0:
         problems["CAM1_TYPE"] = "CAM1_TYPE is 0, needs a camera type (1 servo, 2 relay, ...)"
@@ -332,7 +340,25 @@ def ap_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check,
     cam = _payload_line("camera", ("CAM1_TYPE",), have, problems, "a camera type")
     gim = _payload_line("gimbal", ("MNT1_TYPE", "MNT1_PITCH_MIN", "MNT1_PITCH_MAX"), have,
                         problems, f"a gimbal, pitch {lo:.0f} to {hi:.0f} deg")
+    mount = link.rec.mount
+    if gim.ok and mount is not None and mount.servo and not mount.roll_axis:
+        gim = replace(gim, value=gim.value + "; servo mount without a roll servo: the "
+                      "airframe's roll (wind) tilts every photo")
     return cam, gim, done
+
+
+def _ap_mount(link: _Link, have: dict):
+    """The mount model the recorder composes photos with (mission.mount): for a servo
+    mount, which servos it has (a roll axis only where a servo is the mount's roll)."""
+    from mission.mount import AP_SERVO, ardupilot_mount
+    params = {k: v for k, v in have.items() if v is not None}
+    if have.get("MNT1_TYPE") == AP_SERVO:
+        for i in range(1, 17):
+            v = link.param(f"SERVO{i}_FUNCTION", tries=2, timeout_s=1.0)
+            if v is None:
+                break  # a vehicle that does not answer: no roll servo assumed
+            params[f"SERVO{i}_FUNCTION"] = v
+    return ardupilot_mount(params)
 
 
 def _payload_line(name: str, params, have: dict, problems: dict, need: str) -> Check:

@@ -33,7 +33,7 @@ from typing import Callable
 from mission import encode
 from mission.build import Mission, Sortie
 from mission.flight.checklist import ChecklistError as PreflightError
-from mission.flight.checklist import check_new_battery, preflight
+from mission.flight.checklist import check_new_battery, preflight, wind_check
 from mission.flight.errors import FlightAborted, FlightError, Interrupted, TakenOver
 from mission.flight.link import _Link, parse_connect_url, pymavlink_url
 from mission.flight.mavsdk_calls import call as _await, command
@@ -116,6 +116,9 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         on_status(status)
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
+        if flew and (st.mission_seq or 0) >= 2 and not watch.wind_checked:
+            watch.wind_checked = True
+            _wind_aloft(rec)
         if not flew and not st.armed:  # e.g. a mission PX4 reports finished at once
             raise FlightError(f"the vehicle disarmed without flying the mission (item "
                               f"{st.mission_seq} of {n_items}{_complete(st)})")
@@ -135,6 +138,15 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                               f"complete (item {st.mission_seq} of {n_items}, "
                               f"{rec.photos - start_photos} of {n_photos} photos)")
         time.sleep(0.1)
+
+
+def _wind_aloft(rec: LinkRecorder) -> None:
+    """The wind once airborne (on the ground the estimators report none): above the limit,
+    an event and a console line (the operator shows ``wind_aloft``)."""
+    c = wind_check(rec)
+    rec.record.event("wind_aloft", f"wind aloft: {c.value}" + ("" if c.ok else
+                     f", above the limit ({c.need}): photos may miss their angles"),
+                     ok=c.ok)
 
 
 def _taken(rec: LinkRecorder, seen, status: FlightStatus) -> TakenOver:

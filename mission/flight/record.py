@@ -99,7 +99,11 @@ class FlightRecord:
 
     def capture(self, image_index: int, lat_deg: float, lon_deg: float, alt_amsl_m: float,
                 azimuth_deg: float, elevation_deg: float, roll_deg: float, source: str,
-                t_unix_s: float, planned_index: int | None = None) -> dict:
+                t_unix_s: float, planned_index: int | None = None, mount_limits=(),
+                vehicle_rpy_deg=None) -> dict:
+        """One photo. ``mount_limits``: what kept the camera off its demand (a servo at
+        its limit, roll not stabilised); ``vehicle_rpy_deg``: the airframe's attitude then
+        (the re-score says why a photo missed its planned direction)."""
         e, n = self.frame.lonlat2enu(lon_deg, lat_deg)
         rec = {"image_index": int(image_index) + self.index_offset,
                "planned_index": planned_index,
@@ -110,6 +114,10 @@ class FlightRecord:
                "up_m": round(alt_amsl_m, 3), "azimuth_deg": round(azimuth_deg % 360.0, 3),
                "elevation_deg": round(elevation_deg, 3), "roll_deg": round(roll_deg, 3),
                "source": source}
+        if mount_limits:
+            rec["mount_limits"] = list(mount_limits)
+        if vehicle_rpy_deg is not None:
+            rec["vehicle_rpy_deg"] = [round(float(x), 2) for x in vehicle_rpy_deg]
         self.captures.append(rec)
         self._write("captures", rec)
         return rec
@@ -167,6 +175,14 @@ def _gimbal_from(msg) -> tuple[float, float, bool] | None:
     return pitch, (yaw if earth else (yaw + 180.0) % 360.0 - 180.0), earth
 
 
+def _mount_rpy(msg) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) degrees a MOUNT_STATUS or GIMBAL_DEVICE_ATTITUDE_STATUS reports,
+    as reported (an ArduPilot servo mount: its demanded body-frame servo angles)."""
+    if msg.get_type() == "MOUNT_STATUS":
+        return msg.pointing_b / 100.0, msg.pointing_a / 100.0, msg.pointing_c / 100.0
+    return quaternion_to_euler_deg(msg.q)
+
+
 class LinkRecorder:
     """Listen to ``url`` (pymavlink syntax, e.g. ``udpin:127.0.0.1:14550``) in a thread.
 
@@ -195,6 +211,8 @@ class LinkRecorder:
         self._pos = None
         self._att = None
         self._gimbal: tuple[float, float, bool] | None = None
+        self._mount_rpy: tuple[float, float, float] | None = None  # as reported, degrees
+        self.mount = None  # mission.mount.MountModel, from the checklist's parameters
         self._shutters: set[int] = set()
         self._thread = threading.Thread(target=self._run, name="fly-plan-recorder",
                                         daemon=True)
@@ -351,14 +369,17 @@ class LinkRecorder:
             # (AP_Camera_Backend::prep_mavlink_msg_camera_feedback); the camera is the
             # vehicle turned by the gimbal, whose pitch is earth-stabilised.
             if self._shutter(msg.img_idx - 1):
-                az, el, roll = self._camera_from_vehicle(msg.roll, msg.pitch, msg.yaw)
+                az, el, roll, why = self._camera_from_vehicle(msg.roll, msg.pitch, msg.yaw)
                 self.record.capture(msg.img_idx - 1, msg.lat / 1e7, msg.lng / 1e7,
                                     msg.alt_msl, az, el, roll, "CAMERA_FEEDBACK",
-                                    msg.time_usec / 1e6 if msg.time_usec > 1e15 else now)
+                                    msg.time_usec / 1e6 if msg.time_usec > 1e15 else now,
+                                    mount_limits=why,
+                                    vehicle_rpy_deg=(msg.roll, msg.pitch, msg.yaw))
         elif t in ("MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"):
             g = _gimbal_from(msg)
             if g is not None:
                 self._gimbal = g
+                self._mount_rpy = _mount_rpy(msg)
         elif t == "GLOBAL_POSITION_INT":
             self._pos = msg
             st.relative_alt_m = msg.relative_alt / 1000.0
@@ -401,11 +422,17 @@ class LinkRecorder:
         self._track(now)
 
     def _camera_from_vehicle(self, roll_deg, pitch_deg, yaw_deg):
-        """(azimuth, elevation, roll) of a gimbal camera from the vehicle's attitude."""
+        """(azimuth, elevation, roll, what limited it) of the camera from the vehicle's
+        attitude: a servo mount's body-frame angles composed with it (mission.mount), a
+        gimbal's earth-frame pitch taken as the camera's."""
         if self._gimbal is None:
-            return yaw_deg % 360.0, -90.0 + pitch_deg, 0.0  # fixed, looking down
+            return yaw_deg % 360.0, -90.0 + pitch_deg, 0.0, ()  # fixed, looking down
+        if self.mount is not None and self.mount.servo and self._mount_rpy is not None:
+            from mission.mount import servo_camera
+            cam = servo_camera(self.mount, (roll_deg, pitch_deg, yaw_deg), self._mount_rpy)
+            return cam.azimuth_deg, cam.elevation_deg, cam.roll_deg, cam.why
         g_pitch, g_yaw, earth = self._gimbal
-        return ((g_yaw if earth else yaw_deg + g_yaw) % 360.0), g_pitch, 0.0
+        return ((g_yaw if earth else yaw_deg + g_yaw) % 360.0), g_pitch, 0.0, ()
 
     def _track(self, now: float) -> None:
         if self._pos is None or self._att is None or now - getattr(self, "_last_track", 0) < 0.2:

@@ -100,6 +100,7 @@ class Watch:
         self.rec, self.px4, self.n_items, self.mission_mode = rec, px4, n_items, mission_mode
         self._since: float | None = None
         self._first: tuple[int | None, float | None] | None = None  # (mode, changed at)
+        self.wind_checked = False  # the wind once airborne (mission.flight.fly)
 
     def _at_end(self, st) -> bool:
         return (st.mission_seq or 0) >= self.n_items - 1 or st.mission_state == 5

@@ -8,8 +8,11 @@ ArduPilot's releases (from its LogStructure definitions):
 - CAM/TRIG: ``Roll,Pitch,Yaw`` (to 4.0) or ``R,P,Y``; ``Img`` from 4.1 (else the count);
   ``RelAlt`` from 3.2, ``GPSAlt`` from 3.5; no boot time at all in 3.2;
 - POS from 3.4 (``RelAlt``, later ``RelHomeAlt``), else the GPS positions are the track;
-- MNT from 4.3 (``Pitch``, earth-frame ``YawE``). CAM's angles are the *vehicle's*; the
-  photo's mount is logged right *after* its CAM with the same timestamp.
+- MNT from 4.3 (``Roll``, ``Pitch``, ``YawB``, earth-frame ``YawE``). CAM's angles are the
+  *vehicle's*; the photo's mount is logged right *after* its CAM with the same timestamp.
+  A servo mount (``MNT1_TYPE 1`` in the log's PARM records) logs its demanded body-frame
+  servo angles (:mod:`mission.mount`): the camera is the vehicle turned by them, clamped
+  to the servo limits.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from mission.errors import InputFileError
 from mission.frames import gps_to_unix_s
 from mission.logs.common import (FIXED_CAMERA_NOTE, Captured, ExecutedPose, PoseLog,
                                  camera_attitude_deg, ends_early_note, finish, make_track)
+from mission.mount import ardupilot_mount, servo_camera
 
 FMT_HEAD = b"\xa3\x95\x80"
 SAME_INSTANT_S = 1e-6
@@ -52,9 +56,13 @@ class _Scan:
         self.gps_clock, self.gps_pos, self.pos, self.att, self.mnt = [], [], [], [], []
         self.cams = []  # (type, record, boot s or None, index into mnt at that point)
         self.last_boot_s = 0.0
+        self.params: dict[str, float] = {}
 
     def add(self, m) -> None:
         typ = m.get_type()
+        if typ == "PARM":
+            self.params[str(m.Name)] = float(m.Value)
+            return
         if typ == "GPS":
             self._gps(m)
             return
@@ -67,7 +75,8 @@ class _Scan:
         elif typ == "ATT":
             self.att.append((t, m.Roll, m.Pitch, m.Yaw))
         elif typ == "MNT":
-            self.mnt.append((t, m.Pitch, _field(m, "YawE", default=np.nan)))
+            self.mnt.append((t, m.Pitch, _field(m, "YawE", default=np.nan),
+                             _field(m, "Roll", default=0.0), _field(m, "YawB", default=0.0)))
         elif typ in ("CAM", "TRIG"):
             self.cams.append((typ, m, t, len(self.mnt)))
 
@@ -92,7 +101,7 @@ def read_dataflash(path: Path) -> PoseLog:
     while True:
         try:
             with said.quiet():
-                m = df.recv_match(type=["GPS", "POS", "ATT", "MNT", "CAM", "TRIG"])
+                m = df.recv_match(type=["GPS", "POS", "ATT", "MNT", "CAM", "TRIG", "PARM"])
         except Exception:  # a truncated record ends a partial log
             break
         if m is None:
@@ -108,6 +117,12 @@ def read_dataflash(path: Path) -> PoseLog:
     poses, fixed = _poses(scan, off)
     if fixed:
         notes.append(FIXED_CAMERA_NOTE)
+    model = ardupilot_mount(scan.params)
+    if model is not None and model.servo and not fixed:
+        notes.append(f"servo mount (MNT1_TYPE 1, tilt {model.pitch_min_deg:g} to "
+                     f"{model.pitch_max_deg:g} deg, roll axis "
+                     f"{'yes' if model.roll_axis else 'no'}): camera = vehicle attitude x "
+                     f"the clamped body-frame servo angles")
     if _cut_short(df):
         notes.append(ends_early_note(scan.last_boot_s))
     warnings = said.warnings()
@@ -140,7 +155,7 @@ def _cut_short(df) -> bool:
 
 
 def _mount_for(scan: _Scan, t_cam: float | None, after_k: int):
-    """(pitch, yaw_e) of the photo's mount: the MNT with the CAM's timestamp logged right
+    """The photo's MNT row (t, pitch, yaw_e, roll, yaw_b): the MNT with the CAM's timestamp logged right
     after it (ArduPilot's order), else one of that instant before it, else the nearest
     within a second; None without any."""
     if not scan.mnt or t_cam is None:
@@ -154,7 +169,7 @@ def _mount_for(scan: _Scan, t_cam: float | None, after_k: int):
         k = int(np.argmin(np.abs(mt - t_cam)))
         if abs(mt[k] - t_cam) > MOUNT_WINDOW_S:
             return None
-    return scan.mnt[k][1], scan.mnt[k][2]
+    return scan.mnt[k]
 
 
 def _poses(scan: _Scan, off: float) -> tuple[list[ExecutedPose], bool]:
@@ -163,6 +178,7 @@ def _poses(scan: _Scan, off: float) -> tuple[list[ExecutedPose], bool]:
     # With a feedback pin ArduPilot logs TRIG at the trigger and CAM at the flash of the
     # same shutter: then CAM, the moment of exposure, is the photo.
     has_cam = any(typ == "CAM" for typ, *_ in scan.cams)
+    model = ardupilot_mount(scan.params)
     for typ, m, t_boot, after_k in scan.cams:
         if has_cam and typ == "TRIG":
             continue
@@ -175,8 +191,11 @@ def _poses(scan: _Scan, off: float) -> tuple[list[ExecutedPose], bool]:
         if mount is None:
             fixed = True
             az, el, roll = camera_attitude_deg(r, p, y)
+        elif model is not None and model.servo:
+            cam = servo_camera(model, (r, p, y), (mount[3], mount[1], mount[4]))
+            az, el, roll = cam.azimuth_deg, cam.elevation_deg, cam.roll_deg
         else:
-            az, el, roll = camera_attitude_deg(r, p, y, mount[0], mount[1],
+            az, el, roll = camera_attitude_deg(r, p, y, mount[1], mount[2],
                                                gimbal_yaw_earth=True)
         img = int(_field(m, "Img", default=count[typ]))
         rel = _field(m, "RelAlt")

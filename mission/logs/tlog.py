@@ -4,7 +4,9 @@
   vehicle's (the same rule as the ULog's ``camera_capture``);
 - CAMERA_FEEDBACK: roll/pitch/yaw are the *vehicle's* (ArduPilot
   ``AP_Camera_Backend::prep_mavlink_msg_camera_feedback``), composed with the gimbal
-  (GIMBAL_DEVICE_ATTITUDE_STATUS, else MOUNT_STATUS) at the shutter;
+  (GIMBAL_DEVICE_ATTITUDE_STATUS, else MOUNT_STATUS) at the shutter; for a servo mount
+  (the log's PARAM_VALUE MNT1_TYPE 1) those are the demanded body-frame servo angles
+  (:mod:`mission.mount`): the camera is the vehicle turned by them, clamped to the limits;
 - CAMERA_TRIGGER: time only, looked up in the track. PX4 sends it *and*
   CAMERA_IMAGE_CAPTURED for one shutter, so a trigger within a second of a capture
   message is the same photo and is not counted again.
@@ -22,13 +24,14 @@ from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, Execute
                                  PoseLog, Track, camera_attitude_deg, finish, make_track,
                                  reported_camera_attitude)
 from mission.flight.record import quaternion_to_euler_deg
+from mission.mount import ardupilot_mount, servo_camera
 
 SAME_SHUTTER_S = 1.0
 GIMBAL_YAW_LOCK = 16          # GIMBAL_DEVICE_FLAGS_YAW_LOCK
-GIMBAL_YAW_IN_VEHICLE = 1024  # GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
-GIMBAL_YAW_IN_EARTH = 2048    # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+GIMBAL_YAW_IN_VEHICLE = 32   # GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+GIMBAL_YAW_IN_EARTH = 64     # GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
 WANTED = ("GLOBAL_POSITION_INT", "ATTITUDE", "GIMBAL_DEVICE_ATTITUDE_STATUS", "MOUNT_STATUS",
-          "CAMERA_IMAGE_CAPTURED", "CAMERA_FEEDBACK", "CAMERA_TRIGGER")
+          "CAMERA_IMAGE_CAPTURED", "CAMERA_FEEDBACK", "CAMERA_TRIGGER", "PARAM_VALUE")
 
 
 class _Scan:
@@ -39,6 +42,7 @@ class _Scan:
         self.captured, self.feedback, self.trig = [], [], []
         self.earth = False
         self.n_messages = 0
+        self.params: dict[str, float] = {}  # what the ground station read (PARAM_VALUE)
 
     def add(self, m) -> None:
         ts, typ = float(m._timestamp), m.get_type()
@@ -49,13 +53,18 @@ class _Scan:
             self.att.append((ts, math.degrees(m.roll), math.degrees(m.pitch),
                              math.degrees(m.yaw) % 360.0))
         elif typ == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-            _, gp, gy = quaternion_to_euler_deg(m.q)
+            gr, gp, gy = quaternion_to_euler_deg(m.q)
             f = int(m.flags)
             self.earth = bool(f & GIMBAL_YAW_IN_EARTH) or (
                 bool(f & GIMBAL_YAW_LOCK) and not f & GIMBAL_YAW_IN_VEHICLE)
-            self.gdas.append((ts, gp, gy))
+            self.gdas.append((ts, gp, gy, gr))
         elif typ == "MOUNT_STATUS":  # centidegrees; yaw from the nose
-            self.mount.append((ts, m.pointing_a / 100.0, m.pointing_c / 100.0))
+            self.mount.append((ts, m.pointing_a / 100.0, m.pointing_c / 100.0,
+                               m.pointing_b / 100.0))
+        elif typ == "PARAM_VALUE":
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else \
+                m.param_id.decode(errors="replace").rstrip("\x00")
+            self.params[name] = float(m.param_value)
         elif typ == "CAMERA_IMAGE_CAPTURED":
             self.captured.append((ts, m))
         elif typ == "CAMERA_FEEDBACK":
@@ -116,17 +125,21 @@ def _scan(path: Path) -> _Scan:
     return scan
 
 
-def _gimbal_at(scan: _Scan, t: float):
-    """(pitch, yaw, yaw_earth) of the gimbal report nearest ``t`` (within a second), or
+def _gimbal_row(scan: _Scan, t: float):
+    """(t, pitch, yaw, roll) of the gimbal report nearest ``t`` (within a second), or
     None. Nearest, not last before: gimbal telemetry comes at a few hertz, and during a
     photo hold the report just after the shutter is steadier than one from the slew."""
-    gim, earth = scan.gimbal()
+    gim, _ = scan.gimbal()
     if gim is None:
         return None
     k = int(np.argmin(np.abs(gim[:, 0] - t)))
-    if abs(gim[k, 0] - t) > SAME_SHUTTER_S:
-        return None
-    return float(gim[k, 1]), float(gim[k, 2]), earth
+    return None if abs(gim[k, 0] - t) > SAME_SHUTTER_S else gim[k]
+
+
+def _gimbal_at(scan: _Scan, t: float):
+    """(pitch, yaw, yaw_earth) of the gimbal report nearest ``t``, or None."""
+    row = _gimbal_row(scan, t)
+    return None if row is None else (float(row[1]), float(row[2]), scan.gimbal()[1])
 
 
 def _captured(scan: _Scan, att) -> list[ExecutedPose]:
@@ -147,12 +160,18 @@ def _captured(scan: _Scan, att) -> list[ExecutedPose]:
 
 def _feedback(scan: _Scan, att) -> list[ExecutedPose]:
     poses = []
+    model = ardupilot_mount(scan.params)
     for ts, m in scan.feedback:
         t = m.time_usec / 1e6 if m.time_usec > 1e15 else ts
         # Always the vehicle's attitude (ArduPilot fills it from the AHRS, never the
         # mount's), composed with the gimbal report nearest the shutter.
         gimbal = _gimbal_at(scan, ts)
-        if gimbal is not None and math.isfinite(gimbal[0]):
+        row = _gimbal_row(scan, ts)
+        if model is not None and model.servo and row is not None:
+            cam = servo_camera(model, (m.roll, m.pitch, m.yaw), (row[3], row[1], row[2]))
+            (az, el, roll), how = (cam.azimuth_deg, cam.elevation_deg, cam.roll_deg), \
+                "vehicle + servo mount"
+        elif gimbal is not None and math.isfinite(gimbal[0]):
             (az, el, roll), how = camera_attitude_deg(m.roll, m.pitch, m.yaw, *gimbal), \
                 "vehicle + gimbal"
         else:

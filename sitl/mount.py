@@ -1,0 +1,88 @@
+"""ArduPilot's servo mount as ``AP_Mount_Servo`` runs it (MNT1_TYPE 1), for the built-in
+vehicle's ArduPilot personality.
+
+``update_angle_outputs`` turns the earth-frame target (roll 0, the commanded pitch, yaw
+from the nose) into body-frame servo angles by subtracting the vehicle's roll and pitch;
+``get_attitude_quaternion`` reports those *demanded* angles (GIMBAL_DEVICE_ATTITUDE_STATUS,
+MNT in the DataFlash log); ``move_servo`` then clamps each to its limits
+(``MNT1_PITCH_MIN/MAX``, ``MNT1_ROLL_MIN/MAX``), and an axis without a servo
+(``SERVOn_FUNCTION`` 8 roll, 6 pan) does not move at all. The camera looks along the
+vehicle's body x turned by the servos that exist: pan, roll, then tilt (outer first).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+SERVO_FUNCTION_PAN, SERVO_FUNCTION_ROLL = 6, 8
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _axis_q(axis: int, angle_deg: float):
+    h = math.radians(angle_deg) / 2
+    q = [math.cos(h), 0.0, 0.0, 0.0]
+    q[1 + axis] = math.sin(h)
+    return tuple(q)
+
+
+def _euler_q(roll_deg: float, pitch_deg: float, yaw_deg: float):
+    """NED quaternion of Z-Y-X Euler angles: yaw, then pitch, then roll."""
+    return _qmul(_qmul(_axis_q(2, yaw_deg), _axis_q(1, pitch_deg)), _axis_q(0, roll_deg))
+
+
+def _body_x(q) -> tuple[float, float, float]:
+    """Where the quaternion turns the body's x axis (NED)."""
+    w, x, y, z = q
+    return 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)
+
+
+@dataclass(frozen=True)
+class ServoMount:
+    pitch_min_deg: float = -90.0
+    pitch_max_deg: float = 10.0
+    roll_servo: bool = False
+    pan_servo: bool = False
+    roll_min_deg: float = -30.0
+    roll_max_deg: float = 30.0
+
+    @classmethod
+    def from_params(cls, params: dict) -> "ServoMount | None":
+        """The mount of an ArduPilot vehicle booted with ``params`` (None unless type 1)."""
+        if int(params.get("MNT1_TYPE", 0)) != 1:
+            return None
+        functions = {int(v) for k, v in params.items()
+                     if k.startswith("SERVO") and k.endswith("_FUNCTION")}
+        return cls(params.get("MNT1_PITCH_MIN", -90.0), params.get("MNT1_PITCH_MAX", 10.0),
+                   SERVO_FUNCTION_ROLL in functions, SERVO_FUNCTION_PAN in functions,
+                   params.get("MNT1_ROLL_MIN", -30.0), params.get("MNT1_ROLL_MAX", 30.0))
+
+    @staticmethod
+    def demand_deg(target_pitch_deg: float, yaw_body_deg: float, vehicle_roll_deg: float,
+                   vehicle_pitch_deg: float) -> tuple[float, float, float]:
+        """The body-frame (roll, tilt, pan) AP_Mount_Servo demands (and reports)."""
+        return -vehicle_roll_deg, target_pitch_deg - vehicle_pitch_deg, yaw_body_deg
+
+    def servo_deg(self, demand) -> tuple[float, float, float]:
+        """The angles the servos reach: clamped, zero where no servo has the axis."""
+        roll, tilt, pan = demand
+        roll = min(max(roll, self.roll_min_deg), self.roll_max_deg) if self.roll_servo else 0.0
+        tilt = min(max(tilt, self.pitch_min_deg), self.pitch_max_deg)
+        return roll, tilt, (pan if self.pan_servo else 0.0)
+
+    def camera_deg(self, demand, vehicle_rpy_deg) -> tuple[float, float, float]:
+        """(azimuth, elevation, 0) of the camera: the vehicle turned by the servos."""
+        roll, tilt, pan = self.servo_deg(demand)
+        q = _qmul(_qmul(_qmul(_euler_q(*vehicle_rpy_deg), _axis_q(2, pan)), _axis_q(0, roll)),
+                  _axis_q(1, tilt))
+        n, e, d = _body_x(q)
+        el = math.degrees(math.asin(max(-1.0, min(1.0, -d))))
+        if math.hypot(n, e) < 1e-6:  # straight down: the heading is the image's top
+            return (vehicle_rpy_deg[2] + pan) % 360.0, el, 0.0
+        return math.degrees(math.atan2(e, n)) % 360.0, el, 0.0
