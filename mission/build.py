@@ -5,12 +5,15 @@ yaw = azimuth, gimbal pitch = elevation), hold there until yaw and gimbal have s
 take the photo, and return to home and land. Long missions are split into battery-sized
 sorties that each start and end at home.
 
-Altitudes over steep ground: where the straight take-off leg (home to the first photo)
-or return leg (last photo to home) would come closer than ``min_clearance_m`` to the raw
-DEM or rise above ``max_agl_m``, transit waypoints drape it over the terrain
-(:func:`drape_leg`): the vehicle climbs above home, follows the slope at a height inside
-the limits, and comes back to ``rtl_alt_m`` above home before the return-to-launch.
-Photo-to-photo legs are draped the same way only when ``lift_legs`` is set.
+Altitudes over steep ground: where a straight leg would come closer than
+``min_clearance_m`` to the raw DEM or rise above ``max_agl_m``, waypoints drape it over
+the terrain (:func:`mission.terrain_follow.drape_leg`). On the take-off leg (home to the
+first photo) and the return leg (last photo to home) the vehicle climbs above home,
+follows the slope at a height inside the limits, and comes back to ``rtl_alt_m`` above
+home before the return-to-launch. A photo-to-photo leg gets pass-through waypoints
+(no photo, no hold, yaw and gimbal as at the photo it leaves), counted in the flight
+time and the battery split; a leg that no such path can fly is refused, by name, place
+and reason. ``lift_legs`` (older) first lifts legs that are too low above both ends.
 
 Before anything leaves the laptop, :func:`build_mission` proves that every waypoint and
 every straight leg (take-off and return included), sampled at half the raw DEM's cell,
@@ -36,6 +39,8 @@ import numpy as np
 
 from mission.errors import MissionError
 from mission.frames import LocalFrame
+from mission.terrain_follow import (LegClearance, drape_leg, follow_legs, leg_clearances,
+                                    leg_ok, transit_band_m, transit_waypoint)
 from planner.geometry import points_in_polygon
 from planner.terrain import Terrain
 
@@ -153,10 +158,16 @@ class Mission:
     min_clearance_found_m: float = math.nan
     max_agl_found_m: float = math.nan
     notes: tuple[str, ...] = field(default_factory=tuple)
+    legs: tuple[LegClearance, ...] = field(default_factory=tuple)
 
     @property
     def flight_time_s(self) -> float:
         return sum(s.flight_time_s for s in self.sorties)
+
+    @property
+    def waypoints_added(self) -> int:
+        """Pass-through waypoints inserted along the photo-to-photo legs."""
+        return sum(leg.waypoints_added for leg in self.legs)
 
     @property
     def n_photos(self) -> int:
@@ -245,14 +256,19 @@ Transit = Callable[[int, bool], list[Waypoint]]
 
 
 def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig,
-                  transit: Transit | None = None) -> tuple[list[Sortie], list[Violation]]:
+                  transit: Transit | None = None,
+                  vias: list[list[Waypoint]] | None = None
+                  ) -> tuple[list[Sortie], list[Violation]]:
     """Greedy split into sorties whose flight time fits the usable battery.
 
     ``transit(k, outbound)``: the transit waypoints flown before waypoint k when a sortie
-    starts there (outbound) or after it when one ends there; their time counts. A single
-    waypoint that does not fit alone is a battery violation (its sortie is kept).
+    starts there (outbound) or after it when one ends there; ``vias[k]``: the
+    pass-through waypoints flown from waypoint k-1 to k inside a sortie (terrain
+    following); their time counts. A single waypoint that does not fit alone is a
+    battery violation (its sortie is kept).
     """
     tr = transit or (lambda k, outbound: [])
+    via = vias or [[] for _ in wps]
     head = lambda k: _points_time_s(  # noqa: E731 - from home to waypoint k
         [home, np.array([home[0], home[1], (tr(k, True) or [wps[k]])[0].alt_amsl_m])]
         + [w.enu_m for w in tr(k, True)] + [wps[k].enu_m], v)
@@ -262,7 +278,10 @@ def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig,
     start, body = 0, _stop_time_s(wps[0], v)
 
     def close(first: int, last: int) -> None:
-        seq = tr(first, True) + wps[first:last + 1] + tr(last, False)
+        seq = tr(first, True) + [wps[first]]
+        for k in range(first + 1, last + 1):
+            seq += via[k] + [wps[k]]
+        seq += tr(last, False)
         t, d = sortie_time_s(home, seq, v)
         sorties.append(Sortie(tuple(seq), t, d))
         if t > v.usable_time_s and first == last:
@@ -272,7 +291,8 @@ def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig,
                 f"{100 * v.reserve_fraction:.0f} % reserve = {v.usable_time_s / 60:.1f} min)")))
 
     for k in range(1, len(wps)):
-        step = leg_time_s(wps[k - 1].enu_m, wps[k].enu_m, v) + _stop_time_s(wps[k], v)
+        leg = [wps[k - 1].enu_m] + [w.enu_m for w in via[k]] + [wps[k].enu_m]
+        step = _points_time_s(leg, v) + _stop_time_s(wps[k], v)
         if head(start) + body + step + tail(k) > v.usable_time_s:
             close(start, k - 1)
             start, body = k, _stop_time_s(wps[k], v)
@@ -282,81 +302,34 @@ def split_sorties(home: np.ndarray, wps: list[Waypoint], v: VehicleConfig,
     return sorties, bad
 
 
-TRANSIT_MARGIN_M = 10.0
-
-
-def _transit_band_m(v: VehicleConfig) -> tuple[float, float]:
-    """(lo, hi) height above the ground for transit waypoints: inside the limits by a
-    margin, so that the legs between them keep inside too."""
-    margin = min(TRANSIT_MARGIN_M, 0.25 * (v.max_agl_m - v.min_clearance_m))
-    return v.min_clearance_m + margin, v.max_agl_m - margin
-
-
-def _leg_ok(terrain: Terrain, a: np.ndarray, b: np.ndarray, v: VehicleConfig) -> bool:
-    clear = terrain.clearance_along_m(a, b)
-    return bool(clear.min() >= v.min_clearance_m - 1e-6 and clear.max() <= v.max_agl_m + 1e-6)
-
-
-def drape_leg(terrain: Terrain, a: np.ndarray, b: np.ndarray, v: VehicleConfig,
-              depth: int = 0) -> list[np.ndarray]:
-    """Via points (k, 3) strictly between a and b so that each straight piece keeps
-    between ``min_clearance_m`` and ``max_agl_m`` over the raw DEM.
-
-    Bisection: a leg that breaks a limit gets its midpoint moved into the transit band
-    (:func:`_transit_band_m`) over the ground there, and both halves are draped in turn,
-    down to one DEM cell. Returns [] when the leg is fine as it is; pieces that still
-    break a limit are left for the safety check to refuse.
-    """
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if _leg_ok(terrain, a, b, v):
-        return []
-    if depth >= 16 or np.hypot(*(b[:2] - a[:2])) < terrain.raw_resolution_m:
-        return []
-    m = 0.5 * (a + b)
-    lo_t, hi_t = _transit_band_m(v)
-    lo = float(terrain.ground_max_at(m[0], m[1])) + lo_t
-    hi = max(lo, float(terrain.raw_height_at(m[0], m[1])) + hi_t)
-    m[2] = min(max(m[2], lo), hi)
-    return drape_leg(terrain, a, m, v, depth + 1) + [m] + drape_leg(terrain, m, b, v, depth + 1)
-
-
-def _transit_waypoint(p: np.ndarray, like: Waypoint, frame: LocalFrame,
-                      home_alt_amsl_m: float) -> Waypoint:
-    """A transit waypoint (no photo, no hold) at p, with the vehicle and gimbal already
-    turned as for the photo ``like`` it leads to or comes from."""
-    lon, lat = frame.enu2lonlat(p[0], p[1])
-    return replace(like, photo=-1, east_m=float(p[0]), north_m=float(p[1]),
-                   alt_amsl_m=float(p[2]), alt_rel_m=float(p[2] - home_alt_amsl_m),
-                   lat_deg=float(lat), lon_deg=float(lon), loiter_time_s=0.0)
-
-
 def transit_planner(terrain: Terrain, frame: LocalFrame, home: np.ndarray,
                     home_alt_amsl_m: float, wps: list[Waypoint], v: VehicleConfig) -> Transit:
     """``transit(k, outbound)`` for :func:`split_sorties`: the draped take-off or return
     waypoints of a sortie that starts or ends at waypoint k; [] where the plain path
     (vertical climb, straight leg; straight return at ``rtl_alt_m``) keeps the limits."""
     cache: dict[tuple[int, bool], list[Waypoint]] = {}
-    lo_t, hi_t = _transit_band_m(v)
+    lo_t, hi_t = transit_band_m(v)
 
     def outbound(w: Waypoint) -> list[np.ndarray]:
         climb = np.array([home[0], home[1], w.alt_amsl_m])
-        if w.alt_amsl_m - home[2] <= v.max_agl_m and _leg_ok(terrain, climb, w.enu_m, v):
+        if w.alt_amsl_m - home[2] <= v.max_agl_m and leg_ok(terrain, climb, w.enu_m, v):
             return []
         top = np.array([home[0], home[1], home[2] + min(max(w.alt_amsl_m - home[2], lo_t),
                                                          hi_t)])
-        return [top] + drape_leg(terrain, top, w.enu_m, v)
+        # A place that cannot be followed is left for check_sortie to refuse, by name.
+        return [top] + drape_leg(terrain, top, w.enu_m, v)[0]
 
     def inbound(w: Waypoint) -> list[np.ndarray]:
         pts = _path_points(home, [w], v)[2:-1]  # from w to above home, at the RTL height
-        if all(_leg_ok(terrain, a, b, v) for a, b in zip(pts, pts[1:])):
+        if all(leg_ok(terrain, a, b, v) for a, b in zip(pts, pts[1:])):
             return []
         top = np.array([home[0], home[1], home[2] + min(max(v.rtl_alt_m, lo_t), hi_t)])
-        return drape_leg(terrain, w.enu_m, top, v) + [top]
+        return drape_leg(terrain, w.enu_m, top, v)[0] + [top]
 
     def transit(k: int, is_out: bool) -> list[Waypoint]:
         if (k, is_out) not in cache:
             pts = outbound(wps[k]) if is_out else inbound(wps[k])
-            cache[(k, is_out)] = [_transit_waypoint(p, wps[k], frame, home_alt_amsl_m)
+            cache[(k, is_out)] = [transit_waypoint(p, wps[k], frame, home_alt_amsl_m)
                                   for p in pts]
         return cache[(k, is_out)]
 
@@ -391,8 +364,28 @@ def geofence_polygon_enu(frame: LocalFrame, roi_enu_m: np.ndarray, v: VehicleCon
     return pts[ConvexHull(pts).vertices]
 
 
+def _labels(wps: list[Waypoint]) -> list[str]:
+    """Each waypoint's name in a refusal: a photo, or a transit waypoint named by the
+    leg it is on (take-off, between two photos, return)."""
+    photos = [w.photo for w in wps if w.photo >= 0]
+    out, last = [], None
+    for k, w in enumerate(wps):
+        if w.photo >= 0:
+            out.append(f"photo {w.photo}")
+            last = w.photo
+            continue
+        nxt = next((x.photo for x in wps[k + 1:] if x.photo >= 0), None)
+        if last is None or nxt is None:
+            where = (f"take-off leg to photo {photos[0]}" if last is None and photos
+                     else f"return leg from photo {last}" if last is not None else "sortie")
+        else:
+            where = f"leg photo {last} -> photo {nxt}"
+        out.append(f"transit waypoint (on the {where})")
+    return out
+
+
 def _leg_names(wps: list[Waypoint], n_path: int, rtl_extra: bool) -> list[str]:
-    label = [f"photo {w.photo}" if w.photo >= 0 else "transit waypoint" for w in wps]
+    label = _labels(wps)
     names = ["take-off climb", f"leg to {label[0]}"]
     names += [f"leg {a} -> {b}" for a, b in zip(label, label[1:])]
     if rtl_extra:
@@ -412,9 +405,10 @@ def check_photos(terrain: Terrain, fence_enu: np.ndarray, wps: list[Waypoint],
     """Every photo waypoint's violations: height above the raw DEM outside
     [``min_clearance_m``, ``max_agl_m``], or outside the fence."""
     found = []
-    for w in wps:
+    labels = _labels(wps)
+    for w, label in zip(wps, labels):
         agl = w.alt_amsl_m - float(terrain.raw_height_at(w.east_m, w.north_m))
-        where = f"photo waypoint {w.photo}" if w.photo >= 0 else "transit waypoint"
+        where = f"photo waypoint {w.photo}" if w.photo >= 0 else label
         if agl < v.min_clearance_m:
             state = "under the ground" if agl < 0 else "below"
             found.append(Violation("clearance", f"{where}: {agl:.1f} m above the terrain, "
@@ -480,13 +474,45 @@ def lift_legs(terrain: Terrain, home: np.ndarray, wps: list[Waypoint], frame: Lo
     return out, notes
 
 
+def _stuck_violations(stuck, wps: list[Waypoint], frame: LocalFrame) -> list[Violation]:
+    """The refusal of each leg that terrain following cannot fly: the leg, its first such
+    place, why, and how many more places the leg has."""
+    out = []
+    for k in sorted({k for k, _ in stuck}):
+        places = [p for j, p in stuck if j == k]
+        place = places[0]
+        lon, lat = frame.enu2lonlat(place.east_m, place.north_m)
+        more = f" (and {len(places) - 1} more places on this leg)" if len(places) > 1 else ""
+        out.append(Violation(place.kind, (
+            f"leg photo {wps[k - 1].photo} -> photo {wps[k].photo}: no terrain-following "
+            f"path at {float(lat):.6f}, {float(lon):.6f} (E {place.east_m:.1f} m, "
+            f"N {place.north_m:.1f} m): {place.reason}{more}")))
+    return out
+
+
+def _notes(sorties: list[Sortie], legs: list[LegClearance]) -> list[str]:
+    added = sum(leg.waypoints_added for leg in legs)
+    n_transit = sum(1 for s in sorties for w in s.waypoints if w.photo < 0) - added
+    notes = []
+    if added:
+        followed = sum(1 for leg in legs if leg.waypoints_added)
+        notes.append(f"{added} pass-through waypoints follow the terrain along {followed} "
+                     f"of {len(legs)} photo legs")
+    if n_transit:
+        notes.append(f"{n_transit} transit waypoints drape the legs to and from home over "
+                     f"the terrain")
+    return notes
+
+
 def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
                   home_enu_m: np.ndarray, home_alt_amsl_m: float, v: VehicleConfig,
                   search_box_enu_m: np.ndarray | None = None) -> Mission:
     """Waypoints, sorties and the safety check for views (n, 5) already in tour order.
 
-    ``search_box_enu_m`` (2, 2): the planner's horizontal bounds, for the default fence.
-    Raises :class:`MissionSafetyError` with every violation of the most severe kind.
+    Photo-to-photo legs that leave the band above the terrain get pass-through waypoints
+    (:func:`mission.terrain_follow.follow_legs`). ``search_box_enu_m`` (2, 2): the
+    planner's horizontal bounds, for the default fence. Raises
+    :class:`MissionSafetyError` with every violation of the most severe kind.
     """
     if len(views) == 0:
         raise MissionError("the plan has no images to fly")
@@ -499,8 +525,12 @@ def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
     found: list[Violation] = []
     if not points_in_polygon(home[None, :2], fence)[0]:
         found.append(Violation("geofence", "home lies outside the geofence"))
+    vias, stuck = follow_legs(terrain, frame, home_alt_amsl_m, wps, v)
+    if stuck:  # refused here: the pieces' own violations would only repeat it, less clearly
+        raise MissionSafetyError.from_violations(
+            found + check_photos(terrain, fence, wps, v) + _stuck_violations(stuck, wps, frame))
     transit = transit_planner(terrain, frame, home, home_alt_amsl_m, wps, v)
-    sorties, bad = split_sorties(home, wps, v, transit)
+    sorties, bad = split_sorties(home, wps, v, transit, vias)
     found += bad
     clear, agl = math.inf, -math.inf
     for s in sorties:
@@ -509,15 +539,12 @@ def build_mission(views: np.ndarray, frame: LocalFrame, terrain: Terrain,
         found += more
     if found:
         raise MissionSafetyError.from_violations(found)
-    n_transit = sum(1 for s in sorties for w in s.waypoints if w.photo < 0)
-    if n_transit:
-        notes.append(f"{n_transit} transit waypoints drape the legs to and from home over "
-                     f"the terrain")
+    legs = [leg for s in sorties for leg in leg_clearances(terrain, s.waypoints)]
     hlon, hlat = frame.enu2lonlat(home[0], home[1])
     flon, flat = frame.enu2lonlat(fence[:, 0], fence[:, 1])
     return Mission(float(hlat), float(hlon), float(home_alt_amsl_m), tuple(map(float, home)),
                    tuple(sorties), tuple(zip(map(float, flon), map(float, flat))), v,
-                   clear, agl, tuple(notes))
+                   clear, agl, tuple(notes + _notes(sorties, legs)), tuple(legs))
 
 
 def refusal_reason(views: np.ndarray, frame: LocalFrame, terrain: Terrain,

@@ -151,11 +151,20 @@ def test_three_axis_gimbal_points_absolutely(flat, frame):
     assert all(int(it.x) & encode.GIMBAL_FLAG_YAW_LOCK for it in pitchyaw)
 
 
-def test_leg_through_a_ridge_is_refused(ridge, frame):
+def test_leg_through_a_ridge_is_draped_over_it(ridge, frame):
+    """The straight leg would pass 15 m under the ridge top: pass-through waypoints take
+    it over, inside the band; ``lift_legs`` still lifts it above both ends instead."""
     views = np.array([[-20.0, 0.0, 1415.0, 90.0, -90.0], [20.0, 0.0, 1415.0, 90.0, -90.0]])
-    with pytest.raises(MissionSafetyError, match=r"leg photo 0 -> photo 1: clearance -1[0-9.]* m"
-                       r".*min_clearance_m = 5 m"):
-        mission(ridge, frame, views)
+    m = mission(ridge, frame, views)
+    (leg,) = m.legs
+    assert leg.straight_min_clearance_m < 0.0  # the straight line is under the ridge
+    assert leg.waypoints_added >= 1 and leg.min_clearance_m >= 5.0 - 1e-6
+    wps = m.sorties[0].waypoints
+    i0, i1 = [k for k, w in enumerate(wps) if w.photo >= 0]
+    between = wps[i0 + 1:i1]
+    assert len(between) == leg.waypoints_added
+    assert all(w.photo == -1 and w.loiter_time_s == 0.0 and w.yaw_deg == wps[i0].yaw_deg
+               for w in between)
     m = mission(ridge, frame, views, lift_legs=True, rtl_alt_m=40.0)  # RTL clears it too
     wps = m.sorties[0].waypoints
     assert [w.photo for w in wps] == [0, -1, -1, 1]

@@ -137,9 +137,14 @@ def kml_file(m: Mission, s: Sortie, name: str, view_length_m: float = 10.0) -> s
 
     marks = []
     tour = [coord(m.home_lon_deg, m.home_lat_deg, m.home_alt_amsl_m)]
-    for w in s.waypoints:
+    for k, w in enumerate(s.waypoints, start=1):
         tour.append(coord(w.lon_deg, w.lat_deg, w.alt_amsl_m))
         if w.photo < 0:
+            marks.append(
+                f"<Placemark><name>waypoint {k}</name><description>pass-through (no photo), "
+                f"{w.alt_rel_m:.1f} m above home</description><styleUrl>#transit</styleUrl>"
+                f"<Point><altitudeMode>absolute</altitudeMode><coordinates>"
+                f"{coord(w.lon_deg, w.lat_deg, w.alt_amsl_m)}</coordinates></Point></Placemark>")
             continue
         az = math.radians(w.yaw_deg + w.gimbal_yaw_deg)
         el = math.radians(w.gimbal_pitch_deg)
@@ -169,7 +174,10 @@ def kml_file(m: Mission, s: Sortie, name: str, view_length_m: float = 10.0) -> s
         '<kml xmlns="http://www.opengis.net/kml/2.2"><Document>'
         f"<name>{escape(name)}</name>"
         '<Style id="camera"><IconStyle><scale>0.6</scale></IconStyle></Style>'
-        '<Style id="view"><LineStyle><color>ff0000ff</color><width>2</width></LineStyle></Style>'
+        + ('<Style id="transit"><IconStyle><scale>0.3</scale></IconStyle></Style>'
+           if any(w.photo < 0 for w in s.waypoints) else "")  # golden files keep theirs
+        + '<Style id="view"><LineStyle><color>ff0000ff</color><width>2</width></LineStyle>'
+        '</Style>'
         '<Style id="tour"><LineStyle><color>ffffff00</color><width>2</width></LineStyle></Style>'
         '<Style id="fence"><LineStyle><color>ff00a5ff</color></LineStyle><PolyStyle>'
         '<fill>0</fill></PolyStyle></Style>'
@@ -199,6 +207,14 @@ def geojson_file(m: Mission, s: Sortie, roi_lonlat_deg: np.ndarray | None = None
                            "gimbal_pitch_deg": w.gimbal_pitch_deg,
                            "gimbal_yaw_deg": w.gimbal_yaw_deg,
                            "loiter_time_s": w.loiter_time_s}})
+    for k, w in enumerate(s.waypoints, start=1):
+        if w.photo < 0:  # pass-through: terrain following, take-off and return legs
+            feats.append({"type": "Feature", "geometry": {
+                "type": "Point", "coordinates": [round(w.lon_deg, 9), round(w.lat_deg, 9),
+                                                 round(w.alt_amsl_m, 3)]},
+                "properties": {"kind": "waypoint", "waypoint": k,
+                               "alt_amsl_m": round(w.alt_amsl_m, 3),
+                               "alt_rel_m": round(w.alt_rel_m, 3)}})
     line = [[m.home_lon_deg, m.home_lat_deg, m.home_alt_amsl_m]] + \
         [[round(w.lon_deg, 9), round(w.lat_deg, 9), round(w.alt_amsl_m, 3)]
          for w in s.waypoints] + [[m.home_lon_deg, m.home_lat_deg, m.home_alt_amsl_m]]
