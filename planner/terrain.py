@@ -217,11 +217,15 @@ class Terrain:
             return self.height_at(x_m, y_m)
         return self.raw.height_at(x_m, y_m)
 
+    @property
+    def raw_grid(self) -> HeightGrid:
+        """The raw DEM's cells (the planning grid where the terrain has no other)."""
+        return self.raw or HeightGrid(self.height_m, self.x0_m, self.y0_m, self.resolution_m)
+
     def ground_max_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """The highest of the four raw DEM cells around ENU positions: an upper bound of
         the raw ground there, whichever way the DEM is interpolated."""
-        grid = self.raw or HeightGrid(self.height_m, self.x0_m, self.y0_m, self.resolution_m)
-        return grid.max_at(x_m, y_m)
+        return self.raw_grid.max_at(x_m, y_m)
 
     def clearance_along_m(self, start_enu_m: np.ndarray, end_enu_m: np.ndarray,
                           step_m: float | None = None) -> np.ndarray:

@@ -76,20 +76,59 @@ def mission_summary(outcome: MissionOutcome) -> dict:
     return {"refused": None, "mission_items": sum(len(raw_items(m, srt)) for srt in m.sorties),
             "sorties": len(m.sorties), "flight_time_s": round(m.flight_time_s, 1),
             "min_clearance_m": round(m.min_clearance_found_m, 2),
-            "max_agl_m": round(m.max_agl_found_m, 2), "autopilot": m.vehicle.autopilot}
+            "max_agl_m": round(m.max_agl_found_m, 2), "autopilot": m.vehicle.autopilot,
+            "terrain_following": terrain_following_summary(m)}
 
 
-def order_by_tour(home_enu_m: np.ndarray, views: np.ndarray, time_limit_s: float = 60.0):
+def terrain_following_summary(m: Mission) -> dict:
+    """The photo legs as flown: how many, how many needed pass-through waypoints and how
+    many in all, the lowest and highest clearance along them (flown and straight), and
+    each followed leg."""
+    v, legs = m.vehicle, m.legs
+    out = {"band_m": [v.min_clearance_m, v.max_agl_m], "legs": len(legs),
+           "legs_followed": sum(1 for leg in legs if leg.waypoints_added),
+           "waypoints_added": m.waypoints_added}
+    if legs:
+        out.update({
+            "min_clearance_m": round(min(leg.min_clearance_m for leg in legs), 2),
+            "max_agl_m": round(max(leg.max_agl_m for leg in legs), 2),
+            "straight_min_clearance_m": round(min(leg.straight_min_clearance_m for leg in legs),
+                                              2),
+            "straight_max_agl_m": round(max(leg.straight_max_agl_m for leg in legs), 2)})
+    out["followed"] = [leg.as_dict() for leg in legs if leg.waypoints_added]
+    return out
+
+
+def order_by_tour(home_enu_m: np.ndarray, views: np.ndarray, time_limit_s: float = 60.0,
+                  bundle: SiteBundle | None = None):
     """Views (n, 5) reordered along the shortest closed 3D tour from home, and the tour.
 
-    Node 0 is home (on the ground); the tour's length is in metres.
+    Node 0 is home (on the ground); the tour's length is in metres. With the site's
+    ``bundle``, a leg costs the length of its path inside the vehicle's band above the
+    raw DEM (:func:`planner.legcost.terrain_following_matrix`): the tour avoids legs that
+    would dive into a valley or climb a ridge between photos where another order does not.
     """
     from planner.tsp import euclidean_matrix, solve_tsp
 
     pts = np.vstack([np.asarray(home_enu_m, float)[None, :3], views[:, :3]])
-    tour = solve_tsp(euclidean_matrix(pts), start=0, time_limit_s=time_limit_s)
+    dist = euclidean_matrix(pts) if bundle is None else leg_matrix(bundle, pts)
+    tour = solve_tsp(dist, start=0, time_limit_s=time_limit_s)
     return views[tour.order[1:] - 1], tour
 
+
+def leg_matrix(bundle: SiteBundle, pts: np.ndarray) -> np.ndarray:
+    """(n, n) terrain-following leg lengths between points (n, 3) on the site's raw DEM,
+    inside [min_clearance_m, max_agl_m]; from and to home (node 0) the straight lengths,
+    as the take-off climbs vertically and the return flies at its own height."""
+    from planner.legcost import terrain_following_matrix
+    from planner.tsp import euclidean_matrix
+
+    v, g = bundle.config.vehicle, bundle.site.terrain.raw_grid
+    dist = terrain_following_matrix(pts, g.height_m, g.x0_m, g.y0_m, g.resolution_m,
+                                    (v.min_clearance_m, v.max_agl_m))
+    straight = euclidean_matrix(pts)
+    dist[0, :], dist[:, 0] = straight[0, :], straight[:, 0]
+    return dist
 
 
 @contextmanager
@@ -194,7 +233,7 @@ def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
     with timed(timings, "tours"):
         for name in names:
             views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
-                                                     bundle.config.tsp_time_limit_s)
+                                                     bundle.config.tsp_time_limit_s, bundle)
     scorer = site.scorer()
     scores = {name: scorer.score(v) for name, v in views.items()}
     with timed(timings, "robustness"):

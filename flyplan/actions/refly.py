@@ -42,7 +42,7 @@ def refly(bundle: SiteBundle, log: PoseLog, out_dir: str | Path,
     views, tour = res.views, None
     if len(views):
         views, tour = order_by_tour(site.home_enu_m, views,
-                                    bundle.config.tsp_time_limit_s)
+                                    bundle.config.tsp_time_limit_s, bundle)
     both = np.concatenate([executed, views])
     combined = scorer.score(both)
     outcome = try_mission(bundle, views) if len(views) else None

@@ -44,6 +44,7 @@ def plan_markdown(report: dict) -> str:
                   f"{report['autopilot']}." if
               not om["refused"] else
               f"No mission files: the optimised plan's mission is refused ({om['refused']}).",
+              *_terrain_following_lines(om),
               "", f"Optimiser: {_starts_text(opt)}{opt['generations']} generations, "
                   f"stopped by {opt['stop_reason']}, "
                   f"{opt['seconds']:.1f} s, {opt['images_dropped']} images dropped in clean-up.",
@@ -58,6 +59,34 @@ def plan_markdown(report: dict) -> str:
                                                   for k, v in report["timings_s"].items()) + "."]
     return "\n".join(lines) + "\n"
 
+
+
+MAX_LEG_ROWS = 12
+
+
+def _terrain_following_lines(mission: dict) -> list[str]:
+    """The optimised mission's photo legs: the band, their clearance extremes (flown and
+    straight) and the legs that got pass-through waypoints."""
+    tf = mission.get("terrain_following")
+    if not tf or not tf["legs"]:
+        return []
+    lo, hi = tf["band_m"]
+    lines = ["", f"Photo legs of the optimised mission: {tf['legs']}, clearance "
+             f"{tf['min_clearance_m']:.1f}-{tf['max_agl_m']:.1f} m above the terrain as flown "
+             f"(band {lo:g}-{hi:g} m; straight lines {tf['straight_min_clearance_m']:.1f}-"
+             f"{tf['straight_max_agl_m']:.1f} m); {tf['waypoints_added']} pass-through "
+             f"waypoints follow the terrain along {tf['legs_followed']} of them."]
+    if tf["followed"]:
+        lines += ["", "| Leg | Waypoints added | Clearance flown (m) | Straight line (m) |",
+                  "| --- | ---: | ---: | ---: |"]
+        for leg in tf["followed"][:MAX_LEG_ROWS]:
+            lines.append(f"| photo {leg['from_photo']} -> {leg['to_photo']} | "
+                         f"{leg['waypoints_added']} | {leg['min_clearance_m']:.1f}-"
+                         f"{leg['max_agl_m']:.1f} | {leg['straight_min_clearance_m']:.1f}-"
+                         f"{leg['straight_max_agl_m']:.1f} |")
+        if len(tf["followed"]) > MAX_LEG_ROWS:
+            lines.append(f"| and {len(tf['followed']) - MAX_LEG_ROWS} more | | | |")
+    return lines
 
 
 def _height_reference(altitude_mode: str | None) -> str:
