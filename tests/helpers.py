@@ -97,6 +97,21 @@ def small_demo(tmp_path, **changes):
     return path
 
 
+GULLY = REPO / "configs" / "mt_st_helens_gully.yaml"
+
+
+def steep_gully(tmp_path: Path, **vehicle) -> Path:
+    """The steep Mt St Helens gully site (configs/mt_st_helens_gully.yaml: 6 photos near
+    the 120 m ceiling over a real 10 m DEM), written into ``tmp_path`` with its DEM's path
+    made absolute; ``vehicle``: changed vehicle settings."""
+    doc = yaml.safe_load(GULLY.read_text())
+    doc["terrain"]["dem"] = str((GULLY.parent / doc["terrain"]["dem"]).resolve())
+    doc["vehicle"].update(vehicle)
+    path = tmp_path / "gully.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 def copy_plan(src: Path, dst: Path, names=("plan.json", "report.json")) -> Path:
     """``dst`` (made if need be) with the plan files of the output folder ``src``: a flight
     that re-uses a plan, so that only the flight differs."""
