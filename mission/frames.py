@@ -149,9 +149,6 @@ def _rot_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
                      [-sp, cp * sr, cp * cr]])
 
 
-MAX_EULER_ROLL_DEG = 45.0  # beyond, a near-nadir camera is described by its image's top
-
-
 def camera_direction_deg(vehicle_roll_deg: float, vehicle_pitch_deg: float,
                          vehicle_yaw_deg: float, mount_roll_deg: float = 0.0,
                          mount_tilt_deg: float = -90.0, mount_pan_deg: float = 0.0
@@ -163,21 +160,21 @@ def camera_direction_deg(vehicle_roll_deg: float, vehicle_pitch_deg: float,
     tilt servo; ``AP_Mount_Servo`` takes the vehicle's roll out on the roll servo and its
     pitch on the tilt servo); its optical axis is the rotated body x,
     so with no lean ``d = (cos t, 0, -sin t)`` for a tilt ``t`` (-90: straight down).
-    Azimuth is compass, elevation -90 is nadir; the roll is the camera's Euler roll about
-    its axis. Near nadir (an Euler roll beyond 45 deg: the axis leans sideways from a
-    straight-down view), the azimuth is the direction of the image's top instead."""
+    Azimuth is compass (of the optical axis), elevation -90 is nadir; the roll is the
+    camera's Euler roll about its axis; looking straight down the azimuth is the direction
+    of the image's top."""
     pan, roll, tilt = np.radians([mount_pan_deg, mount_roll_deg, mount_tilt_deg])
     r = _rot_zyx(*np.radians([vehicle_roll_deg, vehicle_pitch_deg, vehicle_yaw_deg])) @ \
         _rot_zyx(0.0, 0.0, pan) @ _rot_zyx(roll, 0.0, 0.0) @ _rot_zyx(0.0, tilt, 0.0)
     d = r[:, 0]  # the optical axis, NED
     el = math.degrees(math.asin(max(-1.0, min(1.0, -d[2]))))
-    roll = math.degrees(math.atan2(r[2, 1], r[2, 2]))  # the ZYX Euler roll
-    if math.hypot(d[0], d[1]) < 1e-6 or abs(roll) > MAX_EULER_ROLL_DEG:
-        # Near nadir the axis's azimuth turns with any lean while the image does not: the
-        # azimuth is then the image's top (a camera without roll, as the planner models
-        # it, is oriented by its azimuth), its roll left out.
+    if math.hypot(d[0], d[1]) < 1e-6:  # straight down: the image's top is the azimuth
         up = -r[:, 2] if d[2] > 0 else r[:, 2]
         return math.degrees(math.atan2(up[1], up[0])) % 360.0, el, 0.0
+    # The axis's azimuth, also near nadir where it turns with any lean: the direction is
+    # what the re-score's geometry needs (the planner's camera has no roll, so the image's
+    # turn about its axis, the Euler roll, is recorded but not scored).
+    roll = math.degrees(math.atan2(r[2, 1], r[2, 2]))
     return math.degrees(math.atan2(d[1], d[0])) % 360.0, el, roll
 
 
@@ -192,3 +189,34 @@ def wind_components_m_s(speed_m_s: float, from_deg: float) -> tuple[float, float
     """(east, north) m/s of the air's velocity for a wind blowing from compass ``from_deg``."""
     a = math.radians(from_deg)
     return -speed_m_s * math.sin(a), -speed_m_s * math.cos(a)
+
+
+def roll_free_deg(azimuth_deg: float, elevation_deg: float, roll_deg: float
+                  ) -> tuple[float, float]:
+    """The (azimuth, elevation) of the camera without roll (as the planner models every
+    camera) nearest, by rotation angle, to one at (azimuth, elevation, roll).
+
+    Near nadir a small lean gives the axis any azimuth and a large Euler roll although
+    the image hardly turned; the nearest roll-free camera then keeps the image's
+    orientation and moves the axis by about the lean. Solved exactly over the elevation
+    (the trace of ``R_true^T Rz(a) Ry(e)`` is a sinusoid in e) and on a 0.25 deg grid,
+    then refined, over the azimuth."""
+    if abs(roll_deg) < 1e-3:
+        return azimuth_deg, elevation_deg
+    true = _rot_zyx(*np.radians([roll_deg, elevation_deg, azimuth_deg]))
+    best = None
+    for lo, hi, n in ((-180.0, 180.0, 1441), (-0.3, 0.3, 61)):
+        centre = 0.0 if best is None else best[0]
+        d = np.radians(centre + np.linspace(lo, hi, n))
+        cz, sz = np.cos(d), np.sin(d)
+        # M = true^T Rz(az + d) = true^T Rz(az) Rz(d); its columns 0 and 2 give the trace
+        t = true.T @ _rot_zyx(0.0, 0.0, math.radians(azimuth_deg))
+        m00 = t[0, 0] * cz + t[0, 1] * sz
+        m20 = t[2, 0] * cz + t[2, 1] * sz
+        m11 = -t[1, 0] * sz + t[1, 1] * cz
+        m02, m22 = t[0, 2], t[2, 2]
+        value = np.hypot(m00 + m22, m20 - m02) + m11
+        k = int(np.argmax(value))
+        e = math.degrees(math.atan2(m20[k] - m02, m00[k] + m22))
+        best = (math.degrees(d[k]), e)
+    return (azimuth_deg + best[0]) % 360.0, best[1]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mission.frames import roll_free_deg
 from mission.site import SiteBundle
 
 
@@ -11,17 +12,31 @@ def captures_to_views(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
     """Executed views (n, 5) in the local frame from capture records (WGS84, true azimuth).
 
     A record gives ``alt_amsl_m``, or ``alt_rel_m`` (above the site's home) instead; one
-    with neither is refused in one line naming it.
+    with neither is refused in one line naming it. A camera with roll is scored as the
+    nearest camera without (:func:`mission.frames.roll_free_deg`): the planner's have none.
     """
     if not captures:
         return np.zeros((0, 5))
+    az_el = np.array([roll_free_deg(c["azimuth_deg"], c["elevation_deg"],
+                                    c.get("roll_deg") or 0.0) for c in captures])
+    return _views(captures, bundle, az_el)
+
+
+def _views(captures: list[dict], bundle: SiteBundle, az_el_deg: np.ndarray) -> np.ndarray:
     lon = np.array([c["lon_deg"] for c in captures])
     lat = np.array([c["lat_deg"] for c in captures])
     e, n = bundle.frame.lonlat2enu(lon, lat)
-    az = bundle.frame.true2grid_azimuth_deg(np.array([c["azimuth_deg"] for c in captures]),
-                                            e, n)
+    az = bundle.frame.true2grid_azimuth_deg(az_el_deg[:, 0], e, n)
     up = [_altitude_amsl_m(c, k, bundle.home_alt_amsl_m) for k, c in enumerate(captures)]
-    return np.column_stack([e, n, up, az, [c["elevation_deg"] for c in captures]])
+    return np.column_stack([e, n, up, az, az_el_deg[:, 1]])
+
+
+def _axes(captures: list[dict], bundle: SiteBundle) -> np.ndarray:
+    """(n, 2) grid azimuth and elevation of each capture's optical axis as recorded."""
+    if not captures:
+        return np.zeros((0, 2))
+    az_el = np.array([[c["azimuth_deg"], c["elevation_deg"]] for c in captures], float)
+    return _views(captures, bundle, az_el)[:, 3:5]
 
 
 def _altitude_amsl_m(capture: dict, k: int, home_alt_amsl_m: float) -> float:
@@ -98,7 +113,7 @@ def rescore(bundle: SiteBundle, planned_views: np.ndarray | None, captures: list
     d = executed[ei, :3] - planned_views[pi, :3]
     az_err = np.abs((executed[ei, 3] - planned_views[pi, 3] + 180.0) % 360.0 - 180.0)
     el_err = np.abs(executed[ei, 4] - planned_views[pi, 4])
-    miss = direction_miss_deg(executed[ei, 3:5], planned_views[pi, 3:5])
+    miss = direction_miss_deg(_axes(captures, bundle)[ei], planned_views[pi, 3:5])
     photos = [{"image_index": captures[e].get("image_index", int(e)),
                "name": captures[e].get("name"), "planned_index": int(p),
                "position_error_m": round(float(np.linalg.norm(d[k])), 3),

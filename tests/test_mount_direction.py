@@ -28,12 +28,11 @@ def test_the_direction_composes_vehicle_and_body_frame_tilt():
     assert camera_direction_deg(0, 0, 30, 0, -45, 0)[:2] == pytest.approx((30, -45))
     # nose 16 deg up with the servo at -90: the camera looks 16 deg forward of nadir
     assert camera_direction_deg(0, 16, 0, 0, -90, 0)[:2] == pytest.approx((0, -74))
-    # 10 deg of roll (no roll servo) tips a nadir camera 10 deg to the left: near nadir
-    # the azimuth is the image's top (north), not the axis's lean (west)
-    az, el, _ = camera_direction_deg(10, 0, 0, 0, -90, 0)
-    assert (az, el) == pytest.approx((0, -80))
+    # 10 deg of roll (no roll servo) tips a nadir camera 10 deg to the left (west)
+    az, el, roll = camera_direction_deg(10, 0, 0, 0, -90, 0)
+    assert (az, el, roll) == pytest.approx((270, -80, 90))
     assert angle_between_deg(az, el, 0, -90) == pytest.approx(10)
-    assert camera_direction_deg(0.2, 0.1, 37, 0, -90, 0)[0] == pytest.approx(37)
+    assert camera_direction_deg(0, 0, 37, 0, -90, 0)[0] == pytest.approx(37)  # image top
 
 
 def test_a_servo_mount_is_clamped_at_its_limit_and_has_no_roll_axis():
@@ -172,3 +171,15 @@ def test_the_live_record_composes_a_servo_mount_and_says_what_limited_it(tmp_pat
     from mission.rescore import _miss_reasons
     assert _miss_reasons(cap, 19.0) == cap["mount_limits"]
     assert _miss_reasons({"vehicle_rpy_deg": [0, 15, 0]}, 15.0) == ["airframe tilt (15 deg)"]
+
+
+def test_a_camera_with_roll_is_scored_as_the_nearest_camera_without():
+    from mission.frames import roll_free_deg
+    # a nadir camera tipped 10 deg sideways: its axis points west with 90 deg of Euler
+    # roll, but the nearest roll-free camera is the nadir one whose image top is north
+    assert roll_free_deg(*camera_direction_deg(10, 0, 0, 0, -90, 0)) == pytest.approx(
+        (0, -90), abs=0.01)
+    # a small lean keeps the image's heading; no roll, no change
+    az, el = roll_free_deg(*camera_direction_deg(0.3, 0.2, 37, 0, -90, 0))
+    assert az == pytest.approx(37, abs=0.01) and el == pytest.approx(-89.8, abs=0.05)
+    assert roll_free_deg(123.0, -45.0, 0.0) == (123.0, -45.0)

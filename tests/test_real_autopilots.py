@@ -139,7 +139,7 @@ def _check_log_equals_record(result, site, out):
     log = result["autopilot_log"]
     d = log["record_vs_log"]
     assert d["matched"] == result["photos_taken"]
-    assert d["position_m_max"] < 0.5 and d["azimuth_deg_max"] < 1.0 and \
+    assert d["position_m_max"] < 0.5 and d["direction_deg_max"] < 1.0 and \
         d["elevation_deg_max"] < 1.0, d
     r = subprocess.run([sys.executable, "-m", "flyplan", "rescore", log["path"], "--site",
                         str(site), "--plan", str(out / "plan.json"), "--json", "--out",

@@ -24,6 +24,7 @@ from mission.build import Mission
 from mission.errors import MissionError
 from mission.files.atomic import write_json_atomic, write_text_atomic
 from mission.files.planfile import read_plans
+from mission.frames import angle_between_deg
 from mission.flight.errors import FlightAborted, FlightError, TakenOver
 from mission.flight.fly import (FlightStatus, FlyOptions, fly_mission, parse_connect_url,
                                 pymavlink_url)
@@ -391,7 +392,7 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
            "executed": res["executed"], "pose_errors": res.get("pose_errors")}
     pairs = list(zip(captures, recs))
     if pairs:
-        d_pos, d_az, d_el = [], [], []
+        d_pos, d_az, d_el, d_dir = [], [], [], []
         for c, r in pairs:
             e1, n1 = bundle.frame.lonlat2enu(c["lon_deg"], c["lat_deg"])
             e2, n2 = bundle.frame.lonlat2enu(r["lon_deg"], r["lat_deg"])
@@ -399,9 +400,14 @@ def rescore_autopilot_log(bundle: SiteBundle, views: np.ndarray, path: Path,
             d_pos.append(float(np.sqrt((e1 - e2) ** 2 + (n1 - n2) ** 2 + dz ** 2)))
             d_az.append(abs((c["azimuth_deg"] - r["azimuth_deg"] + 180.0) % 360.0 - 180.0))
             d_el.append(abs(c["elevation_deg"] - r["elevation_deg"]))
+            d_dir.append(angle_between_deg(c["azimuth_deg"], c["elevation_deg"],
+                                           r["azimuth_deg"], r["elevation_deg"]))
         out["record_vs_log"] = {"matched": len(pairs), "position_m_max": round(max(d_pos), 3),
                                 "azimuth_deg_max": round(max(d_az), 3),
-                                "elevation_deg_max": round(max(d_el), 3)}
+                                "elevation_deg_max": round(max(d_el), 3),
+                                # near nadir the axis's azimuth turns with any lean: the
+                                # direction is what agrees or not
+                                "direction_deg_max": round(max(d_dir), 3)}
     return out
 
 

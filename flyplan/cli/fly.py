@@ -67,7 +67,8 @@ def _print_autopilot_log(log: dict | None) -> None:
     d = log.get("record_vs_log")
     if d:
         click.echo(f"record vs autopilot log: {d['matched']} photos, position <= "
-                   f"{d['position_m_max']:.2f} m, azimuth <= {d['azimuth_deg_max']:.2f} deg, "
+                   f"{d['position_m_max']:.2f} m, direction <= "
+                   f"{d.get('direction_deg_max', d['azimuth_deg_max']):.2f} deg, "
                    f"elevation <= {d['elevation_deg_max']:.2f} deg")
 
 

@@ -116,7 +116,7 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         on_status(status)
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
-        if flew and (st.mission_seq or 0) >= 2 and not watch.wind_checked:
+        if flew and rec.photos > start_photos and not watch.wind_checked:
             watch.wind_checked = True
             _wind_aloft(rec)
         if not flew and not st.armed:  # e.g. a mission PX4 reports finished at once

@@ -1,0 +1,68 @@
+"""Issue 25 items 3-4 on the built-in vehicle: in 9 m/s of wind its ArduPilot servo mount
+(AP_Mount_Servo: body-frame demand, -90 deg limit, no roll servo) cannot hold the plan's
+angles; the record composes the true direction, the re-score says by how much each photo
+missed and why, the checklist says the wind is unknown until airborne."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from flyplan.actions.fly import plan_or_reuse, run_flight
+from mission.frames import angle_between_deg
+from tests.helpers import copy_plan, small_demo
+
+
+@pytest.fixture(scope="module")
+def windy(tmp_path_factory):
+    from mission.site import load_site
+    tmp = tmp_path_factory.mktemp("wind")
+    site = small_demo(tmp, vehicle={"autopilot": "ardupilot"})
+    src = tmp / "planned"
+    src.mkdir()
+    plan_or_reuse(load_site(site), src)
+    out = copy_plan(src, tmp / "out")
+    result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
+                        sitl_wind=(9.0, 270.0, 1.5))
+    return site, out, result
+
+
+def _lines(path):
+    return [json.loads(x) for x in path.read_text().splitlines()]
+
+
+@pytest.mark.slow  # flies the built-in SITL
+def test_the_record_holds_the_cameras_true_direction_in_wind(windy):
+    _, out, result = windy
+    caps = _lines(out / "flight" / "captures.jsonl")
+    truth = {t["image_index"]: t for t in _lines(out / "flight" / "sitl_truth.jsonl")}
+    off = [angle_between_deg(c["azimuth_deg"], c["elevation_deg"],
+                             truth[c["image_index"]]["true_azimuth_deg"],
+                             truth[c["image_index"]]["true_elevation_deg"]) for c in caps]
+    assert max(off) < 1.0, off  # the shutter's jitter only (0.3 deg az, 0.2 deg el)
+    assert result["photos_taken"] == result["photos_planned"]
+    assert max(abs(c["vehicle_rpy_deg"][0]) for c in caps) > 8  # the airframe leans
+
+
+@pytest.mark.slow
+def test_each_photo_says_how_far_it_missed_and_why(windy):
+    _, out, result = windy
+    photos = result["photos"]
+    missed = [p for p in photos if p["miss_reasons"]]
+    assert missed and all(p["direction_miss_deg"] >= 3 for p in missed)
+    why = " ".join(r for p in missed for r in p["miss_reasons"])
+    assert "roll not stabilised" in why
+    assert result["pose_errors"]["direction_miss_deg"]["max"] > 5
+    report = (out / "report.md").read_text()
+    assert "| Photo | direction off the plan (deg) | why |" in report
+
+
+@pytest.mark.slow
+def test_wind_is_unknown_on_the_ground_and_measured_aloft(windy):
+    _, out, _ = windy
+    table = (out / "flight" / "checklist.txt").read_text()
+    wind = [x for x in table.splitlines() if x.split()[1:2] == ["wind"]]
+    assert wind and "unknown until airborne" in wind[0] and "pass 0.0" not in wind[0]
+    aloft = [e for e in _lines(out / "flight" / "events.jsonl") if e["kind"] == "wind_aloft"]
+    assert len(aloft) == 1 and "9.0 m/s from 270 deg" in aloft[0]["text"] and aloft[0]["ok"]
