@@ -66,3 +66,25 @@ def test_wind_is_unknown_on_the_ground_and_measured_aloft(windy):
     assert wind and "unknown until airborne" in wind[0] and "pass 0.0" not in wind[0]
     aloft = [e for e in _lines(out / "flight" / "events.jsonl") if e["kind"] == "wind_aloft"]
     assert len(aloft) == 1 and "9.0 m/s from 270 deg" in aloft[0]["text"] and aloft[0]["ok"]
+
+
+def test_too_much_wind_aloft_holds_and_the_pilot_may_return(windy, tmp_path):
+    """Above the limit aloft, with a pilot to ask (--connect without --yes), the vehicle
+    holds while he decides; "n" returns it: the run ends as a pilot's RTL (exit 130)
+    with the --resume command."""
+    from flyplan.cli.operator import Operator
+    from mission.flight.errors import FlightAborted, TakenOver
+    site, out, _ = windy
+    out2 = copy_plan(out, tmp_path / "out")
+    pilot = Operator(interactive=False, confirm=True, swap_prompt=False)
+    for key in ("y", "n"):  # arm the sortie; then, held in the wind: return
+        pilot.answers.put(key)
+    with pytest.raises(FlightAborted) as e:
+        run_flight(str(site), str(out2), rerun_mode="off", speedup=40.0, operator=pilot,
+                   sitl_wind=(12.0, 270.0, 1.0))
+    assert not isinstance(e.value, TakenOver) and "--resume" in str(e.value)
+    events = _lines(out2 / "flight" / "events.jsonl")
+    aloft = [x for x in events if x["kind"] == "wind_aloft"]
+    assert len(aloft) == 1 and not aloft[0]["ok"] and "12.0 m/s" in aloft[0]["text"]
+    decision = [x for x in events if x["kind"] == "wind_decision"]
+    assert len(decision) == 1 and decision[0]["go_on"] is False

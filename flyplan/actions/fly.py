@@ -279,7 +279,8 @@ def _fly(mission: Mission, link: _FlightLink, record: FlightRecord, on_status: C
                           home_path_terrain_max_amsl_m=terrain_max_m,
                           on_checklist=lambda checks: _show_checklist(checks, flight_dir,
                                                                       operator),
-                          before_arm=getattr(operator, "confirm_arming", None))
+                          before_arm=getattr(operator, "confirm_arming", None),
+                          on_wind_aloft=getattr(operator, "wind_question", None))
     restore = _catch_interrupts(recorder)
     status = aborted = None
     try:

@@ -196,6 +196,16 @@ class Operator:
             self.rec.record.event("declined", f"the pilot declined sortie {k}")
             raise Interrupted("the pilot declined to arm")
 
+    @property
+    def wind_question(self):
+        """What asks the pilot about the wind aloft (None with --yes: a warning only)."""
+        return self.confirm_wind if self.confirm else None
+
+    def confirm_wind(self, check) -> bool:
+        """The vehicle holds in too much wind: go on (True) or return (False)."""
+        return self._ask(f"wind aloft {check.value}, above the limit ({check.need}): the "
+                         f"vehicle holds. Go on? [Enter/y: go on, n: return to launch]")
+
     def battery_swap(self, k: int) -> None:
         """Between sorties: wait for the pilot to swap the pack (or stop here)."""
         if not self.swap_prompt:

@@ -33,7 +33,7 @@ from typing import Callable
 from mission import encode
 from mission.build import Mission, Sortie
 from mission.flight.checklist import ChecklistError as PreflightError
-from mission.flight.checklist import check_new_battery, preflight, wind_check
+from mission.flight.checklist import check_new_battery, preflight
 from mission.flight.errors import FlightAborted, FlightError, Interrupted, TakenOver
 from mission.flight.link import _Link, parse_connect_url, pymavlink_url
 from mission.flight.mavsdk_calls import call as _await, command
@@ -41,6 +41,7 @@ from mission.flight.px4_items import px4_upload_items
 from mission.flight.px4_log import download_px4_log
 from mission.flight.record import LinkRecorder
 from mission.flight.takeover import GRACE_S, Watch, follow_down, taken_over
+from mission.flight.wind import wind_aloft
 from mission.flight.upload import set_current_item
 
 ON_INTERRUPT = ("rtl", "hold", "land", "none")
@@ -86,6 +87,9 @@ class FlyOptions:
     home_path_terrain_max_amsl_m: float | None = None
     on_checklist: Callable | None = None
     before_arm: Callable | None = None  # (k, sortie, status): the pilot's go, or Interrupted
+    # (wind Check) -> bool: above the limit aloft, the vehicle holds and the pilot says
+    # whether to go on (True) or return (False); None: a warning only (--yes)
+    on_wind_aloft: Callable | None = None
 
 
 # --- shared steps -----------------------------------------------------------------------
@@ -116,9 +120,8 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
         on_status(status)
         flew = flew or (st.armed and (st.landed_state == LANDED_IN_AIR or
                                       (st.relative_alt_m or 0.0) > 1.0))
-        if flew and rec.photos > start_photos and not watch.wind_checked:
-            watch.wind_checked = True
-            _wind_aloft(rec)
+        if flew:
+            wind_aloft(rec, watch, lt)
         if not flew and not st.armed:  # e.g. a mission PX4 reports finished at once
             raise FlightError(f"the vehicle disarmed without flying the mission (item "
                               f"{st.mission_seq} of {n_items}{_complete(st)})")
@@ -138,15 +141,6 @@ def _wait_sortie(rec: LinkRecorder, status: FlightStatus, on_status, n_items: in
                               f"complete (item {st.mission_seq} of {n_items}, "
                               f"{rec.photos - start_photos} of {n_photos} photos)")
         time.sleep(0.1)
-
-
-def _wind_aloft(rec: LinkRecorder) -> None:
-    """The wind once airborne (on the ground the estimators report none): above the limit,
-    an event and a console line (the operator shows ``wind_aloft``)."""
-    c = wind_check(rec)
-    rec.record.event("wind_aloft", f"wind aloft: {c.value}" + ("" if c.ok else
-                     f", above the limit ({c.need}): photos may miss their angles"),
-                     ok=c.ok)
 
 
 def _taken(rec: LinkRecorder, seen, status: FlightStatus) -> TakenOver:
@@ -202,7 +196,8 @@ async def _wait(rec: LinkRecorder, pred, timeout_s: float, what: str, lt: float,
 
 
 async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRecorder,
-                      status: FlightStatus, on_status, lt: float, before_arm=None) -> None:
+                      status: FlightStatus, on_status, lt: float, before_arm=None,
+                      on_wind=None) -> None:
     items = px4_upload_items(m, sortie)
     n = len(items)
     if rec.state.custom_mode == PX4_AUTO_MISSION:
@@ -258,7 +253,8 @@ async def _px4_sortie(m: Mission, k: int, sortie: Sortie, raw, act, rec: LinkRec
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     await asyncio.to_thread(_wait_sortie, rec, status, on_status, n, n_photos, start,
-                            _flight_timeout_s(sortie), lt, Watch(rec, True, n, PX4_AUTO_MISSION))
+                            _flight_timeout_s(sortie), lt,
+                            Watch(rec, True, n, PX4_AUTO_MISSION, on_wind))
     status.phase = "landed"
     on_status(status)
     await asyncio.to_thread(_settle_photos, rec, start, n_photos, k)
@@ -314,7 +310,7 @@ async def _fly_px4(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
                 _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts,
                               m.vehicle)
                 await _px4_sortie(m, k, sortie, raw, act, rec, status, on_status, lt,
-                                  opts.before_arm)
+                                  opts.before_arm, opts.on_wind_aloft)
         except Interrupted:
             rec.abort.clear()
             await _px4_interrupt(opts.on_interrupt, act, rec, lt)
@@ -420,7 +416,7 @@ def _aborted_text(action: str, status: FlightStatus, rec: LinkRecorder) -> str:
 
 # --- ArduPilot (pymavlink) ----------------------------------------------------------------
 def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
-               status: FlightStatus, on_status, before_arm=None) -> None:
+               status: FlightStatus, on_status, before_arm=None, on_wind=None) -> None:
     M, lt = ap.M, ap.lt
     items = encode.ardupilot_items(m, sortie)
     ap.upload(items)
@@ -457,7 +453,7 @@ def _ap_sortie(m: Mission, k: int, sortie: Sortie, ap: _Link, rec: LinkRecorder,
     status.phase = "mission"
     n_photos, start = sortie.n_photos, rec.photos
     _wait_sortie(rec, status, on_status, len(items), n_photos, start,
-                 _flight_timeout_s(sortie), lt, Watch(rec, False, len(items), AP_AUTO))
+                 _flight_timeout_s(sortie), lt, Watch(rec, False, len(items), AP_AUTO, on_wind))
     status.phase = "landed"
     on_status(status)
     _settle_photos(rec, start, n_photos, k)
@@ -490,7 +486,8 @@ def _fly_ardupilot(m: Mission, url: str, rec: LinkRecorder, status: FlightStatus
     try:
         for k, sortie in enumerate(m.sorties, 1):
             _begin_sortie(k, sortie, status, on_status, battery_change, rec, opts, m.vehicle)
-            _ap_sortie(m, k, sortie, ap, rec, status, on_status, opts.before_arm)
+            _ap_sortie(m, k, sortie, ap, rec, status, on_status, opts.before_arm,
+                       opts.on_wind_aloft)
     except Interrupted:
         rec.abort.clear()
         _ap_interrupt(opts.on_interrupt, ap)

@@ -223,6 +223,7 @@ class LinkRecorder:
         self.photos = 0
         self.battery_percent = None
         self.latest: dict = {}  # message type -> its last message (LATEST)
+        self.latest_at: dict = {}  # message type -> monotonic time it came
         self.heartbeat_times: list[float] = []  # monotonic times of the last autopilot beats
         self.started_at = time.monotonic()
         self.abort = threading.Event()  # set by the signal handler: waits raise Interrupted
@@ -357,6 +358,7 @@ class LinkRecorder:
             del self._inbox[:-500]
         if t in self.LATEST:
             self.latest[t] = msg
+            self.latest_at[t] = time.monotonic()
         if t == "CAMERA_IMAGE_CAPTURED":
             # PX4: q is the camera's attitude (camera_feedback composes the gimbal).
             if self._shutter(msg.image_index):

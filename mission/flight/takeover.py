@@ -96,11 +96,13 @@ class Watch:
     the sortie's last item on (its return) the autopilot may change modes itself (PX4
     flies a mission's RTL item in Return mode)."""
 
-    def __init__(self, rec, px4: bool, n_items: int, mission_mode: int):
+    def __init__(self, rec, px4: bool, n_items: int, mission_mode: int, on_wind=None):
         self.rec, self.px4, self.n_items, self.mission_mode = rec, px4, n_items, mission_mode
+        self.on_wind = on_wind  # FlyOptions.on_wind_aloft
         self._since: float | None = None
         self._first: tuple[int | None, float | None] | None = None  # (mode, changed at)
         self.wind_checked = False  # the wind once airborne (mission.flight.fly)
+        self.airborne_at: float | None = None  # monotonic time the sortie was seen flying
 
     def _at_end(self, st) -> bool:
         return (st.mission_seq or 0) >= self.n_items - 1 or st.mission_state == 5
