@@ -458,9 +458,10 @@ def _load(site_file: str, autopilot: str | None) -> SiteBundle:
 
 def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Path,
             opts: FlightOptions, report: dict, t0: float, status: FlightStatus | None = None,
-            aborted: FlightAborted | None = None, live=None, site_file: str = "SITE") -> dict:
+            aborted: FlightAborted | None = None, live=None, site_file: str = "SITE",
+            done: int = 0) -> dict:
     """Render the photos (when asked), re-score, log to Rerun, write rescore.json and
-    the report's flight section."""
+    the report's flight section. ``done``: the photos earlier runs took (--resume)."""
     flight_dir = out / "flight"
     if opts.render_photos and record.captures:
         from reconstruction.photos import render_flight_photos
@@ -471,8 +472,11 @@ def _finish(bundle: SiteBundle, views: np.ndarray, record: FlightRecord, out: Pa
     result["flight_seconds"] = round(time.monotonic() - t0, 2)
     result["home"] = report["home"]
     if status is not None and status.logs:
-        result["autopilot_log"] = rescore_autopilot_log(bundle, views, status.logs[-1],
-                                                        record.captures)
+        # the vehicle's log holds this run's photos only (a new log each arming): they
+        # are the plan's and the record's from photo ``done`` on
+        result["autopilot_log"] = rescore_autopilot_log(bundle, views[done:],
+                                                        status.logs[-1],
+                                                        record.captures[done:])
     if aborted is not None:
         result["aborted"] = str(aborted)
         result["interruption"] = _interruption(aborted, site_file, out, result)
@@ -501,6 +505,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     mqtt_cfg = mqtt_config(bundle, opts)
     out = Path(out_dir) if out_dir else default_out_dir(bundle)
     out.mkdir(parents=True, exist_ok=True)
+    done = 0
     if opts.resume:  # the earlier run's plan; only the photos not yet taken are flown
         views, report, done = resume_state(out, bundle.frame)
         reused = True
@@ -536,7 +541,7 @@ def run_flight(site_file: str, out_dir: str | None = None, hooks: FlightHooks | 
     if link.vehicle is not None:
         _write_sitl_truth(link.vehicle, out / "flight", record.index_offset, opts.resume)
     result = _finish(bundle, views, record, out, opts, report, t0, status, aborted, live,
-                     site_file)
+                     site_file, done)
     if aborted is not None:  # after the re-score of what was flown: exit 130 (4)
         raise _with_resume_hint(aborted, result)
     return result
