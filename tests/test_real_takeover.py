@@ -10,9 +10,10 @@ nothing more, follow the vehicle down, fetch its log, re-score, say who took it 
 with the ``--resume`` command; after the restart that command flies every photo left, once.
 
 Each scenario is one namespace (``sitl.launchers`` once per power cycle, same --work: the
-vehicle's eeprom / parameters persist as on a real one). Wall times (this 2-core machine)
-are in each test's docstring; the default suite runs the ArduCopter pilot scenario and
-the ArduCopter battery failsafe; the PX4 ones are longer and run with FLYPLAN_REAL_LONG=1.
+vehicle's eeprom / parameters persist as on a real one). Measured on this 2-core machine:
+ArduCopter (speed-up 10) 33 + 32 + 45 s for its three boots, 120 s with the planning, in
+the default suite; PX4 SIH (speed-up 5) 67 + 79 + 114 s, most of it the three ULog
+downloads (34-53 MB each), so it runs only with FLYPLAN_REAL_LONG=1.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -211,7 +211,7 @@ def test_copter_a_second_ground_station_takes_over(copter):
 def test_copter_battery_failsafe_is_the_autopilots_with_its_reason(copter):
     """Boot 1 (power-cycled, --resume): the simulated pack sags below BATT_LOW_VOLT; the
     autopilot's battery failsafe (BATT_FS_LOW_ACT 2) switches to RTL and says why in a
-    WARNING STATUSTEXT: fly-plan names the autopilot, quotes it, never re-arms."""
+    WARNING STATUSTEXT: fly-plan names the autopilot, quotes it, never re-arms. ~32 s."""
     r, site, out, tmp, walls = copter
     assert (tmp / "param1.out").read_text().split() == ["BATT_FS_LOW_ACT=2",
                                                         "BATT_LOW_VOLT=11.5"]
@@ -248,7 +248,7 @@ def test_copter_battery_failsafe_is_the_autopilots_with_its_reason(copter):
 
 def test_copter_resume_after_the_restart_flies_every_photo_left_once(copter):
     """Boot 2 (a fresh pack): --resume flies the rest; every planned photo once across the
-    three runs; rescore.json covers them all; the vehicle's log matches this run's."""
+    three runs; rescore.json covers them all; the vehicle's log matches this run's. ~45 s."""
     r, site, out, tmp, walls = copter
     assert _rc(tmp, "fly2") == 0, r.stderr[-2000:] + (tmp / "fly2.err").read_text()[-3000:]
     doc = json.loads((out / "flight" / "rescore.json").read_text())
@@ -264,3 +264,112 @@ def test_copter_resume_after_the_restart_flies_every_photo_left_once(copter):
     runs = _runs(_events(out))
     assert [sum(e["kind"] == "takeover" for e in x) for x in runs] == [1, 1, 0]
     assert sum(walls) < 240, walls
+
+
+# --- PX4 SIH: the same drill; longer (its ULog download alone takes ~45 s here) -------
+PX4_HOLD, PX4_LAND = (4 << 16) | (3 << 24), (4 << 16) | (6 << 24)
+
+
+@pytest.fixture(scope="module")
+def px4(tmp_path_factory):
+    """One PX4 SIH (camera and gimbal configured, SYS_FAILURE_EN 1), power-cycled twice:
+
+    0. at photo 3 the second ground station (PX4's GCS link, udp 14550) switches to Hold
+       and, 3 s later, to Land;
+    1. restart, ``--resume``: at photo 3 of that run it injects a battery failure
+       (MAV_CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_BATTERY, FAILURE_TYPE_OFF: PX4's
+       battery simulator reads the pack empty): PX4's own failsafe holds, then lands;
+    2. restart, ``--resume`` flies the rest.
+    """
+    if not LONG:
+        pytest.skip("the PX4 take-over drill takes ~4.5 min (three flights, three ULog "
+                    "downloads): set FLYPLAN_REAL_LONG=1 to run it")
+    _need("px4")
+    tmp = tmp_path_factory.mktemp("px4")
+    site, out = _plan(tmp)
+    T, keep = tmp, f"cp {out}/flight/rescore.json"
+    boots = [
+        f"GCS --log {T}/gcs0.jsonl --at-photo 3 mode:Hold sleep:3 mode:Land "
+        f"> {T}/gcs0.out 2>&1 &\n"
+        f"FLY {site} --out {out} > {T}/fly0.out 2> {T}/fly0.err; echo $? > {T}/fly0.rc\n"
+        f"wait; {keep} {T}/rescore0.json",
+        f"GCS --log {T}/gcs1.jsonl --at-photo 3 inject:battery:off > {T}/gcs1.out 2>&1 &\n"
+        f"FLY {site} --resume {out} > {T}/fly1.out 2> {T}/fly1.err; echo $? > {T}/fly1.rc\n"
+        f"wait; {keep} {T}/rescore1.json",
+        f"FLY {site} --resume {out} > {T}/fly2.out 2> {T}/fly2.err; echo $? > {T}/fly2.rc",
+    ]
+    r = _boots(tmp, "px4", boots, PX4_PARAMS + ["--px4-param=SYS_FAILURE_EN=1"])
+    walls = [_wall(tmp, i) for i in range(len(boots)) if (tmp / f"boot{i}.t1").exists()]
+    print(f"PX4 boots (s): {[round(w, 1) for w in walls]}")
+    return r, site, out, tmp, walls
+
+
+def test_px4_a_second_ground_station_holds_then_lands_it(px4):
+    """Boot 0 (~65 s): Hold from the second station is the pilot's or a station's."""
+    r, site, out, tmp, walls = px4
+    assert _rc(tmp, "fly0") == 4, r.stderr[-2000:] + (tmp / "fly0.err").read_text()[-3000:]
+    took, last = _takeover_lines((tmp / "fly0.err").read_text(), site, out)
+    assert took.startswith("TAKEN OVER: the pilot or another ground station took the "
+                           "vehicle"), took
+    assert ": mode Hold - the autopilot gave no reason" in took, took
+    gcs = _jsonl(tmp / "gcs0.jsonl")
+    done = [(e["what"], e["result"]) for e in gcs if e["kind"] == "step_done"]
+    assert done == [("mode:Hold", 0), ("mode:Land", 0)], done
+    run = _runs(_events(out))[0]
+    after = _after_takeover(run)
+    assert _arms(after) == []
+    assert {e["custom_mode"] for e in after if e["kind"] == "mode"} <= {PX4_HOLD, PX4_LAND}
+    names = [vehicle_mode_name(True, e["custom_mode"]) for e in after if e["kind"] == "mode"]
+    assert "Land" in names, names
+    logs = [e for e in after if e["kind"] == "log"]
+    assert len(logs) == 1 and logs[0]["text"].endswith(".ulg"), logs
+    doc = json.loads((tmp / "rescore0.json").read_text())
+    it = doc["interruption"]
+    assert it["by"] == "the pilot or another ground station" and it["mode"] == "Hold"
+    assert it["photos_left"] > 0 and it["resume_command"] == \
+        f"fly-plan fly {site} --resume {out}"
+    assert doc["autopilot_log"]["path"].endswith(".ulg")
+
+
+def test_px4_battery_failure_injection_is_px4s_failsafe_with_its_reason(px4):
+    """Boot 1 (~80 s): PX4's failsafe (its texts end in a tab on MAVLink) is quoted without
+    the tab; this boot's ULog is the one downloaded."""
+    r, site, out, tmp, walls = px4
+    assert _rc(tmp, "fly1") == 4, r.stderr[-2000:] + (tmp / "fly1.err").read_text()[-3000:]
+    took, last = _takeover_lines((tmp / "fly1.err").read_text(), site, out)
+    assert took.startswith("TAKEN OVER: the autopilot (a failsafe) took the vehicle"), took
+    assert ": mode Land - Low battery; Failsafe activated" in took and "\t" not in took, took
+    gcs = _jsonl(tmp / "gcs1.jsonl")
+    assert [(e["what"], e["result"]) for e in gcs if e["kind"] == "step_done"] == \
+        [("inject:battery:off", 0)]
+    run = _runs(_events(out))[1]
+    said = [e["text"] for e in run if e["kind"] == "statustext" and e["severity"] <= 4]
+    assert "Low battery\t" in said, said  # as PX4 sent it
+    after = _after_takeover(run)
+    assert _arms(after) == []
+    doc = json.loads((tmp / "rescore1.json").read_text())
+    it = doc["interruption"]
+    assert it["by"] == "the autopilot (a failsafe)" and it["mode"] == "Land"
+    assert it["reason"].startswith("Low battery") and it["photos_left"] > 0
+    # this boot's ULog, not the one before (PX4 does not number its logs by age)
+    before = json.loads((tmp / "rescore0.json").read_text())["photos_taken"]
+    d = doc["autopilot_log"]["record_vs_log"]
+    assert d["matched"] == doc["photos_taken"] - before and d["position_m_max"] < 0.5, d
+
+
+def test_px4_resume_after_the_restart_flies_every_photo_left_once(px4):
+    r, site, out, tmp, walls = px4
+    assert _rc(tmp, "fly2") == 0, r.stderr[-2000:] + (tmp / "fly2.err").read_text()[-3000:]
+    doc = json.loads((out / "flight" / "rescore.json").read_text())
+    idx = [c["image_index"] for c in _jsonl(out / "flight" / "captures.jsonl")]
+    assert idx == sorted(set(idx)) and len(idx) == doc["photos_planned"] == doc["photos_taken"]
+    assert "interruption" not in doc
+    before = json.loads((tmp / "rescore1.json").read_text())["photos_taken"]
+    d = doc["autopilot_log"]["record_vs_log"]
+    assert d["matched"] == len(idx) - before and d["position_m_max"] < 0.5, d
+    runs = _runs(_events(out))
+    assert [sum(e["kind"] == "takeover" for e in x) for x in runs] == [1, 1, 0]
+    # each run's ULog kept beside the others (PX4 gave the newest id 0 every time here)
+    names = [e["text"].rsplit(" to ", 1)[1] for x in runs for e in x if e["kind"] == "log"
+             and e["text"].startswith("downloaded")]
+    assert len(set(names)) == 3 and all((out / "flight" / n).is_file() for n in names), names

@@ -109,3 +109,18 @@ def test_the_command_line_says_who_took_it_and_exits_4(planned, tmp_path):
     last = lines[-1]
     assert last.startswith("fly-plan: error: ") and "Traceback" not in r.stderr
     assert last.endswith(f"fly-plan fly {site} --resume {out}")
+
+
+def test_a_px4_failsafe_reason_is_its_message_without_the_tab():
+    """Real PX4 ends the STATUSTEXT of a message it also sends as an event (its failsafes')
+    with a tab, so that a ground station with the events interface can hide it: the
+    reason quotes the words, not the tab (the console line had "Low battery\t; ...")."""
+    from types import SimpleNamespace
+    from mission.flight.takeover import autopilot_reason
+    st = SimpleNamespace(statustext_log=[(10.0, 6, "Takeoff detected\t"),
+                                         (11.0, 4, "Low battery\t"),
+                                         (11.1, 2, "Failsafe activated: entering Hold for 5 "
+                                                   "seconds\t"),
+                                         (11.2, 4, "Low battery\t")])
+    assert autopilot_reason(st, 11.5) == ("Low battery; Failsafe activated: entering Hold "
+                                          "for 5 seconds")

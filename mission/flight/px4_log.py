@@ -37,9 +37,16 @@ async def download_px4_log(logs, folder: Path, rec: LinkRecorder) -> Path | None
     if not entries:
         rec.record.event("log", "the vehicle lists no log")
         return None
-    entry = max(entries, key=lambda e: e.id)
-    path = Path(folder) / f"autopilot_{entry.id}.ulg"
-    path.unlink(missing_ok=True)  # MAVSDK will not overwrite (INVALID_ARGUMENT)
+    # The newest by its date (MAVSDK: ISO 8601 UTC): PX4 numbers its logs in the order it
+    # reads its log folders (readdir, unsorted: on a tmpfs the newest comes first), so the
+    # highest id can be an older flight's (mavlink_log_handler.cpp, LogListHelper).
+    entry = max(entries, key=lambda e: (e.date or "", e.id))
+    # A new name (MAVSDK will not overwrite: INVALID_ARGUMENT): an earlier run's log in
+    # the folder (--resume) can have had the same id, and it is kept.
+    path, k = Path(folder) / f"autopilot_{entry.id}.ulg", 0
+    while path.exists():
+        k += 1
+        path = Path(folder) / f"autopilot_{entry.id}_{k}.ulg"
     t0 = time.monotonic()
     slow: list[float] = []
 

@@ -61,7 +61,8 @@ def autopilot_reason(st, t_change_s: float | None) -> str | None:
         return None
     texts = []
     for t, severity, text in st.statustext_log:
-        if severity <= SEVERITY_WARNING and \
+        text = text.split("\t", 1)[0].strip()  # PX4: a tab ends a text also sent as event
+        if severity <= SEVERITY_WARNING and text and \
                 t_change_s - REASON_BEFORE_S <= t <= t_change_s + GRACE_S + 0.5 and \
                 text not in texts:
             texts.append(text)
