@@ -16,9 +16,17 @@ ArduPilot (``libraries/AP_Mount``):
   (``requires_stabilization`` false): the reported angles are earth-frame pitch and roll.
 * Every other type talks to a gimbal with its own attitude feedback: earth-frame pitch.
 
-PX4: ``camera_capture.q`` / CAMERA_IMAGE_CAPTURED is already the camera's attitude when a
-gimbal reported one (``camera_feedback``); its gimbal module's attitude status is the
-earth-frame attitude it commands (``MNT_MODE_OUT``), so it is taken as earth-framed.
+PX4 (``src/modules/gimbal``, ``src/modules/camera_feedback``):
+
+* ``MNT_MODE_OUT 0`` (AUX: servos on PWM outputs, no feedback). ``OutputBase::
+  _calculate_angle_output`` gives body-frame output angles: the setpoint, minus the
+  vehicle's attitude only for the axes ``MNT_DO_STAB`` stabilises (default 0: none);
+  ``OutputRC`` publishes them as ``gimbal_device_attitude_status`` (with roll, pitch and
+  yaw lock flags it does not have) and ``camera_feedback`` copies that into
+  ``camera_capture.q`` (composed with the heading only). On a real PX4 SIH in calm air the
+  ULog's ``camera_capture`` has roll 0 and the setpoint pitch while the vehicle leans 1-2
+  deg. The camera is the vehicle's attitude composed with those output angles.
+* ``MNT_MODE_OUT 1/2`` (a MAVLink gimbal): the gimbal's own earth-frame attitude.
 """
 
 from __future__ import annotations
@@ -47,6 +55,8 @@ class MountModel:
     pan_axis: bool = True
     roll_min_deg: float = -30.0
     roll_max_deg: float = 30.0
+    stabilised: bool = True  # the autopilot takes the lean out of the servo angles
+    yaw_from_north: bool = False  # the reported pan includes the heading (PX4's capture q)
 
     @property
     def servo(self) -> bool:
@@ -69,6 +79,21 @@ def ardupilot_mount(params: dict) -> MountModel | None:
                       pan_axis=SERVO_MOUNT_PAN in functions,
                       roll_min_deg=params.get("MNT1_ROLL_MIN", -30.0),
                       roll_max_deg=params.get("MNT1_ROLL_MAX", 30.0))
+
+
+def px4_mount(params: dict) -> MountModel | None:
+    """The mount of a PX4 vehicle from its parameters (None without MNT_MODE_OUT)."""
+    out = params.get("MNT_MODE_OUT")
+    if out is None or not math.isfinite(out):
+        return None
+    lo, hi = params.get("MNT_MIN_PITCH", -90.0), params.get("MNT_MAX_PITCH", 90.0)
+    if int(out) != 0:
+        return MountModel("earth", lo, hi)
+    half_roll = params.get("MNT_RANGE_ROLL", 90.0) / 2.0
+    return MountModel("servo", lo, hi, roll_axis=True, pan_axis=True,
+                      roll_min_deg=-half_roll, roll_max_deg=half_roll,
+                      stabilised=int(params.get("MNT_DO_STAB", 0)) == 1,
+                      yaw_from_north=True)
 
 
 @dataclass(frozen=True)
@@ -100,12 +125,17 @@ def servo_camera(model: MountModel, vehicle_rpy_deg, demand_rpy_deg) -> CameraPo
     are."""
     v_roll, v_pitch, v_yaw = vehicle_rpy_deg
     d_roll, d_tilt, d_pan = servo_angles_deg(*demand_rpy_deg)
+    if model.yaw_from_north:
+        d_pan = (d_pan - v_yaw + 180.0) % 360.0 - 180.0
     why = []
+    lean = max(abs(v_roll), abs(v_pitch))
+    if not model.stabilised and lean > TILT_WARN_DEG:
+        why.append(f"mount not stabilised (MNT_DO_STAB 0; airframe lean {lean:.1f} deg)")
     tilt = min(max(d_tilt, model.pitch_min_deg), model.pitch_max_deg)
     if abs(tilt - d_tilt) > AT_LIMIT_DEG:
         why.append(f"tilt servo at its limit ({tilt:.0f} deg; {d_tilt:.1f} demanded)")
     roll = min(max(d_roll, model.roll_min_deg), model.roll_max_deg) if model.roll_axis else 0.0
-    if not model.roll_axis and abs(v_roll) > TILT_WARN_DEG:
+    if model.stabilised and not model.roll_axis and abs(v_roll) > TILT_WARN_DEG:
         why.append(f"roll not stabilised (no roll servo; airframe roll {v_roll:+.1f} deg)")
     pan = d_pan if model.pan_axis else 0.0
     az, el, cam_roll = camera_direction_deg(v_roll, v_pitch, v_yaw, roll, tilt, pan)
@@ -123,4 +153,4 @@ def miss_reasons(pose_why: tuple[str, ...], vehicle_rpy_deg, miss_deg: float) ->
 
 
 __all__ = ["AP_BRUSHLESS_PWM", "AP_SERVO", "CameraPose", "MountModel", "angle_between_deg",
-           "ardupilot_mount", "miss_reasons", "servo_angles_deg", "servo_camera"]
+           "ardupilot_mount", "px4_mount", "miss_reasons", "servo_angles_deg", "servo_camera"]

@@ -1,5 +1,10 @@
-"""ArduPilot's servo mount as ``AP_Mount_Servo`` runs it (MNT1_TYPE 1), for the built-in
-vehicle's ArduPilot personality.
+"""Servo mounts without feedback, as the autopilots run them, for the built-in vehicle:
+ArduPilot's ``AP_Mount_Servo`` (MNT1_TYPE 1) and PX4's AUX gimbal output (MNT_MODE_OUT 0,
+``src/modules/gimbal``: body-frame output angles, the vehicle's attitude taken out only on
+the axes MNT_DO_STAB stabilises, default none; reported as the gimbal's attitude and
+copied, with the heading, into ``camera_capture.q``).
+
+ArduPilot:
 
 ``update_angle_outputs`` turns the earth-frame target (roll 0, the commanded pitch, yaw
 from the nose) into body-frame servo angles by subtracting the vehicle's roll and pitch;
@@ -51,6 +56,17 @@ class ServoMount:
     pan_servo: bool = False
     roll_min_deg: float = -30.0
     roll_max_deg: float = 30.0
+    stabilise: bool = True  # the lean is taken out of the servo angles
+
+    @classmethod
+    def from_px4_params(cls, params: dict) -> "ServoMount | None":
+        """PX4's AUX output (None for a MAVLink gimbal, MNT_MODE_OUT 1 or 2)."""
+        if int(params.get("MNT_MODE_OUT", 0)) != 0:
+            return None
+        half_roll = params.get("MNT_RANGE_ROLL", 90.0) / 2.0
+        return cls(params.get("MNT_MIN_PITCH", -90.0), params.get("MNT_MAX_PITCH", 45.0),
+                   True, True, -half_roll, half_roll,
+                   int(params.get("MNT_DO_STAB", 0)) == 1)
 
     @classmethod
     def from_params(cls, params: dict) -> "ServoMount | None":
@@ -63,10 +79,12 @@ class ServoMount:
                    SERVO_FUNCTION_ROLL in functions, SERVO_FUNCTION_PAN in functions,
                    params.get("MNT1_ROLL_MIN", -30.0), params.get("MNT1_ROLL_MAX", 30.0))
 
-    @staticmethod
-    def demand_deg(target_pitch_deg: float, yaw_body_deg: float, vehicle_roll_deg: float,
-                   vehicle_pitch_deg: float) -> tuple[float, float, float]:
-        """The body-frame (roll, tilt, pan) AP_Mount_Servo demands (and reports)."""
+    def demand_deg(self, target_pitch_deg: float, yaw_body_deg: float,
+                   vehicle_roll_deg: float, vehicle_pitch_deg: float
+                   ) -> tuple[float, float, float]:
+        """The body-frame (roll, tilt, pan) the autopilot demands (and reports)."""
+        if not self.stabilise:
+            return 0.0, target_pitch_deg, yaw_body_deg
         return -vehicle_roll_deg, target_pitch_deg - vehicle_pitch_deg, yaw_body_deg
 
     def servo_deg(self, demand) -> tuple[float, float, float]:

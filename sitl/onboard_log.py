@@ -31,13 +31,18 @@ class UlogWriter:
               "float": "f", "double": "d", "bool": "?", "char": "c"}
 
     def __init__(self, path: Path, topics: dict[str, list[tuple[str, str]]],
-                 info: dict[str, str]):
+                 info: dict[str, str], params: dict[str, float] | None = None):
         self.f = open(path, "wb")
         self.f.write(b"ULog\x01\x12\x35\x01" + struct.pack("<Q", int(time.time() * 1e6)))
         self._msg(ord("B"), bytes(16) + struct.pack("<3Q", 0, 0, 0))
         for key, value in info.items():
             k = f"char[{len(value)}] {key}".encode()
             self._msg(ord("I"), bytes([len(k)]) + k + value.encode())
+        for name, v in sorted((params or {}).items()):  # the parameters at boot
+            whole = float(v).is_integer()
+            k = f"{'int32_t' if whole else 'float'} {name}".encode()
+            self._msg(ord("P"), bytes([len(k)]) + k +
+                      (struct.pack("<i", int(v)) if whole else struct.pack("<f", float(v))))
         self.structs, self.ids = {}, {}
         for msg_id, (name, fields) in enumerate(topics.items()):
             self._msg(ord("F"), f"{name}:{''.join(f'{t} {n};' for t, n in fields)}".encode())
@@ -136,7 +141,9 @@ def _gps_week_ms(t_unix_s: float) -> tuple[int, int]:
 class OnboardLog:
     """The vehicle's log in its autopilot's format (``px4``: ULog, ``ardupilot``: .bin)."""
 
-    def __init__(self, path: Path, autopilot: str):
+    def __init__(self, path: Path, autopilot: str, params: dict[str, float] | None = None):
+        """``params``: the vehicle's at boot (ULog: its parameter section; DataFlash: the
+        PARM records ArduPilot writes when the log starts)."""
         self.px4 = autopilot == "px4"
         self._capture_us = -1
         path = Path(path)
@@ -155,7 +162,7 @@ class OnboardLog:
                                    ("double", "lat"), ("double", "lon"), ("float", "alt"),
                                    ("float", "ground_distance"), ("float[4]", "q"),
                                    ("uint32_t", "seq"), ("int8_t", "result")],
-            }, {"sys_name": "PX4", "ver_hw": "FLY_PLAN_SITL"})
+            }, {"sys_name": "PX4", "ver_hw": "FLY_PLAN_SITL"}, params)
         else:
             self.w = DataflashWriter(path, {
                 "GPS": ("QBBIHBcLLeffffB",
@@ -168,12 +175,10 @@ class OnboardLog:
                         "TimeUS,I,Img,GPSTime,GPSWeek,Lat,Lng,Alt,RelAlt,GPSAlt,R,P,Y"),
                 "PARM": ("QNf", "TimeUS,Name,Value"),
             })
-
-    def params(self, values: dict[str, float]) -> None:
-        """ArduPilot logs every parameter (PARM) when its log starts."""
-        if not self.px4:
-            for name, v in sorted(values.items()):
+            for name, v in sorted((params or {}).items()):
                 self.w.write("PARM", 0, name, float(v))
+
+
 
     def state(self, t_boot_s: float, t_unix_s: float, lat: float, lon: float,
               alt_amsl_m: float, alt_rel_m: float, roll_deg: float, pitch_deg: float,
@@ -231,7 +236,17 @@ class OnboardLog:
         us = int(t_boot_s * 1e6)
         self._capture_us = us
         roll, pitch, yaw = vehicle_rpy_deg
-        if self.px4:
+        if self.px4 and mount_demand_deg is not None:
+            # AUX output: the output angles are the gimbal's "attitude", and camera_feedback
+            # copies them, with the heading, into camera_capture.q; the vehicle's attitude
+            # of that instant is the one it read
+            d_roll, d_pitch, d_yaw = mount_demand_deg
+            q = quaternion_ned(d_roll, d_pitch, (yaw + d_yaw) % 360.0)
+            self.w.write("vehicle_attitude", us, quaternion_ned(roll, pitch, yaw))
+            self.w.write("gimbal_device_attitude_status", us, q, 16)
+            self.w.write("camera_capture", us, int(t_unix_s * 1e6), lat, lon, alt_amsl_m,
+                         alt_rel_m, q, image_index, 1)
+        elif self.px4:
             self.w.write("gimbal_device_attitude_status", us,
                          quaternion_ned(0.0, camera_el_deg, camera_az_deg), 16)
             self.w.write("camera_capture", us, int(t_unix_s * 1e6), lat, lon, alt_amsl_m,

@@ -13,6 +13,7 @@ CAMERA_FEEDBACK carrying the *vehicle* attitude
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -65,17 +66,21 @@ class Gimbal:
         frame; a servo mount turns the leaning vehicle's camera by its clamped servos."""
         if self.servo is not None:
             return self.servo.camera_deg(self.reported_rpy_deg(vehicle_roll_deg,
-                                                               vehicle_pitch_deg),
+                                                               vehicle_pitch_deg,
+                                                               vehicle_yaw_deg),
                                          (vehicle_roll_deg, vehicle_pitch_deg, vehicle_yaw_deg))
         yaw = self.yaw_deg if self.yaw_locked else vehicle_yaw_deg + self.yaw_deg
         return yaw % 360.0, self.pitch_deg, 0.0
 
-    def reported_rpy_deg(self, vehicle_roll_deg: float = 0.0, vehicle_pitch_deg: float = 0.0
-                         ) -> tuple[float, float, float]:
+    def reported_rpy_deg(self, vehicle_roll_deg: float = 0.0, vehicle_pitch_deg: float = 0.0,
+                         vehicle_yaw_deg: float = 0.0) -> tuple[float, float, float]:
         """The (roll, pitch, yaw) the mount reports: a gimbal its earth-frame attitude, a
-        servo mount its body-frame demand (AP_Mount_Servo::get_attitude_quaternion)."""
+        servo mount its body-frame demand (AP_Mount_Servo::get_attitude_quaternion, PX4's
+        AUX output angles)."""
         if self.servo is not None:
-            return self.servo.demand_deg(self.pitch_deg, self.yaw_deg, vehicle_roll_deg,
+            yaw_body = (self.yaw_deg - vehicle_yaw_deg + 180.0) % 360.0 - 180.0 \
+                if self.yaw_locked else self.yaw_deg
+            return self.servo.demand_deg(self.pitch_deg, yaw_body, vehicle_roll_deg,
                                          vehicle_pitch_deg)
         return 0.0, self.pitch_deg, self.yaw_deg
 
@@ -161,3 +166,34 @@ def component_heartbeats() -> list[tuple[int, object]]:
                 M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3)),
             (GIMBAL_COMPID, M.MAVLink_heartbeat_message(
                 M.MAV_TYPE_GIMBAL, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3))]
+
+
+def report_shot(v, shot: Shot, demand_deg, camera_deg) -> None:
+    """Send a photo as the vehicle's autopilot reports it. ``demand_deg``: the mount's
+    reported (roll, pitch, yaw) angles; ``camera_deg``: the camera's (azimuth, elevation,
+    roll).
+
+    PX4 with a MAVLink gimbal: CAMERA_IMAGE_CAPTURED with the camera's attitude; on an AUX
+    mount with the output angles and the heading (camera_feedback), after an ATTITUDE of
+    the shutter. ArduPilot: the mount's attitude (what it logs as the MNT beside CAM), then
+    CAMERA_FEEDBACK with the vehicle's. Our telemetry runs at a wall-clock rate, so at a
+    high speed-up the last streamed sample could be seconds of simulated time old when the
+    shutter fires: the attitudes go first."""
+    az, el, roll = camera_deg
+    g, yaw_v = v.gimbal, v.frame.yaw_deg
+    t_ms = int(v.t_s * 1000)
+    if v.px4 and g.servo is not None:
+        v_roll, v_pitch, _ = shot.vehicle_deg
+        v.broadcast(M.MAVLink_attitude_message(
+            t_ms, math.radians(v_roll), math.radians(v_pitch),
+            math.radians((yaw_v + 180.0) % 360.0 - 180.0), 0, 0, 0))
+        q = v.quaternion(demand_deg[0], demand_deg[1], yaw_v + demand_deg[2])
+        v.broadcast(Camera.image_captured(shot, q))
+    elif v.px4:
+        v.broadcast(Camera.image_captured(shot, v.quaternion(roll, el, az)))
+    else:
+        yaw = az if g.yaw_locked else (az - yaw_v + 180.0) % 360.0 - 180.0
+        q = v.quaternion(*demand_deg) if g.servo is not None else v.quaternion(0.0, el, yaw)
+        v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
+            0, 0, t_ms, g.device_flags(), q, 0, 0, 0, 0, 0, 0, 1))
+        v.broadcast(Camera.feedback(shot))

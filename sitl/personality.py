@@ -111,7 +111,9 @@ def _default_params(px4: bool, takeoff_alt_m: float, rtl_alt_m: float) -> dict[s
                 "MPC_XY_CRUISE": 5.0, "NAV_DLL_ACT": 0.0, "COM_RC_IN_MODE": 4.0,
                 "SYS_AUTOSTART": 10040.0, "BAT_LOW_THR": 0.15, "MAV_SYS_ID": 1.0,
                 "TRIG_MODE": 1.0, "TRIG_INTERFACE": 3.0, "MNT_MODE_IN": 4.0,
-                "MNT_MODE_OUT": 0.0, "MNT_MIN_PITCH": -90.0, "MIS_YAW_ERR": 12.0}
+                "MNT_MODE_OUT": 0.0, "MNT_MIN_PITCH": -90.0, "MIS_YAW_ERR": 12.0,
+                # the gimbal module's AUX output as PX4 ships it: no stabilisation
+                "MNT_MAX_PITCH": 45.0, "MNT_DO_STAB": 0.0, "MNT_RANGE_ROLL": 90.0}
     return {"RTL_ALT": rtl_alt_m * 100, "WPNAV_SPEED": 500.0, "FS_GCS_ENABLE": 0.0,
             "FRAME_CLASS": 1.0, "BATT_LOW_VOLT": 14.0, "SYSID_THISMAV": 1.0,
             "MNT1_TYPE": 1.0, "CAM1_TYPE": 1.0, "MNT1_PITCH_MIN": -90.0,

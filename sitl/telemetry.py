@@ -160,7 +160,8 @@ class Telemetry:
             q = v.quaternion(math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
             v.broadcast(M.MAVLink_attitude_quaternion_message(tb, *q, 0, 0, 0, [0, 0, 0, 0]))
         if M.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS in due:
-            gq = v.quaternion(*g.reported_rpy_deg(math.degrees(roll), math.degrees(pitch)))
+            gq = v.quaternion(*g.reported_rpy_deg(math.degrees(roll), math.degrees(pitch),
+                                                  f.yaw_deg))
             v.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
                 0, 0, tb, g.device_flags(), gq, 0, 0, 0, 0, 0, 0, 1))
         if M.MAVLINK_MSG_ID_GPS_RAW_INT in due:
@@ -169,7 +170,7 @@ class Telemetry:
             v.onboard.state(v.t_s, v._utc0 + v.t_s, lat, lon, alt, u, math.degrees(roll),
                             math.degrees(pitch), math.degrees(yaw), g.pitch_deg, g.yaw_deg,
                             g.yaw_locked, g.reported_rpy_deg(math.degrees(roll),
-                                                             math.degrees(pitch))
+                                                             math.degrees(pitch), f.yaw_deg)
                             if g.servo is not None else None)
 
     def _gps_raw(self, e: float, n: float, u: float) -> None:

@@ -37,6 +37,7 @@ from sitl.executor import MissionRunner
 from sitl.geo import Home, xy_scale
 from sitl.link import Faults, Link, Links
 from sitl.mount import ServoMount
+from sitl.payload import report_shot
 from sitl.pilot import Pilot
 from sitl.onboard_log import OnboardLog, quaternion_ned
 from sitl.payload import CAMERA_COMPID, GIMBAL_COMPID, Camera, Gimbal, Shot
@@ -156,12 +157,11 @@ class SimVehicle:
         self.telemetry = Telemetry(self)
         self.errors: list[str] = []
         self._utc0 = time.time()  # the onboard log's clock: UTC at boot + simulated time
-        self.onboard = OnboardLog(Path(cfg.onboard_log), cfg.autopilot) \
+        self.onboard = OnboardLog(Path(cfg.onboard_log), cfg.autopilot, defaults) \
             if cfg.onboard_log else None
-        if not self.px4:  # AP_Mount picks its backend at boot from MNT1_TYPE
-            self.gimbal.servo = ServoMount.from_params(defaults)
-        if self.onboard is not None:
-            self.onboard.params(defaults)
+        # AP_Mount picks its backend at boot from MNT1_TYPE, PX4's gimbal its output
+        self.gimbal.servo = ServoMount.from_px4_params(defaults) if self.px4 else \
+            ServoMount.from_params(defaults)
 
     # --- lifecycle ---------------------------------------------------------------
     def start(self) -> "SimVehicle":
@@ -540,7 +540,7 @@ class SimVehicle:
         lat, lon, alt = self.home.to_lla(e, n, u)
         v_roll, v_pitch = self.frame.tilt_deg()
         az, el, roll = self.gimbal.camera_attitude_deg(self.frame.yaw_deg, v_roll, v_pitch)
-        demand = self.gimbal.reported_rpy_deg(v_roll, v_pitch)
+        demand = self.gimbal.reported_rpy_deg(v_roll, v_pitch, self.frame.yaw_deg)
         az += rng.gauss(0.0, 0.3)
         # Never exactly nadir: Euler angles of a quaternion at -90 deg pitch lose the yaw
         # (gimbal lock), and ground stations (MAVSDK included) then report it 180 deg off.
@@ -561,20 +561,7 @@ class SimVehicle:
             self.onboard.capture(self.t_s, self._utc0 + self.t_s, idx, lat, lon, alt, u,
                                  shot.vehicle_deg, az, el,
                                  demand if self.gimbal.servo is not None else None)
-        if self.px4:
-            self.broadcast(self.camera.image_captured(shot, self.quaternion(roll, el, az)))
-        else:
-            # The mount's attitude at the shutter (what ArduPilot logs as the MNT beside
-            # CAM), then the feedback with the vehicle's: our telemetry runs at a wall-clock
-            # rate, so at a high speed-up the last streamed sample could be seconds of
-            # simulated time old when the shutter fires.
-            g = self.gimbal
-            yaw = az if g.yaw_locked else (az - self.frame.yaw_deg + 180.0) % 360.0 - 180.0
-            q = self.quaternion(*demand) if g.servo is not None else \
-                self.quaternion(0.0, el, yaw)
-            self.broadcast(M.MAVLink_gimbal_device_attitude_status_message(
-                0, 0, int(self.t_s * 1000), g.device_flags(), q, 0, 0, 0, 0, 0, 0, 1))
-            self.broadcast(self.camera.feedback(shot))
+        report_shot(self, shot, demand, (az, el, roll))
 
 
 def _same_items(a: list[dict], b: list[dict]) -> bool:

@@ -299,6 +299,7 @@ def px4_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check
                 done.append(problems[name])
     lo, _ = _pitch_range(m)
     mp = _param(link, "MNT_MIN_PITCH")
+    link.rec.mount = _px4_mount(link, mp)
     if mp is not None and mp > lo + 0.5:
         problems["MNT_MIN_PITCH"] = (f"MNT_MIN_PITCH is {mp:g}, needs <= {lo:.1f} (the "
                                      f"plan's steepest photo)")
@@ -345,6 +346,16 @@ def ap_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check,
         gim = replace(gim, value=gim.value + "; servo mount without a roll servo: the "
                       "airframe's roll (wind) tilts every photo")
     return cam, gim, done
+
+
+def _px4_mount(link: _Link, min_pitch):
+    """The mount model for the recorder (mission.mount): an AUX output reports body-frame
+    angles (its stabilisation, MNT_DO_STAB, and range decide the camera)."""
+    from mission.mount import px4_mount
+    params = {"MNT_MIN_PITCH": min_pitch}
+    for name in ("MNT_MODE_OUT", "MNT_MAX_PITCH", "MNT_DO_STAB", "MNT_RANGE_ROLL"):
+        params[name] = link.param(name, tries=2, timeout_s=1.0)
+    return px4_mount({k: v for k, v in params.items() if v is not None})
 
 
 def _ap_mount(link: _Link, have: dict):

@@ -362,10 +362,11 @@ class LinkRecorder:
         if t == "CAMERA_IMAGE_CAPTURED":
             # PX4: q is the camera's attitude (camera_feedback composes the gimbal).
             if self._shutter(msg.image_index):
-                roll, pitch, yaw = quaternion_to_euler_deg(msg.q)
+                yaw, pitch, roll, why, v = self._camera_from_capture(msg.q)
                 self.record.capture(msg.image_index, msg.lat / 1e7, msg.lon / 1e7,
                                     msg.alt / 1000.0, yaw, pitch, roll,
-                                    "CAMERA_IMAGE_CAPTURED", msg.time_utc / 1e6 or now)
+                                    "CAMERA_IMAGE_CAPTURED", msg.time_utc / 1e6 or now,
+                                    mount_limits=why, vehicle_rpy_deg=v)
         elif t == "CAMERA_FEEDBACK":
             # ArduPilot: roll/pitch/yaw are the VEHICLE's
             # (AP_Camera_Backend::prep_mavlink_msg_camera_feedback); the camera is the
@@ -422,6 +423,21 @@ class LinkRecorder:
             del st.statustext_log[:-50]
             self.record.event("statustext", msg.text, severity=msg.severity)
         self._track(now)
+
+    def _camera_from_capture(self, q):
+        """(azimuth, elevation, roll, limits, vehicle rpy) of a PX4 capture: its q is the
+        camera's, except on an AUX mount (mission.mount: the body-frame output angles),
+        composed then with the vehicle's last ATTITUDE."""
+        roll, pitch, yaw = quaternion_to_euler_deg(q)
+        a = self._att
+        if a is None:
+            return yaw, pitch, roll, (), None
+        v = (math.degrees(a.roll), math.degrees(a.pitch), math.degrees(a.yaw) % 360.0)
+        if self.mount is None or not self.mount.servo:
+            return yaw, pitch, roll, (), v
+        from mission.mount import servo_camera
+        cam = servo_camera(self.mount, v, (roll, pitch, yaw))
+        return cam.azimuth_deg, cam.elevation_deg, cam.roll_deg, cam.why, v
 
     def _camera_from_vehicle(self, roll_deg, pitch_deg, yaw_deg):
         """(azimuth, elevation, roll, what limited it) of the camera from the vehicle's

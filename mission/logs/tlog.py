@@ -24,7 +24,7 @@ from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, Execute
                                  PoseLog, Track, camera_attitude_deg, finish, make_track,
                                  reported_camera_attitude)
 from mission.flight.record import quaternion_to_euler_deg
-from mission.mount import ardupilot_mount, servo_camera
+from mission.mount import ardupilot_mount, px4_mount, servo_camera
 
 SAME_SHUTTER_S = 1.0
 GIMBAL_YAW_LOCK = 16          # GIMBAL_DEVICE_FLAGS_YAW_LOCK
@@ -144,14 +144,21 @@ def _gimbal_at(scan: _Scan, t: float):
 
 def _captured(scan: _Scan, att) -> list[ExecutedPose]:
     poses, seen = [], set()
+    model = px4_mount(scan.params)  # PX4's AUX mount: q is the body-frame output
     for ts, m in scan.captured:
         if m.image_index in seen:  # a capture re-sent on request is one photo
             continue
         seen.add(m.image_index)
         t = m.time_utc / 1e6 if m.time_utc > 1e15 else ts
-        (az, el, roll), how = reported_camera_attitude(
-            quaternion_to_euler_deg(m.q), att, ts, _gimbal_at(scan, ts),
-            default_is_vehicle=False)  # the MAVLink message is defined as the camera's
+        near = att.near(ts) if att is not None and model is not None and model.servo else []
+        if near:
+            cam = servo_camera(model, near[0], quaternion_to_euler_deg(m.q))
+            (az, el, roll), how = (cam.azimuth_deg, cam.elevation_deg, cam.roll_deg), \
+                "vehicle + AUX mount"
+        else:
+            (az, el, roll), how = reported_camera_attitude(
+                quaternion_to_euler_deg(m.q), att, ts, _gimbal_at(scan, ts),
+                default_is_vehicle=False)  # the MAVLink message is defined as the camera's
         poses.append(ExecutedPose(t, m.lat / 1e7, m.lon / 1e7, m.alt / 1e3,
                                   m.relative_alt / 1e3, az, el, roll,
                                   f"tlog CAMERA_IMAGE_CAPTURED ({how})", f"image {m.image_index}"))

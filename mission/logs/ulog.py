@@ -19,6 +19,7 @@ from mission.logs.common import (FIXED_CAMERA_NOTE, Attitudes, Captured, Execute
                                  PoseLog, Track, ends_early_note, finish, make_track,
                                  reported_camera_attitude, resample)
 from mission.flight.record import quaternion_to_euler_deg
+from mission.mount import px4_mount, servo_camera
 
 GIMBAL_YAW_LOCK = 16  # GimbalDeviceAttitudeStatus.DEVICE_FLAGS_YAW_LOCK
 ULOG_HEADER_BYTES = 16
@@ -39,7 +40,12 @@ def read_ulog(path: Path) -> PoseLog:
     if to_utc is None:
         notes.append("no GPS time: times are seconds since boot")
         to_utc = _boot_s
-    poses, hows = _captures(topics, to_utc)
+    model = px4_mount(dict(ulog.initial_parameters))
+    poses, hows = _captures(topics, to_utc, model)
+    if model is not None and model.servo and poses:
+        notes.append(f"AUX mount (MNT_MODE_OUT 0, MNT_DO_STAB "
+                     f"{1 if model.stabilised else 0}): camera = vehicle attitude x the "
+                     f"body-frame output angles camera_capture.q carries")
     if "vehicle, fixed camera" in hows:
         notes.append(FIXED_CAMERA_NOTE)
     cut = _cut_at_s(Path(path), topics)
@@ -52,8 +58,9 @@ def read_ulog(path: Path) -> PoseLog:
                   no_capture_why=why, console=warnings)
 
 
-def _captures(topics: dict, to_utc) -> tuple[list[ExecutedPose], set[str]]:
-    """One pose per ``camera_capture`` sample, and how each attitude was read."""
+def _captures(topics: dict, to_utc, model=None) -> tuple[list[ExecutedPose], set[str]]:
+    """One pose per ``camera_capture`` sample, and how each attitude was read; on an AUX
+    mount (``model``: mission.mount) the output angles composed with the vehicle's."""
     cap = topics.get("camera_capture")
     if cap is None:
         return [], set()
@@ -66,9 +73,16 @@ def _captures(topics: dict, to_utc) -> tuple[list[ExecutedPose], set[str]]:
                  cap["timestamp_utc"][k] > 1e15 else t_log)
         rpy = quaternion_to_euler_deg([cap[f"q[{i}]"][k] for i in range(4)])
         g = (*_sample_at(gim, t_log), gim[3]) if gim is not None else None
-        (az, el, cr), how = reported_camera_attitude(rpy, att, t_log, g,
-                                                     default_is_vehicle=gim is None,
-                                                     gimbal_first=True)
+        near = att.near(t_log) if att is not None and model is not None and model.servo \
+            else []
+        if near:  # the attitude camera_feedback read: the last one before the shutter
+            cam = servo_camera(model, near[0], rpy)
+            (az, el, cr), how = (cam.azimuth_deg, cam.elevation_deg, cam.roll_deg), \
+                "vehicle + AUX mount"
+        else:
+            (az, el, cr), how = reported_camera_attitude(rpy, att, t_log, g,
+                                                         default_is_vehicle=gim is None,
+                                                         gimbal_first=True)
         hows.add(how)
         poses.append(ExecutedPose(t_utc, float(cap["lat"][k]), float(cap["lon"][k]),
                                   float(cap["alt"][k]), None, az, el, cr,
