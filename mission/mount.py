@@ -40,6 +40,7 @@ AP_SERVO, AP_BRUSHLESS_PWM = 1, 7  # MNT1_TYPE
 SERVO_MOUNT_PAN, SERVO_MOUNT_TILT, SERVO_MOUNT_ROLL = 6, 7, 8  # SERVOn_FUNCTION
 AT_LIMIT_DEG = 0.5  # a demand this far past a limit is clamped: the servo sits at it
 TILT_WARN_DEG = 3.0  # a miss this large gets a reason
+LEAN_NOTED_DEG = 1.0  # a lean this large is named as a miss's cause
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,9 @@ def miss_reasons(pose_why: tuple[str, ...], vehicle_rpy_deg, miss_deg: float) ->
     if pose_why:
         return list(pose_why)
     lean = max(abs(vehicle_rpy_deg[0]), abs(vehicle_rpy_deg[1]))
-    return [f"airframe tilt ({lean:.0f} deg)"] if lean > TILT_WARN_DEG else ["unexplained"]
+    if lean > LEAN_NOTED_DEG:
+        return [f"airframe tilt ({lean:.0f} deg)"]
+    return ["unexplained (the gimbal or the heading still moving?)"]
 
 
 __all__ = ["AP_BRUSHLESS_PWM", "AP_SERVO", "CameraPose", "MountModel", "angle_between_deg",

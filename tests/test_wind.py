@@ -88,3 +88,30 @@ def test_too_much_wind_aloft_holds_and_the_pilot_may_return(windy, tmp_path):
     assert len(aloft) == 1 and not aloft[0]["ok"] and "12.0 m/s" in aloft[0]["text"]
     decision = [x for x in events if x["kind"] == "wind_decision"]
     assert len(decision) == 1 and decision[0]["go_on"] is False
+
+
+@pytest.mark.slow
+def test_a_px4_aux_mount_leans_with_the_airframe_and_every_reader_says_so(tmp_path):
+    """PX4 as it ships (MNT_MODE_OUT 0, MNT_DO_STAB 0): camera_capture.q holds the output
+    angles, not the camera's; the record and the ULog compose them with the vehicle's
+    attitude, and agree with where the camera really looked."""
+    from mission.logs import read_log
+    site = small_demo(tmp_path, vehicle={"autopilot": "px4"})
+    out = tmp_path / "out"
+    result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
+                        sitl_wind=(9.0, 270.0, 1.5))
+    caps = _lines(out / "flight" / "captures.jsonl")
+    truth = {t["image_index"]: t for t in _lines(out / "flight" / "sitl_truth.jsonl")}
+    log = read_log(out / "flight" / "onboard.ulg")
+    assert len(log.poses) == len(caps) and any("AUX mount" in n for n in log.notes)
+    for c, p in zip(caps, log.poses):
+        t = truth[c["image_index"]]
+        assert angle_between_deg(c["azimuth_deg"], c["elevation_deg"], t["true_azimuth_deg"],
+                                 t["true_elevation_deg"]) < 1.0
+        assert angle_between_deg(c["azimuth_deg"], c["elevation_deg"], p.azimuth_deg,
+                                 p.elevation_deg) < 0.05
+    why = " ".join(r for p in result["photos"] for r in p["miss_reasons"])
+    assert "mount not stabilised" in why
+    assert result["pose_errors"]["direction_miss_deg"]["median"] > 5
+    table = (out / "flight" / "checklist.txt").read_text()
+    assert "AUX mount not stabilised" in table

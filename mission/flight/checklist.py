@@ -310,6 +310,10 @@ def px4_payload_checks(m: Mission, link: _Link, set_params: bool) -> tuple[Check
                         "MAVLink camera trigger")
     gim = _payload_line("gimbal", ("MNT_MODE_IN", "MNT_MIN_PITCH"), {**have, "MNT_MIN_PITCH": mp},
                         problems, f"MAVLink gimbal, pitch down to {lo:.0f} deg")
+    mount = link.rec.mount
+    if gim.ok and mount is not None and mount.servo and not mount.stabilised:
+        gim = replace(gim, value=gim.value + "; AUX mount not stabilised (MNT_MODE_OUT 0, "
+                      "MNT_DO_STAB 0): the airframe's lean (wind) tilts every photo")
     return cam, gim, done
 
 
