@@ -121,6 +121,18 @@ def copy_plan(src: Path, dst: Path, names=("plan.json", "report.json")) -> Path:
     return dst
 
 
+def planned_demo(tmp: Path, **changes) -> tuple[Path, Path]:
+    """(site file, output folder) of the small demo planned once in ``tmp``: module
+    fixtures fly copies of it (:func:`copy_plan`), so only the flights differ."""
+    from flyplan.actions.fly import plan_or_reuse
+    from mission.site import load_site
+    site = small_demo(tmp, **changes)
+    out = tmp / "planned"
+    out.mkdir()
+    plan_or_reuse(load_site(site), out)
+    return site, out
+
+
 HOME_LAT, HOME_LON, HOME_ALT = 40.27, -111.63, 1400.0
 
 

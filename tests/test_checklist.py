@@ -8,24 +8,18 @@ import time
 
 import pytest
 
-from flyplan.actions.fly import free_udp_port, plan_or_reuse, run_flight
+from flyplan.actions.fly import free_udp_port, run_flight
 from mission.flight.checklist import ChecklistError, wind_check
 from mission.flight.record import FlightRecord, LinkRecorder
 from sitl import Faults
-from tests.helpers import (HOME_ALT, HOME_LAT, HOME_LON, copy_plan, fly_plan, small_demo,
+from tests.helpers import (HOME_ALT, HOME_LAT, HOME_LON, copy_plan, fly_plan, planned_demo,
                            wait_for)
 
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
     """The small demo, planned once for every test here (each flies a copy)."""
-    from mission.site import load_site
-    tmp = tmp_path_factory.mktemp("checklist")
-    site = small_demo(tmp)
-    out = tmp / "planned"
-    out.mkdir()
-    plan_or_reuse(load_site(site), out)
-    return site, out
+    return planned_demo(tmp_path_factory.mktemp("checklist"))
 
 
 def _copy(planned, tmp_path):

@@ -9,23 +9,17 @@ import json
 
 import pytest
 
-from flyplan.actions.fly import plan_or_reuse, run_flight
+from flyplan.actions.fly import run_flight
 from flyplan.cli.exitcodes import EXIT_TAKEN_OVER, exit_code_for
 from mission.flight.errors import TakenOver
 from mission.flight.takeover import vehicle_mode_name
 from sitl import Faults
-from tests.helpers import copy_plan, fly_plan, small_demo
+from tests.helpers import copy_plan, fly_plan, planned_demo
 
 
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
-    from mission.site import load_site
-    tmp = tmp_path_factory.mktemp("takeover")
-    site = small_demo(tmp)
-    out = tmp / "planned"
-    out.mkdir()
-    plan_or_reuse(load_site(site), out)
-    return site, out
+    return planned_demo(tmp_path_factory.mktemp("takeover"))
 
 
 def _events(out):

@@ -9,19 +9,15 @@ import json
 
 import pytest
 
-from flyplan.actions.fly import plan_or_reuse, run_flight
+from flyplan.actions.fly import run_flight
 from mission.frames import angle_between_deg
-from tests.helpers import copy_plan, small_demo
+from tests.helpers import copy_plan, planned_demo, small_demo
 
 
 @pytest.fixture(scope="module")
 def windy(tmp_path_factory):
-    from mission.site import load_site
     tmp = tmp_path_factory.mktemp("wind")
-    site = small_demo(tmp, vehicle={"autopilot": "ardupilot"})
-    src = tmp / "planned"
-    src.mkdir()
-    plan_or_reuse(load_site(site), src)
+    site, src = planned_demo(tmp, vehicle={"autopilot": "ardupilot"})
     out = copy_plan(src, tmp / "out")
     result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
                         sitl_wind=(9.0, 270.0, 1.5))
