@@ -118,3 +118,33 @@ def test_a_px4_failsafe_reason_is_its_message_without_the_tab():
                                          (11.2, 4, "Low battery\t")])
     assert autopilot_reason(st, 11.5) == ("Low battery; Failsafe activated: entering Hold "
                                           "for 5 seconds")
+
+
+def test_a_long_statustext_is_joined_from_its_chunks(tmp_path, monkeypatch):
+    """MAVLink 2 splits a text over 50 bytes into chunks of one id: the reason a failsafe
+    gives is the whole text, as PX4 sends it."""
+    monkeypatch.setenv("MAVLINK20", "1")
+    from pymavlink import mavutil
+    from flyplan.actions.fly import free_udp_port
+    from mission.flight.record import FlightRecord, LinkRecorder
+    from mission.frames import LocalFrame, utm_crs_wkt
+    from tests.helpers import HOME_ALT, HOME_LAT, HOME_LON, wait_for
+    port = free_udp_port()
+    frame = LocalFrame(utm_crs_wkt(HOME_LON, HOME_LAT), 0.0, 0.0)
+    rec = LinkRecorder(f"udpin:127.0.0.1:{port}", FlightRecord(tmp_path, frame, HOME_ALT))
+    rec.start()
+    out = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                     source_component=1, dialect="ardupilotmega")
+    M = mavutil.mavlink
+    text = "RTL: start return at 1503 m (43 m above destination)"
+    try:
+        out.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+        wait_for(lambda: rec.state.sysid == 1, 5, "the heartbeat")
+        out.mav.statustext_send(4, text[:50].encode(), 9, 0)
+        out.mav.statustext_send(4, text[50:].encode(), 9, 1)
+        out.mav.statustext_send(6, b"short one", 10, 0)
+        wait_for(lambda: len(rec.state.statustexts) >= 2, 5, "the texts")
+    finally:
+        rec.stop()
+        out.close()
+    assert rec.state.statustexts[-2:] == [text, "short one"]

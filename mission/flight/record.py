@@ -208,6 +208,7 @@ class LinkRecorder:
         self.heard = threading.Event()
         self._stop = threading.Event()
         self._mode = None
+        self._chunks: dict[int, list[str]] = {}  # STATUSTEXT id -> its chunks so far
         self._pos = None
         self._att = None
         self._gimbal: tuple[float, float, bool] | None = None
@@ -417,12 +418,28 @@ class LinkRecorder:
                                   custom_mode=msg.custom_mode,
                                   armed=bool(msg.base_mode & 128))
         elif t == "STATUSTEXT":
-            st.statustexts.append(msg.text)
-            del st.statustexts[:-50]
-            st.statustext_log.append((time.monotonic(), msg.severity, msg.text))
-            del st.statustext_log[:-50]
-            self.record.event("statustext", msg.text, severity=msg.severity)
+            text = self._whole_text(msg)
+            if text is not None:
+                st.statustexts.append(text)
+                del st.statustexts[:-50]
+                st.statustext_log.append((time.monotonic(), msg.severity, text))
+                del st.statustext_log[:-50]
+                self.record.event("statustext", text, severity=msg.severity)
         self._track(now)
+
+    def _whole_text(self, msg) -> str | None:
+        """A STATUSTEXT's text, its chunks joined: MAVLink 2 splits a long one into 50-byte
+        chunks with one ``id`` and rising ``chunk_seq``, the last one shorter (PX4 does:
+        "RTL: start return at 1503 m (43 m above destinatio" + "n)"). None until the last."""
+        text, mid = msg.text, getattr(msg, "id", 0)
+        if not mid:
+            return text
+        parts = self._chunks.setdefault(mid, [])
+        parts.append(text)
+        if len(text.encode()) >= 50 and len(parts) < 20:
+            return None
+        del self._chunks[mid]
+        return "".join(parts)
 
     def _camera_from_capture(self, q):
         """(azimuth, elevation, roll, limits, vehicle rpy) of a PX4 capture: its q is the
