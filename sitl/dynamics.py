@@ -21,9 +21,16 @@ from dataclasses import dataclass
 GRAVITY_M_S2 = 9.80665   # free fall after a kill, and the tilt that an acceleration needs
 KP_POS = 1.2             # position controller gain (1/s)
 GUST_TAU_S = 3.0         # gust correlation time
-# Drag per air speed squared (1/m): a copter leans about 15 deg to hold in 9 m/s of wind
-# (the real ArduCopter leaned 14-23 deg in 9 m/s with gusts: issue 25).
-DRAG_PER_M = 0.032
+# Drag, as the acceleration it takes to hold against the air: DRAG_PER_S * v + DRAG_PER_M
+# * v^2 along the air speed v. Fitted to the real ArduCopter SITL (master 2598e9d4, quad,
+# tests/golden/transcripts/ardupilot_wind.json, 9 m/s steady wind): it leaned 24.1 deg
+# holding (air 9 m/s) and 8.4 deg flying 5 m/s downwind (air 3.9 m/s); upwind it sat at
+# its 30-deg ANGLE_MAX and made 1.7 m/s (air 10.7 m/s), which the fit predicts (1.73).
+DRAG_PER_S = 0.276
+DRAG_PER_M = 0.0235
+# ArduCopter's ANGLE_MAX (30 deg, its default): the lean, acceleration and drag together,
+# never exceeds it; against a strong wind the vehicle then makes less ground speed.
+ANGLE_MAX_DEG = 30.0
 GPS_BIAS_TAU_S = 60.0    # GPS bias correlation time
 LIFTOFF_M = 0.3          # height above which the vehicle counts as airborne
 # Targets below any ground: "descend until touchdown" (land, RTL's last leg).
@@ -87,16 +94,22 @@ class Airframe:
         p, b, w = self.pos_enu_m, self.gps_bias_en_m, self.gps_noise_enu_m
         return p[0] + b[0] + w[0], p[1] + b[1] + w[1], p[2] + w[2]
 
+    def drag_en_m_s2(self, vel_en=None) -> tuple[float, float]:
+        """The acceleration that holds against the air's drag at ``vel_en`` (ground
+        velocity, the current one by default): along the air speed, none on the ground."""
+        if self.landed:
+            return 0.0, 0.0
+        v = vel_en or self.vel_enu_m_s
+        air_e, air_n = v[0] - self.wind_en_m_s[0], v[1] - self.wind_en_m_s[1]
+        k = DRAG_PER_S + DRAG_PER_M * math.hypot(air_e, air_n)
+        return k * air_e, k * air_n
+
     def tilt_deg(self) -> tuple[float, float]:
         """(roll, pitch) the airframe holds to produce its horizontal acceleration and to
         hold against the drag of the air it moves through: a multicopter tilts towards
         where it accelerates (pitch down to speed up ahead) and into the wind."""
-        a_e, a_n = self.accel_enu_m_s2[0], self.accel_enu_m_s2[1]
-        if not self.landed:
-            air_e = self.vel_enu_m_s[0] - self.wind_en_m_s[0]
-            air_n = self.vel_enu_m_s[1] - self.wind_en_m_s[1]
-            k = DRAG_PER_M * math.hypot(air_e, air_n)
-            a_e, a_n = a_e + k * air_e, a_n + k * air_n
+        d_e, d_n = self.drag_en_m_s2()
+        a_e, a_n = self.accel_enu_m_s2[0] + d_e, self.accel_enu_m_s2[1] + d_n
         yaw = math.radians(self.yaw_deg)
         fwd = a_n * math.cos(yaw) + a_e * math.sin(yaw)
         right = -a_n * math.sin(yaw) + a_e * math.cos(yaw)
@@ -144,10 +157,18 @@ class Airframe:
             vd[0], vd[1] = vd[0] * self.speed_m_s / hs, vd[1] * self.speed_m_s / hs
         vd[2] = max(-lim.max_descent_m_s, min(lim.max_climb_m_s, vd[2]))
         amax = lim.max_accel_m_s2 * dt_s
+        dv = [max(-amax, min(amax, vd[k] - self.vel_enu_m_s[k])) for k in range(3)]
+        # The lean limit: acceleration plus drag within g tan(ANGLE_MAX); past it the
+        # airframe leans at the limit and what drag leaves is its acceleration.
+        d_e, d_n = self.drag_en_m_s2()
+        t_e, t_n = dv[0] / dt_s + d_e, dv[1] / dt_s + d_n
+        tmax = GRAVITY_M_S2 * math.tan(math.radians(ANGLE_MAX_DEG))
+        tot = math.hypot(t_e, t_n)
+        if tot > tmax:
+            dv[0], dv[1] = (t_e * tmax / tot - d_e) * dt_s, (t_n * tmax / tot - d_n) * dt_s
         for k in range(3):
-            dv = max(-amax, min(amax, vd[k] - self.vel_enu_m_s[k]))
-            self.vel_enu_m_s[k] += dv
-            self.accel_enu_m_s2[k] = dv / dt_s
+            self.vel_enu_m_s[k] += dv[k]
+            self.accel_enu_m_s2[k] = dv[k] / dt_s
 
     def _yaw(self, dt_s: float) -> None:
         if self.yaw_target_deg is None:

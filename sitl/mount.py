@@ -3,10 +3,13 @@ vehicle's ArduPilot personality.
 
 ``update_angle_outputs`` turns the earth-frame target (roll 0, the commanded pitch, yaw
 from the nose) into body-frame servo angles by subtracting the vehicle's roll and pitch;
-``get_attitude_quaternion`` reports those *demanded* angles (GIMBAL_DEVICE_ATTITUDE_STATUS,
-MNT in the DataFlash log); ``move_servo`` then clamps each to its limits
-(``MNT1_PITCH_MIN/MAX``, ``MNT1_ROLL_MIN/MAX``), and an axis without a servo
-(``SERVOn_FUNCTION`` 8 roll, 6 pan) does not move at all. The camera looks along the
+each is clamped to its limits (``MNT1_PITCH_MIN/MAX``, ``MNT1_ROLL_MIN/MAX``), an axis
+without a servo (``SERVOn_FUNCTION`` 8 roll, 6 pan) does not move at all, and
+``get_attitude_quaternion`` reports the clamped angles (GIMBAL_DEVICE_ATTITUDE_STATUS, MNT
+in the DataFlash log). That is what the real ArduCopter SITL (master 2598e9d4) reported
+and logged in wind (tests/golden/transcripts/ardupilot_wind.json); the AP_Mount_Servo.cpp
+read at ArduPilot 01ae266b reports ``_angle_bf_output_rad`` with no clamp, so where the
+clamp happens in 2598e9d4 was not found. The camera looks along the
 vehicle's body x turned by the servos that exist: pan, roll, then tilt (outer first).
 """
 
@@ -63,11 +66,18 @@ class ServoMount:
                    SERVO_FUNCTION_ROLL in functions, SERVO_FUNCTION_PAN in functions,
                    params.get("MNT1_ROLL_MIN", -30.0), params.get("MNT1_ROLL_MAX", 30.0))
 
-    @staticmethod
-    def demand_deg(target_pitch_deg: float, yaw_body_deg: float, vehicle_roll_deg: float,
-                   vehicle_pitch_deg: float) -> tuple[float, float, float]:
-        """The body-frame (roll, tilt, pan) AP_Mount_Servo demands (and reports)."""
-        return -vehicle_roll_deg, target_pitch_deg - vehicle_pitch_deg, yaw_body_deg
+    def demand_deg(self, target_pitch_deg: float, yaw_body_deg: float,
+                   vehicle_roll_deg: float, vehicle_pitch_deg: float
+                   ) -> tuple[float, float, float]:
+        """The body-frame (roll, tilt, pan) AP_Mount_Servo reports (and logs as MNT):
+        target - lean, with roll and tilt as the servos take them, clamped to their
+        limits and 0 without a roll servo. The real ArduCopter SITL (2598e9d4,
+        tests/golden/transcripts/ardupilot_wind.json and its DataFlash MNT) reported
+        tilt -90, not -114, leaning back 24 deg with the target at -90, and roll 0 rolled
+        24 deg without a roll servo; the pan is the demand (not observed)."""
+        roll, tilt, _ = self.servo_deg((-vehicle_roll_deg, target_pitch_deg - vehicle_pitch_deg,
+                                        yaw_body_deg))
+        return roll, tilt, yaw_body_deg
 
     def servo_deg(self, demand) -> tuple[float, float, float]:
         """The angles the servos reach: clamped, zero where no servo has the axis."""

@@ -191,15 +191,25 @@ class Telemetry:
 
     def _wind(self) -> None:
         """The wind estimate: the steady wind once airborne, none on the ground (both
-        estimators need flight: ArduPilot's EKF wind states, PX4's wind estimator)."""
+        estimators need flight: ArduPilot's EKF wind states, PX4's wind estimator).
+
+        ArduCopter's EKF3 estimates wind only with drag fusion configured
+        (``NavEKF3_core::SampleDragData``: EK3_DRAG_BCOEF_X or _Y above 1, or
+        EK3_DRAG_MCOEF above 0.001; all 0 by default) and otherwise sends WIND with a
+        zero vector, as the real ArduCopter SITL did holding in 9 m/s
+        (tests/golden/transcripts/ardupilot_wind.json). Its direction is
+        ``degrees(atan2f(-wind.y, -wind.x))``, where the wind blows from, in -180..180
+        (not wrapped: a zero vector reads -180)."""
         v = self.v
         e, n = v.frame.wind_en_m_s if not v.frame.landed else (0.0, 0.0)
         if v.px4:  # WIND_COV: the air's velocity, north and east
             v.broadcast(M.MAVLink_wind_cov_message(int(v.t_s * 1e6), n, e, 0.0, 0.5, 0.5,
                                                    0.0, 0.0, 0.0))
-        else:  # WIND: where it blows from, compass
-            v.broadcast(M.MAVLink_wind_message(math.degrees(math.atan2(-e, -n)) % 360.0,
-                                               math.hypot(e, n), 0.0))
+            return
+        if not _drag_fusion(v.params):
+            e, n = 0.0, 0.0
+        v.broadcast(M.MAVLink_wind_message(math.degrees(math.atan2(-e, -n)),
+                                           math.hypot(e, n), 0.0))
 
     def slow(self, due) -> None:
         """The system, battery, landed, home, mission and gimbal-manager messages among
@@ -226,3 +236,14 @@ class Telemetry:
         if M.MAVLINK_MSG_ID_GIMBAL_MANAGER_STATUS in due:  # PX4: who controls the gimbal
             v.broadcast(M.MAVLink_gimbal_manager_status_message(
                 int(v.t_s * 1000), v.gimbal.device_flags(), GIMBAL_DEVICE_ID, 0, 0, 0, 0))
+
+
+def _drag_fusion(params) -> bool:
+    """Whether ArduCopter's EKF3 fuses drag (and so estimates the wind)."""
+    def get(name):
+        try:
+            return float(params.get(name, 0.0))
+        except (TypeError, ValueError):
+            return 0.0
+    return get("EK3_DRAG_BCOEF_X") > 1.0 or get("EK3_DRAG_BCOEF_Y") > 1.0 or \
+        get("EK3_DRAG_MCOEF") > 0.001

@@ -55,3 +55,67 @@ def test_differences_name_each_field():
     assert differences(golden, got, {}) == [
         "a.b: real 1, built-in 2", "d: real 'x', built-in '<absent>'"]
     assert differences(golden, got, {"a": "why", "d": "why"}) == []
+
+
+# The wind script (sitl.transcript_wind) against ArduCopter in 9 m/s from 270 deg, steady:
+# the golden file is the real ArduCopter SITL's (tests/golden/transcripts/README.md).
+WIND_ALLOWED = {
+    "land": "the real ArduCopter SITL touched down in the steady 9 m/s wind ('SIM Hit "
+            "ground at 0.5 m/s', throttle out 0) but its land detector never disarmed it "
+            "(290 s of simulated time on the ground, in both recordings; SITL's wind keeps "
+            "pushing the landed airframe): the built-in lands and disarms as in calm air",
+}
+
+
+def test_builtin_vehicle_answers_the_wind_script_as_the_real_arducopter():
+    from mission.frames import wind_components_m_s
+    from sitl import transcript_wind
+    golden = json.loads((GOLDEN / "ardupilot_wind.json").read_text())
+    e, n = wind_components_m_s(9.0, 270.0)  # SIM_WIND_SPD 9, SIM_WIND_DIR 270
+    v = start_vehicle(autopilot="ardupilot", speedup=8.0, wind_e_m_s=e, wind_n_m_s=n,
+                      gust_m_s=0.0)  # SIM_WIND_TURB 0
+    try:
+        got = transcript_wind.play(f"udpin:127.0.0.1:{v.cfg.gcs_port}", boot_wait_s=1.0)
+    finally:
+        v.stop()
+    diff = differences(golden, got, WIND_ALLOWED)
+    assert not diff, "\n".join(diff)
+    assert not v.errors
+
+
+def test_the_wind_script_reads_a_servo_demand_through_the_euler_flip():
+    from sitl.mount import _euler_q
+    from sitl.transcript_wind import demand_deg, earth_lean, q_to_euler_deg
+    q = _euler_q(0.0, -106.0, 0.0)
+    assert q_to_euler_deg(q) == pytest.approx((180.0, -74.0, 180.0))
+    assert demand_deg(q) == pytest.approx((0.0, -106.0))
+    assert demand_deg(_euler_q(15.0, -90.0, 0.0)) == pytest.approx((15.0, -90.0))
+    # rolled left facing north, pitched up facing east: both lean west
+    assert earth_lean(-24.0, 0.0, 0.0) == pytest.approx((24.0, 270.0))
+    assert earth_lean(0.0, 24.0, 90.0) == pytest.approx((24.0, 270.0))
+
+
+def test_with_drag_fusion_and_a_roll_servo_the_builtin_reports_wind_and_roll_as_the_real():
+    """The same wind with EKF3 drag fusion and a mount roll servo (ardupilot_wind_drag_
+    roll.parm): the real ArduCopter then estimated the wind (8.6 m/s, direction -90: from
+    270 in -180..180) and its mount demanded roll against the lean; the built-in plays the
+    take-off and the first hold of the script."""
+    from mission.frames import wind_components_m_s
+    from sitl import transcript_wind
+    steps = transcript_wind.WIND_STEPS[:2]
+    golden = json.loads((GOLDEN / "ardupilot_wind_drag_roll.json").read_text())
+    golden = {name: golden[name] for name, _ in steps}
+    e, n = wind_components_m_s(9.0, 270.0)
+    params = {"EK3_DRAG_BCOEF_X": 9.5, "EK3_DRAG_BCOEF_Y": 9.5, "EK3_DRAG_MCOEF": 0.082,
+              "SERVO8_FUNCTION": 8}
+    v = start_vehicle(autopilot="ardupilot", speedup=8.0, wind_e_m_s=e, wind_n_m_s=n,
+                      gust_m_s=0.0, params=params)
+    try:
+        got = transcript_wind.play(f"udpin:127.0.0.1:{v.cfg.gcs_port}", steps,
+                                   boot_wait_s=1.0)
+    finally:
+        v.stop()
+    diff = differences(golden, got, {})
+    assert not diff, "\n".join(diff)
+    assert got["hold_north"]["photo"]["mount"]["roll_demand"] == 25.0
+    assert not v.errors

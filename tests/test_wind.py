@@ -24,8 +24,18 @@ def windy(tmp_path_factory):
     plan_or_reuse(load_site(site), src)
     out = copy_plan(src, tmp / "out")
     result = run_flight(str(site), str(out), rerun_mode="off", speedup=40.0,
-                        sitl_wind=(9.0, 270.0, 1.5))
+                        sitl_wind=(9.0, 270.0, 1.5), vehicle_hook=drag_fusion)
     return site, out, result
+
+
+# ArduCopter's EKF3 estimates the wind only with drag fusion configured (its defaults are 0:
+# it then reports none, tests/golden/transcripts/ardupilot_wind.json); these are the values
+# ArduPilot's autotest uses for its SITL quad.
+DRAG_FUSION = {"EK3_DRAG_BCOEF_X": 9.5, "EK3_DRAG_BCOEF_Y": 9.5, "EK3_DRAG_MCOEF": 0.082}
+
+
+def drag_fusion(vehicle) -> None:
+    vehicle.params.values.update(DRAG_FUSION)
 
 
 def _lines(path):
@@ -81,7 +91,7 @@ def test_too_much_wind_aloft_holds_and_the_pilot_may_return(windy, tmp_path):
         pilot.answers.put(key)
     with pytest.raises(FlightAborted) as e:
         run_flight(str(site), str(out2), rerun_mode="off", speedup=40.0, operator=pilot,
-                   sitl_wind=(12.0, 270.0, 1.0))
+                   sitl_wind=(12.0, 270.0, 1.0), vehicle_hook=drag_fusion)
     assert not isinstance(e.value, TakenOver) and "--resume" in str(e.value)
     events = _lines(out2 / "flight" / "events.jsonl")
     aloft = [x for x in events if x["kind"] == "wind_aloft"]
