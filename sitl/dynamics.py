@@ -28,9 +28,12 @@ GUST_TAU_S = 3.0         # gust correlation time
 # its 30-deg ANGLE_MAX and made 1.7 m/s (air 10.7 m/s), which the fit predicts (1.73).
 DRAG_PER_S = 0.276
 DRAG_PER_M = 0.0235
-# ArduCopter's ANGLE_MAX (30 deg, its default): the lean, acceleration and drag together,
-# never exceeds it; against a strong wind the vehicle then makes less ground speed.
-ANGLE_MAX_DEG = 30.0
+# The most the airframe leans (acceleration and drag together; against a strong wind the
+# vehicle then makes less ground speed): ArduCopter's ANGLE_MAX default (30 deg: the real
+# SITL sat at it flying upwind in 9 m/s) and PX4's MPC_TILTMAX_AIR default (45 deg, not
+# measured here). ``Airframe.max_tilt_deg``, set by the vehicle's personality.
+AP_ANGLE_MAX_DEG = 30.0
+PX4_TILT_MAX_DEG = 45.0
 GPS_BIAS_TAU_S = 60.0    # GPS bias correlation time
 LIFTOFF_M = 0.3          # height above which the vehicle counts as airborne
 # Targets below any ground: "descend until touchdown" (land, RTL's last leg).
@@ -53,6 +56,7 @@ class Airframe:
                  gps_bias_m: float, wind_en_m_s: tuple[float, float] = (0.0, 0.0)):
         self.lim = limits
         self.wind_en_m_s = tuple(wind_en_m_s)  # the steady wind, where the air goes
+        self.max_tilt_deg = AP_ANGLE_MAX_DEG
         self.seed = seed
         self.gust_sigma_m_s = gust_m_s
         self.gps_noise_m = gps_noise_m
@@ -158,11 +162,11 @@ class Airframe:
         vd[2] = max(-lim.max_descent_m_s, min(lim.max_climb_m_s, vd[2]))
         amax = lim.max_accel_m_s2 * dt_s
         dv = [max(-amax, min(amax, vd[k] - self.vel_enu_m_s[k])) for k in range(3)]
-        # The lean limit: acceleration plus drag within g tan(ANGLE_MAX); past it the
+        # The lean limit: acceleration plus drag within g tan(max tilt); past it the
         # airframe leans at the limit and what drag leaves is its acceleration.
         d_e, d_n = self.drag_en_m_s2()
         t_e, t_n = dv[0] / dt_s + d_e, dv[1] / dt_s + d_n
-        tmax = GRAVITY_M_S2 * math.tan(math.radians(ANGLE_MAX_DEG))
+        tmax = GRAVITY_M_S2 * math.tan(math.radians(self.max_tilt_deg))
         tot = math.hypot(t_e, t_n)
         if tot > tmax:
             dv[0], dv[1] = (t_e * tmax / tot - d_e) * dt_s, (t_n * tmax / tot - d_n) * dt_s

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from sitl.transcript import Client, _ack, _land, _set_mode, _takeoff, _wait, _wait_ready
+from sitl.transcript import Client, _ack, _land, _takeoff, _wait
 
 WIND_PARAMS = {"SIM_WIND_SPD": 9.0, "SIM_WIND_DIR": 270.0, "SIM_WIND_TURB": 0.0,
                "SIM_WIND_T": 1.0}

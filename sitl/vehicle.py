@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sitl import personality as P
 from sitl.commands import Commands
-from sitl.dynamics import GROUND_TARGET_M, Airframe, Limits
+from sitl.dynamics import AP_ANGLE_MAX_DEG, GROUND_TARGET_M, PX4_TILT_MAX_DEG, Airframe, Limits
 from sitl.errors import SitlError
 from sitl.executor import MissionRunner
 from sitl.geo import Home, xy_scale
@@ -121,6 +121,7 @@ class SimVehicle:
                                      cfg.max_descent_m_s, cfg.max_yaw_rate_deg_s),
                               cfg.seed, cfg.gust_m_s, cfg.gps_noise_m, cfg.gps_bias_m,
                               (cfg.wind_e_m_s, cfg.wind_n_m_s))
+        self.frame.max_tilt_deg = PX4_TILT_MAX_DEG if self.px4 else AP_ANGLE_MAX_DEG
         self.gimbal = Gimbal(cfg.gimbal_pitch_rate_deg_s)
         self.camera = Camera()
         self.armed = False

@@ -81,7 +81,9 @@ def test_wind_is_unknown_on_the_ground_and_measured_aloft(windy):
 def test_too_much_wind_aloft_holds_and_the_pilot_may_return(windy, tmp_path):
     """Above the limit aloft, with a pilot to ask (--connect without --yes), the vehicle
     holds while he decides; "n" returns it: the run ends as a pilot's RTL (exit 130)
-    with the --resume command."""
+    with the --resume command. Just above the 10 m/s limit: ArduCopter at its 30-deg
+    ANGLE_MAX makes about 10.7 m/s through the air (sitl.dynamics), so in 12 m/s it
+    drifts downwind and its RTL never gets home (the battery fail-safe ends it)."""
     from flyplan.cli.operator import Operator
     from mission.flight.errors import FlightAborted, TakenOver
     site, out, _ = windy
@@ -91,10 +93,10 @@ def test_too_much_wind_aloft_holds_and_the_pilot_may_return(windy, tmp_path):
         pilot.answers.put(key)
     with pytest.raises(FlightAborted) as e:
         run_flight(str(site), str(out2), rerun_mode="off", speedup=40.0, operator=pilot,
-                   sitl_wind=(12.0, 270.0, 1.0), vehicle_hook=drag_fusion)
+                   sitl_wind=(10.5, 270.0, 0.5), vehicle_hook=drag_fusion)
     assert not isinstance(e.value, TakenOver) and "--resume" in str(e.value)
     events = _lines(out2 / "flight" / "events.jsonl")
     aloft = [x for x in events if x["kind"] == "wind_aloft"]
-    assert len(aloft) == 1 and not aloft[0]["ok"] and "12.0 m/s" in aloft[0]["text"]
+    assert len(aloft) == 1 and not aloft[0]["ok"] and "10.5 m/s" in aloft[0]["text"]
     decision = [x for x in events if x["kind"] == "wind_decision"]
     assert len(decision) == 1 and decision[0]["go_on"] is False
