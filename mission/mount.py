@@ -135,12 +135,24 @@ def servo_camera(model: MountModel, vehicle_rpy_deg, demand_rpy_deg) -> CameraPo
     tilt = min(max(d_tilt, model.pitch_min_deg), model.pitch_max_deg)
     if abs(tilt - d_tilt) > AT_LIMIT_DEG:
         why.append(f"tilt servo at its limit ({tilt:.0f} deg; {d_tilt:.1f} demanded)")
+    elif model.stabilised and _held_at_limit(model, tilt, v_pitch):
+        # the real ArduCopter reports the clamped angle: a stabilising servo sitting at a
+        # limit while the airframe leans the way that needs more travel is stopped there
+        why.append(f"tilt servo at its limit ({tilt:.0f} deg; airframe pitch "
+                   f"{v_pitch:+.1f} deg)")
     roll = min(max(d_roll, model.roll_min_deg), model.roll_max_deg) if model.roll_axis else 0.0
     if model.stabilised and not model.roll_axis and abs(v_roll) > TILT_WARN_DEG:
         why.append(f"roll not stabilised (no roll servo; airframe roll {v_roll:+.1f} deg)")
     pan = d_pan if model.pan_axis else 0.0
     az, el, cam_roll = camera_direction_deg(v_roll, v_pitch, v_yaw, roll, tilt, pan)
     return CameraPose(az, el, cam_roll, tuple(why))
+
+
+def _held_at_limit(model: MountModel, tilt_deg: float, vehicle_pitch_deg: float) -> bool:
+    low = tilt_deg <= model.pitch_min_deg + AT_LIMIT_DEG and vehicle_pitch_deg > LEAN_NOTED_DEG
+    high = tilt_deg >= model.pitch_max_deg - AT_LIMIT_DEG and \
+        vehicle_pitch_deg < -LEAN_NOTED_DEG
+    return low or high
 
 
 def miss_reasons(pose_why: tuple[str, ...], vehicle_rpy_deg, miss_deg: float) -> list[str]:

@@ -109,6 +109,15 @@ def test_wind_the_vehicle_reports_is_a_line(tmp_path):
         wait_for(lambda: "WIND" in rec.latest, 5, "WIND")
         c = wind_check(rec)
         assert not c.ok and c.value.startswith("12.5 m/s from 250 deg")
+        # a stock ArduCopter reports 0 m/s (no EKF3 drag fusion): on the ground unknown
+        # until airborne, in flight not estimated, never "calm"
+        out.mav.wind_send(180.0, 0.0, 0.0)
+        wait_for(lambda: rec.latest["WIND"].speed == 0.0, 5, "WIND 0")
+        assert "unknown until airborne" in wind_check(rec).value
+        out.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 128 | 1,
+                               3, 4)
+        wait_for(lambda: rec.state.armed, 5, "an armed heartbeat")
+        assert wind_check(rec).value.startswith("not estimated: 0.0 m/s reported in flight")
     finally:
         rec.stop()
         out.close()

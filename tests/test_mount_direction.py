@@ -45,6 +45,10 @@ def test_a_servo_mount_is_clamped_at_its_limit_and_has_no_roll_axis():
     # inside its limits the servo takes the lean out exactly: the plan's -60
     cam = servo_camera(SERVO, (0, 10, 45), (0, -70, 0))
     assert (cam.azimuth_deg, cam.elevation_deg) == pytest.approx((45, -60)) and cam.why == ()
+    # the real ArduCopter SITL reports the clamped -90 (golden ardupilot_wind.json): the
+    # same camera, and the limit is still named
+    cam = servo_camera(SERVO, (0, 16, 0), (0, -90, 0))
+    assert cam.elevation_deg == pytest.approx(-74) and "limit" in cam.why[0]
     cam = servo_camera(SERVO, (12, 0, 0), (-12, -90, 0))
     assert cam.elevation_deg == pytest.approx(-78) and "roll not stabilised" in cam.why[0]
     roll = MountModel("servo", -90, 10, roll_axis=True, pan_axis=False)

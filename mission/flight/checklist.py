@@ -198,6 +198,9 @@ def wind_check(rec) -> Check:
     if speed < 0.05 and not rec.state.armed:
         return Check("wind", True, f"unknown until airborne (the vehicle on the ground "
                      f"reports {speed:.1f} m/s; checked again in the air)", need)
+    if speed < 0.05:  # ArduPilot's EKF3 estimates none without drag fusion: not calm
+        return Check("wind", True, "not estimated: 0.0 m/s reported in flight (ArduPilot "
+                     "estimates wind only with EKF3 drag fusion, EK3_DRAG_BCOEF_X/Y)", need)
     return Check("wind", speed <= WIND_MAX_M_S, f"{speed:.1f} m/s from {frm:.0f} deg ({src})",
                  need)
 
