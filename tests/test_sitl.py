@@ -172,12 +172,13 @@ def test_pymavlink_flies_a_mission_like_arducopter():
         e, n = frame.lonlat2enu(f.lng / 1e7, f.lat / 1e7)
         assert math.hypot(float(e) - w.east_m, float(n) - w.north_m) < 3.0
         assert f.alt_msl == pytest.approx(w.alt_amsl_m, abs=1.5)
-        # CAMERA_FEEDBACK carries the vehicle's attitude (AP_Camera_Backend), the gimbal's
-        # comes with GIMBAL_DEVICE_ATTITUDE_STATUS; the servo gimbal does not yaw.
+        # CAMERA_FEEDBACK carries the vehicle's attitude (AP_Camera_Backend), the mount's
+        # comes with GIMBAL_DEVICE_ATTITUDE_STATUS: a servo mount's body-frame demand,
+        # the target less the vehicle's pitch (AP_Mount_Servo); it does not yaw.
         assert abs(f.pitch) < 10.0 and abs(f.roll) < 10.0  # a hovering copter's tilt
         qw, qx, qy, qz = mount.q
         pitch = math.degrees(math.asin(2 * (qw * qy - qz * qx)))
-        assert pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
+        assert pitch + f.pitch == pytest.approx(w.gimbal_pitch_deg, abs=1.0)
         assert angle_err(f.yaw, w.yaw_deg) < 2.0
     nav_seqs = [it.seq for it in items if it.command == encode.NAV_WAYPOINT and it.seq > 0]
     assert set(nav_seqs[:2]) <= reached
