@@ -64,6 +64,59 @@ def test_arc_plan_same_count_with_tilted_arcs(site):
     assert site.scorer().score(a).coverage > 0.95
 
 
+def _line_headings_follow_travel(views, tol_deg=1e-6):
+    """Within a run of equal headings, every step goes the way the camera faces."""
+    ok = 0
+    for a, b in zip(views, views[1:]):
+        if abs(a[3] - b[3]) < 1e-9 and np.hypot(*(b[:2] - a[:2])) > 1e-6:
+            step = math.degrees(math.atan2(b[0] - a[0], b[1] - a[1])) % 360
+            assert abs((step - a[3] + 180) % 360 - 180) < tol_deg
+            ok += 1
+    return ok
+
+
+def test_double_grid_is_two_perpendicular_tilted_passes_at_the_grids_count(site):
+    g, d = baselines.grid(site), baselines.double_grid(site)
+    assert len(d) == len(g)
+    assert np.allclose(d[:, 4], -90.0 + baselines.DOUBLE_GRID_TILT_DEG)
+    az = baselines.line_azimuth_deg(site)
+    dirs = set(np.round(d[:, 3] % 180.0, 6))
+    assert dirs == {round(az % 180.0, 6), round((az + 90.0) % 180.0, 6)}
+    # The camera looks along track: forward on each line, so alternate lines look
+    # opposite ways.
+    assert _line_headings_follow_travel(d) > len(d) / 2
+    assert len(set(np.round(d[:, 3], 6))) == 4
+    assert site.scorer().score(d).coverage > 0.95
+    # Other budgets are met exactly; the natural count is the two passes at the overlaps.
+    for n in (7, len(g) + 11):
+        assert len(baselines.double_grid(site, n_images=n)) == n
+    nat = baselines.double_grid(site, natural=True)
+    assert len(nat) > 1.5 * len(g) and baselines.natural_count(site, "double_grid") == len(nat)
+
+
+def test_five_way_cycles_five_directions_over_the_grids_stations(site):
+    g, f = baselines.grid(site), baselines.five_way(site)
+    assert len(f) == len(g)
+    assert np.allclose(f[:, :3], g[:, :3])  # at the grid's count, the grid's stations
+    nadir = np.isclose(f[:, 4], -90.0)
+    assert np.allclose(f[~nadir, 4], baselines.FIVE_WAY_ELEVATION_DEG)
+    assert abs(nadir.sum() - len(f) / 5) <= 1
+    # The obliques look forward, right, back and left of the line, in turn.
+    turns = (f[~nadir, 3] - g[~nadir, 3]) % 360.0
+    assert set(np.round(turns, 6)) == {0.0, 90.0, 180.0, 270.0}
+    nat = baselines.five_way(site, natural=True)
+    assert len(nat) == 5 * len(g) and np.allclose(nat[::5, :3], g[:, :3])
+    for k in range(5):  # all five at every station
+        assert np.allclose(nat[k::5, :3], g[:, :3])
+    assert site.scorer().score(nat).functional_coverage >= site.scorer().score(f).functional_coverage
+    assert len(baselines.five_way(site, n_images=13)) == 13
+
+
+def test_unknown_baseline_is_refused(site):
+    with pytest.raises(PlanError, match="crosshatch"):
+        baselines.baseline(site, "crosshatch")
+
+
 # --- terrain following ---------------------------------------------------------------
 
 from hypothesis import given, settings  # noqa: E402
@@ -106,7 +159,8 @@ def test_baselines_are_draped_over_the_raw_dem():
     agl = g[:, 2] - t.raw_height_at(g[:, 0], g[:, 1])
     assert np.allclose(agl, s.grid_agl_m)  # the grid height above the ground under it
     assert np.ptp(g[:, 2]) > 50.0
-    for views in (baselines.noisy_grid(s, 3), baselines.arc(s)):
+    for views in (baselines.noisy_grid(s, 3), baselines.arc(s), baselines.double_grid(s),
+                  baselines.five_way(s), baselines.five_way(s, natural=True)):
         agl = views[:, 2] - t.raw_height_at(views[:, 0], views[:, 1])
         assert agl.min() >= 12.0 - 1e-9 and agl.max() <= 40.0 + 1e-9
         assert np.all(views[:, 2] >= t.ground_max_at(views[:, 0], views[:, 1]) + 5.0 - 1e-9)

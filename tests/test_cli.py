@@ -15,12 +15,12 @@ def test_score_json_has_table4_keys(tmp_path):
     r = run("score", str(small_site(tmp_path)), "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
-    assert set(doc["plans"]) == {"grid", "noisy_grid", "arc"}
+    assert set(doc["plans"]) == {"grid", "noisy_grid", "arc", "double_grid", "five_way"}
     for p in doc["plans"].values():
         assert set(p) == {"n_images", "coverage", "functional_coverage", "fitness"}
         assert 0 <= p["functional_coverage"] <= p["coverage"] <= 1
         assert p["fitness"] == pytest.approx(p["coverage"] + p["functional_coverage"])
-    assert doc["plans"]["grid"]["n_images"] == doc["plans"]["arc"]["n_images"]
+    assert len({p["n_images"] for p in doc["plans"].values()}) == 1  # equal budgets
 
 
 def test_score_table_and_plan_file(tmp_path):

@@ -1,4 +1,4 @@
-"""fly-plan plan: the four plans, reports, maps, GeoTIFF; nothing written on bad input."""
+"""fly-plan plan: the plans, reports, maps, GeoTIFF; nothing written on bad input."""
 
 import json
 import subprocess
@@ -26,7 +26,8 @@ def planned(tmp_path_factory):
 def test_report_json(planned):
     out, report = planned
     assert report == json.loads((out / "report.json").read_text())
-    assert set(report["plans"]) == {"grid", "noisy_grid", "arc", "optimized"}
+    assert set(report["plans"]) == {"grid", "noisy_grid", "arc", "double_grid", "five_way",
+                                    "optimized"}
     n = {p["n_images"] for p in report["plans"].values()}
     assert len(n) == 1 or report["optimizer"]["images_dropped"] > 0
     for p in report["plans"].values():

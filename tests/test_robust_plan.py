@@ -28,7 +28,8 @@ def test_plan_with_an_error_model_reports_nominal_and_robust(tmp_path):
     r = fly_plan("plan", site, "--out", out, "--error-model", _model_file(tmp_path), "--json")
     assert r.returncode in (0, 3), r.stderr
     report = json.loads(r.stdout)
-    assert set(report["plans"]) == {"grid", "noisy_grid", "arc", "optimized", "robust"}
+    assert set(report["plans"]) == {"grid", "noisy_grid", "arc", "double_grid", "five_way",
+                                    "optimized", "robust"}
     under = report["under_error_model"]
     assert set(under) == set(report["plans"])
     for name, u in under.items():

@@ -1,4 +1,5 @@
-"""``fly-plan plan``: grid, noisy grid, arc and optimised plans, reports and maps.
+"""``fly-plan plan``: the baselines (grid, noisy grid, arc, tilted double grid, 5-way
+oblique) and the optimised plan at the same image count, reports and maps.
 
 Everything is computed first and written last, each file through a temporary name, so
 that an error or an interrupt leaves no half-written output.
@@ -32,7 +33,24 @@ from planner.multistart import MultiStartResult, optimise_best_of
 from planner.robustness import robustness
 from planner.robustrefine import RobustRefineParams, RobustRefineResult, refine_robust
 
-PLAN_ORDER = ("grid", "noisy_grid", "arc", "optimized")
+PLAN_ORDER = (*baselines.BASELINE_NAMES, "optimized")
+# Baselines that also come at their own count from the survey's overlaps (--natural-counts),
+# each beside the optimiser run at that count.
+NATURAL_BASELINES = ("double_grid", "five_way")
+
+
+def natural_names(baseline: str) -> tuple[str, str]:
+    """The plan names of ``baseline`` at its natural count and of the optimum at it."""
+    return f"{baseline}_natural", f"optimized_{baseline}_natural"
+
+
+def known_plan_kinds() -> list[str]:
+    """Every plan name ``fly-plan plan`` writes (with an error model and natural counts)."""
+    return [*PLAN_ORDER, "robust", *(n for b in NATURAL_BASELINES for n in natural_names(b))]
+
+
+def is_plan_kind(name: str) -> bool:
+    return name in known_plan_kinds()
 Progress = Callable[[int, float, float], None]
 
 
@@ -164,16 +182,17 @@ def load_error_model(path: str | Path) -> ErrorModel:
 
 
 def nominal_optimum(bundle: SiteBundle, params: ga.GAParams | None = None,
-                    progress: Progress | None = None, starts: int | None = None
-                    ) -> MultiStartResult:
+                    progress: Progress | None = None, starts: int | None = None,
+                    n_images: int | None = None) -> MultiStartResult:
     """The optimised plan: the best of the site file's ``optimizer.starts`` independent
     optimiser runs (default :data:`planner.multistart.DEFAULT_STARTS`) at the site's image
     count (start 0 is the single run of ``params``, default the site file's), so the plan is
     never below that run's fitness and varies less from seed to seed
     (:mod:`planner.multistart`). The robust optimum starts from it. ``starts``: another
-    count (benchmarks/robust.py --starts)."""
+    count (benchmarks/robust.py --starts); ``n_images``: another image count (a natural
+    count's comparison)."""
     site = bundle.site
-    n = site.survey.n_images or len(baselines.grid(site))
+    n = n_images or site.survey.n_images or len(baselines.grid(site))
     return optimise_best_of(site, ga_params(bundle) if params is None else params,
                             bundle.config.optimizer_starts if starts is None else starts,
                             progress, n_images=n,
@@ -207,27 +226,46 @@ def under_model(scorer, views: np.ndarray, model: ErrorModel, seed: int) -> dict
             "p10": round(float(np.percentile(fc, 10)), 6), "draws": UNDER_MODEL_DRAWS}
 
 
+def natural_plans(bundle: SiteBundle, progress: Progress | None = None) -> dict:
+    """Each of :data:`NATURAL_BASELINES` at its own count from the survey's overlaps and
+    the optimum at that count (best of the site's starts): {name: views (n, 5)}."""
+    site, out = bundle.site, {}
+    for name in NATURAL_BASELINES:
+        base_name, opt_name = natural_names(name)
+        views = getattr(baselines, name)(site, natural=True)
+        out[base_name] = views
+        out[opt_name] = nominal_optimum(bundle, progress=progress,
+                                        n_images=len(views)).best.views
+    return out
+
+
 def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
                   timings: dict[str, float] | None = None,
-                  error_model: ErrorModel | None = None) -> dict:
-    """All four plans, their scores, tours and missions, the optimiser's record and the
+                  error_model: ErrorModel | None = None, natural_counts: bool = False
+                  ) -> dict:
+    """Every plan (:data:`PLAN_ORDER`), their scores, tours and missions, the optimiser's record and the
     robustness curve; ``timings`` (when given) gets the seconds of each stage. With an
     ``error_model``, also the robust optimum, every plan scored under the model and the
-    robustness curve under the measured error."""
+    robustness curve under the measured error. With ``natural_counts``, also
+    :func:`natural_plans`."""
     site, opt = bundle.site, bundle.config.optimizer
     timings = timings if timings is not None else {}
     with timed(timings, "ga"):
         grid = baselines.grid(site)
         starts = nominal_optimum(bundle, progress=progress)
         result = starts.best
-    views = {"grid": grid, "noisy_grid": baselines.noisy_grid(site, opt.seed),
-             "arc": baselines.arc(site, n_images=len(grid)), "optimized": result.views}
+    views = {name: baselines.baseline(site, name, opt.seed, n_images=len(grid))
+             for name in baselines.BASELINE_NAMES}
+    views["optimized"] = result.views
     computed: dict = {"ga": result, "ga_starts": starts}
     if error_model is not None:
         with timed(timings, "robust_refine"):
             computed["robust_refine"] = robust_optimum(bundle, error_model, result.views,
                                                        progress, starts.generations_total)
         views["robust"] = computed["robust_refine"].views
+    if natural_counts:
+        with timed(timings, "natural_counts"):
+            views.update(natural_plans(bundle, progress))
     names = list(views)
     tours = {}
     with timed(timings, "tours"):
@@ -358,13 +396,13 @@ def write_outputs(bundle: SiteBundle, computed: dict, out_dir: Path,
 
 def plan_site(bundle: SiteBundle, out_dir: str | Path, progress: Progress | None = None,
               timings: dict[str, float] | None = None,
-              error_model: ErrorModel | None = None) -> dict:
-    """Compute the four plans (five with an ``error_model``: the robust optimum too) and
+              error_model: ErrorModel | None = None, natural_counts: bool = False) -> dict:
+    """Compute the plans of :data:`PLAN_ORDER` (with an ``error_model`` the robust optimum too) and
     write every output into ``out_dir``; returns the report (``timings_s``: the seconds of
     each stage, those already in ``timings`` included)."""
     timings = dict(timings or {})
     with interrupts.computing():
-        computed = compute_plans(bundle, progress, timings, error_model)
+        computed = compute_plans(bundle, progress, timings, error_model, natural_counts)
     return write_outputs(bundle, computed, Path(out_dir), timings)
 
 
@@ -375,7 +413,8 @@ def default_out_dir(bundle: SiteBundle) -> Path:
 
 def plan(site_file: str | Path, out_dir: str | Path | None = None,
          progress: Progress | None = None,
-         error_model_file: str | Path | None = None) -> tuple[dict, Path]:
+         error_model_file: str | Path | None = None, natural_counts: bool = False
+         ) -> tuple[dict, Path]:
     """``fly-plan plan``: load the site (and the error model), plan, write; returns the
     report and the folder."""
     t0 = time.perf_counter()
@@ -384,7 +423,7 @@ def plan(site_file: str | Path, out_dir: str | Path | None = None,
         bundle = load_site(site_file)
     timings = {"load": round(time.perf_counter() - t0, 3)}
     out = Path(out_dir) if out_dir is not None else default_out_dir(bundle)
-    return plan_site(bundle, out, progress, timings, model), out
+    return plan_site(bundle, out, progress, timings, model, natural_counts), out
 
 
 def write_terrain_tif(bundle: SiteBundle, path: Path) -> None:

@@ -11,7 +11,7 @@ from mission.files.planfile import read_plans
 from mission.site import SiteBundle, load_site
 from planner import baselines
 
-BASELINES = ("grid", "noisy_grid", "arc")
+BASELINES = baselines.BASELINE_NAMES
 
 
 def plan_name(name: str) -> str:
@@ -20,16 +20,13 @@ def plan_name(name: str) -> str:
 
 
 def baseline_views(bundle: SiteBundle, name: str) -> np.ndarray:
-    """Views (n, 5) of the baseline plan ``name`` (grid, noisy_grid or arc)."""
-    site = bundle.site
+    """Views (n, 5) of the baseline plan ``name`` (one of :data:`BASELINES`), at the
+    grid's image count."""
     name = plan_name(name)
-    if name == "grid":
-        return baselines.grid(site)
-    if name == "noisy_grid":
-        return baselines.noisy_grid(site, seed=bundle.config.optimizer.seed)
-    if name == "arc":
-        return baselines.arc(site)
-    raise ConfigError(f"plan {name!r} is unknown; use {', '.join(BASELINES)} or a PLAN.json")
+    if name not in BASELINES:
+        raise ConfigError(f"plan {name!r} is unknown; use {', '.join(BASELINES)} or a "
+                          f"PLAN.json")
+    return baselines.baseline(bundle.site, name, seed=bundle.config.optimizer.seed)
 
 
 def resolve_plans(bundle: SiteBundle, specs: list[str]) -> dict[str, np.ndarray]:

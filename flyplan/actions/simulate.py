@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from flyplan.actions.plan import is_plan_kind, known_plan_kinds
 from flyplan.actions.score import plan_name
 from mission.errors import ConfigError
 from mission.files.atomic import write_json_atomic, write_text_atomic
@@ -26,7 +27,6 @@ from reconstruction.pipeline import clean_json, simulate_poses
 from reconstruction.render import intrinsics_for
 from reconstruction.truth import make_truth
 
-SIM_PLANS = ("grid", "noisy_grid", "arc", "optimized")
 
 
 PAPER_TABLE11 = {
@@ -59,7 +59,7 @@ def _jobs(bundle: SiteBundle, out: Path, plans: list[str] | None, flight_dir: Pa
         plan_site(bundle, out)
     all_plans = read_plans(plan_path, bundle.frame)
     jobs = []
-    for name in plans or SIM_PLANS:
+    for name in plans or list(all_plans):
         if name not in all_plans:
             raise ConfigError(f"--plans {name}: {plan_path} has {', '.join(all_plans)}")
         jobs.append((name, plan_poses(bundle, all_plans[name], options), None))
@@ -145,13 +145,13 @@ def simulate_command(site_file: str | Path, out_dir: str | Path, plans: str,
                      flight_dir: str | Path | None, options: SimOptions,
                      stage: Callable[[str, str, int, int], None] = lambda p, s, k, n: None
                      ) -> dict:
-    """``fly-plan simulate``: ``plans`` is the comma-separated list of ``--plans`` (unused
-    with ``flight_dir``)."""
-    names = [plan_name(p) for p in plans.split(",") if p.strip()]
-    bad = [p for p in names if p not in SIM_PLANS]
+    """``fly-plan simulate``: ``plans`` is the comma-separated list of ``--plans`` (None:
+    every plan of plan.json; unused with ``flight_dir``)."""
+    names = [plan_name(p) for p in (plans or "").split(",") if p.strip()]
+    bad = [p for p in names if not is_plan_kind(p)]
     if bad:
         raise ConfigError(f"--plans {plans!r}: unknown {', '.join(bad)}; use "
-                          f"{', '.join(SIM_PLANS)}")
+                          f"{', '.join(known_plan_kinds())}")
     bundle = load_site(site_file)
-    return simulate_site(bundle, out_dir, None if flight_dir else names, flight_dir, options,
+    return simulate_site(bundle, out_dir, None if flight_dir else names or None, flight_dir, options,
                          stage)

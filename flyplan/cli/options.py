@@ -6,7 +6,8 @@ import math
 
 import click
 
-PLAN_NAMES_HELP = "grid, noisy_grid, arc or optimized (noisy-grid is accepted too)"
+PLAN_NAMES_HELP = ("grid, noisy_grid, arc, double_grid, five_way or optimized (noisy-grid is "
+                   "accepted too)")
 
 
 class HomeType(click.ParamType):

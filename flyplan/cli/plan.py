@@ -21,16 +21,21 @@ from flyplan.cli.progress import ConsoleProgress
                    "rescore.json: adds the robust optimum (expected reconstructable share "
                    "over perturbed copies), every plan scored under the model and "
                    "robustness_measured.png.")
+@click.option("--natural-counts", is_flag=True,
+              help="Also the tilted double grid and the 5-way oblique at their own image "
+                   "counts from the survey's overlaps (two passes; five photos a station), "
+                   "each beside the optimised plan at that count.")
 @json_option("report.json")
 def plan(site_file: str, out_dir: str | None, error_model_file: str | None,
-         as_json: bool) -> None:
-    """Grid, noisy-grid, arc and optimised plans with the same image count."""
+         natural_counts: bool, as_json: bool) -> None:
+    """Grid, noisy-grid, arc, tilted double grid, 5-way oblique and optimised plans with
+    the same image count."""
     from flyplan.actions.plan import plan as plan_action
     from flyplan.reports.markdown import plan_markdown
 
     with ConsoleProgress(as_json) as bar:
         report, out = plan_action(site_file, out_dir, bar.generations(bar.task("optimising")),
-                                  error_model_file)
+                                  error_model_file, natural_counts)
     if as_json:
         click.echo(json.dumps(report, indent=2))
     else:

@@ -12,8 +12,8 @@ from flyplan.cli.options import json_option, site_argument
 @click.command()
 @site_argument()
 @click.option("--plan", "plans", multiple=True, metavar="NAME|PLAN.json",
-              help="grid, noisy_grid (or noisy-grid), arc or a PLAN.json (repeatable; "
-                   "default: all three baselines).")
+              help="grid, noisy_grid (or noisy-grid), arc, double_grid, five_way or a "
+                   "PLAN.json (repeatable; default: every baseline).")
 @json_option("the scores")
 def score(site_file: str, plans: tuple[str, ...], as_json: bool) -> None:
     """Coverage and functional coverage of plans on a site (the paper's Table 4)."""

@@ -16,8 +16,9 @@ from flyplan.cli.progress import ConsoleProgress
 @click.option("--out", "out_dir", metavar="DIR", required=True, type=click.Path(file_okay=False),
               help="The site's output folder: plan.json is read from (or planned into) it; "
                    "results go to DIR/sim/.")
-@click.option("--plans", metavar="NAMES", default="grid,noisy_grid,arc,optimized", show_default=True,
-              help="Comma-separated plans of DIR/plan.json to simulate.")
+@click.option("--plans", metavar="NAMES", default=None,
+              help="Comma-separated plans of DIR/plan.json to simulate (grid, noisy_grid, "
+                   "arc, double_grid, five_way, optimized, ...); default: all of them.")
 @click.option("--flight", "flight_dir", metavar="DIR", type=click.Path(file_okay=False),
               help="Simulate a flight's executed poses (DIR/flight) instead of plans; its "
                    "rendered photos (--render-photos) are used when present.")

@@ -2,6 +2,19 @@
 
 from __future__ import annotations
 
+PLAN_TITLES = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
+               "double_grid": "Tilted double grid", "five_way": "5-way oblique",
+               "optimized": "Optimized", "robust": "Robust optimum"}
+
+
+def plan_title(key: str) -> str:
+    """A plan's name in the tables: "5-way oblique", "Optimized at 5-way oblique's count"."""
+    if key.startswith("optimized_") and key.endswith("_natural"):
+        return f"Optimized at the {PLAN_TITLES[key[10:-8]].lower()}'s count"
+    if key.endswith("_natural"):
+        return f"{PLAN_TITLES[key[:-8]]} (its own overlaps)"
+    return PLAN_TITLES.get(key, key)
+
 
 def _starts_text(opt: dict) -> str:
     """"best of 4 runs (start 2, seed 123): " for a multi-start, else nothing."""
@@ -27,10 +40,8 @@ def plan_markdown(report: dict) -> str:
              "| Image set | Images | Fitness | Percent viewable | Percent reconstructable "
              "| Tour (m) | Items | Sorties | Flight (min) | Min clearance (m) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    names = {"grid": "Grid", "noisy_grid": "Grid with noise", "arc": "Arc",
-             "optimized": "Optimized", "robust": "Robust optimum"}
     for key, r in report["plans"].items():
-        lines.append(f"| {names[key]} | {r['n_images']} | {r['fitness']:.4f} | "
+        lines.append(f"| {plan_title(key)} | {r['n_images']} | {r['fitness']:.4f} | "
                      f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
                      f"{r['tour_length_m']:.0f}"
                      f"{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} | "
