@@ -425,6 +425,7 @@ _SURVEY_RULES: dict[str, Rule] = {
 _WEIGHT_RULES: dict[str, Rule] = {
     "coverage": lambda r, d, got: r.number("coverage", d, lo=0, hi=1e6),
     "functional": lambda r, d, got: r.number("functional", d, lo=0, hi=1e6),
+    "stereo": lambda r, d, got: r.number("stereo", d, lo=0, hi=1e6),
 }
 
 _GA_RULES: dict[str, Rule] = {

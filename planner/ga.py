@@ -408,7 +408,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     ``fixed_views`` (m, 5): photos already taken; each plan is scored together with them,
     so only what they leave uncovered earns fitness (a re-fly of the gaps). The result's
     scores are then the combined ones. ``seed_views``: replaces the grid in the seeding.
-    ``scorer``: the population fitness (default ``site.scorer()``; a
+    ``scorer``: the population fitness (default ``site.objective()``; a
     :class:`planner.errormodel.RobustScorer` optimises under an execution error model).
     With another scorer than the site's own, the memetic moves are judged on the nominal
     score and the refined plan is kept only when ``scorer`` rates it at least as well.
@@ -418,7 +418,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     bounds = site.bounds()
     bounds[3] = (0.0, _AZ_MAX)
     n = n_images or site.survey.n_images or len(baselines.grid(site))
-    scorer = site.scorer() if scorer is None else scorer
+    scorer = site.objective() if scorer is None else scorer
     plain = type(scorer) is Scorer
     copies = int(getattr(scorer, "copies", 1))  # a robust scorer scores copies of a plan
     fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)

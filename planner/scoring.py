@@ -23,10 +23,13 @@ from planner.terrain import Terrain
 
 @dataclass(frozen=True)
 class Weights:
-    """Fitness f = coverage * C + functional * Fc (the paper's Eq. 1 has both 1)."""
+    """Fitness f = coverage * C + functional * Fc + stereo * S (the paper's Eq. 1 has the
+    first two 1 and no S); S is the predicted dense completeness of
+    :class:`planner.stereo.StereoScorer`, which the optimiser uses when ``stereo`` > 0."""
 
     coverage: float = 1.0
     functional: float = 1.0
+    stereo: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -185,6 +185,15 @@ class Site:
         return Scorer(self.terrain, self.camera, self.max_range_m, self.weights,
                       self.occlusion if occlusion is None else occlusion)
 
+    def objective(self):
+        """The optimiser's scorer: :meth:`scorer`, or with a stereo weight the
+        :class:`planner.stereo.StereoScorer` around it (its fitness adds the weighted
+        predicted dense completeness)."""
+        if self.weights.stereo <= 0:
+            return self.scorer()
+        from planner.stereo import StereoScorer
+        return StereoScorer(self.scorer())
+
     def bounds(self) -> np.ndarray:
         """(5, 2) [lo, hi] of east, north, up, azimuth, elevation for optimised images.
 

@@ -32,6 +32,7 @@ from planner.errors import PlanError
 from planner.multistart import MultiStartResult, optimise_best_of
 from planner.robustness import robustness
 from planner.robustrefine import RobustRefineParams, RobustRefineResult, refine_robust
+from planner.stereo import StereoScorer
 
 PLAN_ORDER = (*baselines.BASELINE_NAMES, "optimized")
 # Baselines that also come at their own count from the survey's overlaps (--natural-counts),
@@ -273,7 +274,10 @@ def compute_plans(bundle: SiteBundle, progress: Progress | None = None,
             views[name], tours[name] = order_by_tour(site.home_enu_m, views[name],
                                                      bundle.config.tsp_time_limit_s, bundle)
     scorer = site.scorer()
-    scores = {name: scorer.score(v) for name, v in views.items()}
+    objective = site.objective()  # each plan's fitness is the optimiser's
+    scores = {name: objective.score(v) for name, v in views.items()}
+    stereo = StereoScorer(scorer)
+    computed["stereo"] = {name: stereo.stereo(v) for name, v in views.items()}
     with timed(timings, "robustness"):
         computed["robustness"] = robustness(scorer, result.views, seed=opt.seed)
         if error_model is not None:
@@ -308,9 +312,15 @@ def plan_document(bundle: SiteBundle, plans: dict[str, np.ndarray]) -> dict:
     }
 
 
+def _rounded(d: dict) -> dict:
+    return {k: round(v, 6) if isinstance(v, float) else v for k, v in d.items()}
+
+
 def _plan_entry(computed: dict, name: str) -> dict:
     tour = computed["tours"][name]
-    return {**computed["scores"][name].summary(), "tour_length_m": round(tour.length_m, 3),
+    return {**computed["scores"][name].summary(),
+            **_rounded(computed["stereo"][name].summary()),
+            "tour_length_m": round(tour.length_m, 3),
             "tour_optimal": tour.optimal, "tour_gap": round(tour.gap, 6),
             "tour_seconds": round(tour.seconds, 3),
             "mission": mission_summary(computed["missions"][name])}

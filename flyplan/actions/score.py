@@ -71,6 +71,7 @@ def site_summary(bundle: SiteBundle) -> dict:
         "grid_agl_m": round(s.grid_agl_m, 3), "altitude_mode": s.altitude_mode,
         "max_range_m": round(s.max_range_m, 3),
         "max_gsd_m": s.survey.max_gsd_m, "occlusion": s.occlusion,
-        "weights": {"coverage": s.weights.coverage, "functional": s.weights.functional},
+        "weights": {"coverage": s.weights.coverage, "functional": s.weights.functional,
+                    "stereo": s.weights.stereo},
         "origin": {"lat_deg": lat, "lon_deg": lon},
     }

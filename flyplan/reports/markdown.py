@@ -26,6 +26,11 @@ def _starts_text(opt: dict) -> str:
             f"{sum(st['seconds']):.1f} s in all): ")
 
 
+def _pct(x: float | None) -> str:
+    """A fraction (or metres) as percent (or cm), '–' when absent."""
+    return "–" if x is None else f"{100 * x:.2f}"
+
+
 def plan_markdown(report: dict) -> str:
     """report.md of ``fly-plan plan``: the plans' scores and missions, the optimiser, robustness."""
     s = report["site"]
@@ -36,13 +41,21 @@ def plan_markdown(report: dict) -> str:
              f"{_height_reference(s.get('altitude_mode'))}; max range "
              f"{s['max_range_m']:.1f} m (max GSD {s['max_gsd_m']} m); occlusion "
              f"{'on' if s['occlusion'] else 'off'}; fitness = {s['weights']['coverage']} C + "
-             f"{s['weights']['functional']} Fc.", "",
+             f"{s['weights']['functional']} Fc"
+             + (f" + {s['weights']['stereo']} S" if s['weights'].get('stereo') else "")
+             + ". Predicted dense: the stereo objective's completeness S (all and steep "
+             "faces) and mean error (planner.stereo).", "",
              "| Image set | Images | Fitness | Percent viewable | Percent reconstructable "
+             "| Predicted dense (%) | steep (%) | error (cm) "
              "| Tour (m) | Items | Sorties | Flight (min) | Min clearance (m) |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
+             "| ---: | ---: |"]
     for key, r in report["plans"].items():
         lines.append(f"| {plan_title(key)} | {r['n_images']} | {r['fitness']:.4f} | "
                      f"{100 * r['coverage']:.2f} | {100 * r['functional_coverage']:.2f} | "
+                     f"{_pct(r.get('stereo_completeness'))} | "
+                     f"{_pct(r.get('stereo_completeness_steep'))} | "
+                     f"{_pct(r.get('stereo_mean_error_m'))} | "
                      f"{r['tour_length_m']:.0f}"
                      f"{'' if r['tour_optimal'] else ' (gap %.2f %%)' % (100 * r['tour_gap'])} | "
                      + (f"refused: {r['mission']['refused']} | | | |" if r['mission']['refused']
