@@ -19,3 +19,7 @@ class MappingError(ReconstructionError, RuntimeError):
 
 class DenseOptionsError(ReconstructionError, ValueError):
     """Dense-step settings outside what they allow (mode, downscale, margins)."""
+
+
+class EngineError(ReconstructionError, RuntimeError):
+    """An external engine (OpenMVS) is missing or failed; the message says which and why."""

@@ -12,8 +12,10 @@ class SimOptions:
     rendered GSD at the grid's distance); ``gps_noise_m``: horizontal GPS error of the
     photos' tags (vertical 1.5x) for plans; ``tolerance_m``: completeness radius (default:
     five rendered GSDs); ``fast``: triangulate from the true poses instead of mapping;
-    ``dense``: the dense step (OpenCV semi-global matching from the sparse model's poses,
-    :mod:`reconstruction.dense`) after the sparse one. ``max_features``: SIFT features per
+    ``dense``: the dense step after the sparse one, by each of ``engines``: "sgbm"
+    (OpenCV semi-global matching from the sparse model's poses, :mod:`reconstruction.dense`;
+    ``dense_*`` metrics) and/or "openmvs" (OpenMVS PatchMatch at half size,
+    :mod:`reconstruction.openmvs`; ``openmvs_*`` metrics). ``max_features``: SIFT features per
     photo; ``max_partners``: each photo is matched with at most this many others, those
     whose footprints overlap its own most (None: every overlapping pair): 10 partners halve
     the pairs of case 1 and with :data:`reconstruction.colmap.MAPPING` half of COLMAP's
@@ -27,6 +29,7 @@ class SimOptions:
     tolerance_m: float | None = None
     fast: bool = False
     dense: bool = True
+    engines: tuple[str, ...] = ("sgbm",)  # dense judges: "sgbm" (dense_*), "openmvs" (openmvs_*)
     max_features: int = 4096
     max_partners: int | None = 10
     threads: int = 2

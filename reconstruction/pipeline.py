@@ -60,7 +60,8 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
                "image_size_px": [intr.width_px, intr.height_px],
                "rendered_gsd_m": rendered_gsd_m(bundle, intr),
                "truth_resolution_m": truth.resolution_m,
-               "cloud": "sparse (COLMAP)" + (" + dense (OpenCV SGBM)" if options.dense else "")}
+               "cloud": "sparse (COLMAP)" + "".join(
+                   f" + dense ({ENGINE_TITLES[e]})" for e in _engines(options))}
     try:
         model = reconstruct(photo_dir, names, intr, out_dir / "work", pairs, known,
                             options.threads, options.max_features,
@@ -111,10 +112,14 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         "mean_reprojection_error_px": float(np.mean(model.error_px)) if len(model.error_px)
         else None,
         "timings_s": {**timings, "total_s": float(sum(timings.values()))}})
-    if options.dense:
+    if "sgbm" in _engines(options):
         stage("dense", 0, 0)
         _dense_into(metrics, timings, cpu, out_dir, model, photo_dir, [p.name for p in reg],
                     intr, full, truth, ref, gsd, tol)
+    if "openmvs" in _engines(options):
+        stage("dense (OpenMVS)", 0, 0)
+        _openmvs_into(metrics, timings, cpu, out_dir, photo_dir, full, truth, ref, gsd, tol,
+                      options.threads)
     metrics["cpu_s"] = {**cpu.laps, "total_s": float(sum(cpu.laps.values()))}
     stage("maps", 0, 0)
     write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
@@ -138,6 +143,40 @@ def _dense_into(metrics: dict, timings: dict, cpu: "_CpuClock", out_dir: Path, m
     metrics.update(dense_metrics)
     metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
     np.save(out_dir / "cloud_dense_aligned.npy", dense_pts.astype(np.float32))
+
+
+ENGINE_TITLES = {"sgbm": "OpenCV SGBM", "openmvs": "OpenMVS PatchMatch"}
+
+
+def _engines(options: SimOptions) -> tuple[str, ...]:
+    return tuple(options.engines) if options.dense else ()
+
+
+def _openmvs_into(metrics: dict, timings: dict, cpu: "_CpuClock", out_dir: Path,
+                  photo_dir: Path, align, truth: Truth, ref: ev.Reference, gsd: float,
+                  tol: float, threads: int) -> None:
+    """OpenMVS's dense cloud of the sparse model in ``out_dir/work``, aligned with the
+    sparse cloud's similarity, and its ``openmvs_*`` metrics; its cloud saved."""
+    from reconstruction.openmvs import OpenMvsOptions, openmvs_cloud
+    t0 = time.perf_counter()
+    raw = openmvs_cloud(out_dir / "work" / "sparse", photo_dir, out_dir / "work" / "openmvs",
+                        OpenMvsOptions(threads=threads))
+    pts = align.apply(raw) if len(raw) else np.zeros((0, 3))
+    if len(pts):
+        m, _, _ = evaluate_cloud(truth, ref, pts, gsd, tol)
+        metrics.update({"openmvs_points": int(len(pts)), "openmvs_points_roi": m["n_points_roi"],
+                        "openmvs_mean_error_m": m["mean_error_m"],
+                        "openmvs_std_error_m": m["std_error_m"],
+                        "openmvs_p95_error_m": m["p95_error_m"],
+                        "openmvs_completeness": m["completeness"],
+                        "openmvs_completeness_steep": m["completeness_steep"]})
+    else:
+        metrics.update({"openmvs_points": 0, "openmvs_mean_error_m": None,
+                        "openmvs_completeness": 0.0, "openmvs_completeness_steep": 0.0})
+    timings["openmvs_s"] = time.perf_counter() - t0
+    cpu.lap("openmvs_s")
+    metrics["timings_s"] = {**timings, "total_s": float(sum(timings.values()))}
+    np.save(out_dir / "cloud_openmvs_aligned.npy", pts.astype(np.float32))
 
 
 class _CpuClock:

@@ -92,6 +92,13 @@ def simulate_site(bundle: SiteBundle, out_dir: str | Path, plans: list[str] | No
     return report
 
 
+def _dense_text(opts: dict) -> str:
+    engines = list(opts.get("engines") or ["sgbm"]) if opts.get("dense") else []
+    texts = {"sgbm": "OpenCV SGBM, fused over >= 3 photos",
+             "openmvs": "OpenMVS PatchMatch at half size, fused over >= 3 views: rows (OpenMVS)"}
+    return "".join(f" and dense cloud ({texts[e]})" for e in engines)
+
+
 def table11_markdown(bundle: SiteBundle, report: dict) -> str:
     """The paper's Table 11 for this site, beside the paper's numbers where it has them."""
     case = _case_key(bundle)
@@ -100,7 +107,7 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
     lines = [f"# Reconstruction simulation: {report['site']}", "",
              f"Rendered at {opts['scale']} of the camera's pixels per side; COLMAP "
              f"{'triangulation from the true poses (fast)' if opts['fast'] else 'incremental mapping'}"
-             f"; sparse cloud{' and dense cloud (OpenCV SGBM, fused over >= 3 photos)' if opts.get('dense') else ''}. "
+             f"; sparse cloud{_dense_text(opts)}. "
              f"Completeness: share of the ROI's true surface area within the tolerance of a "
              f"reconstructed point; the paper's figures are dense.",
              "", "| View plan | Images (registered) | Points | Gaussian mean error (cm) | "
@@ -120,6 +127,13 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
             f"{m.get('n_points', 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
             f"{cm('p95_error_m')} | {100 * (m.get('completeness') or 0):.2f} | "
             f"{'–' if cs is None else f'{100 * cs:.2f}'} | {ptxt} |")
+        if "openmvs_points" in m:
+            oc, os_ = m.get("openmvs_completeness"), m.get("openmvs_completeness_steep")
+            dense_rows.append(
+                f"| {name} (OpenMVS) | {m['n_images']} ({m.get('registered_images', 0)}) | "
+                f"{m['openmvs_points']} | {cm('openmvs_mean_error_m')} | "
+                f"{cm('openmvs_std_error_m')} | {cm('openmvs_p95_error_m')} | "
+                f"{100 * (oc or 0):.2f} | {'–' if os_ is None else f'{100 * os_:.2f}'} | {ptxt} |")
         if "dense_points" in m:
             dc, ds = m.get("dense_completeness"), m.get("dense_completeness_steep")
             dense_rows.append(
@@ -129,13 +143,14 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
                 f"{'–' if ds is None else f'{100 * ds:.2f}'} | {ptxt} |")
     lines += dense_rows
     lines += ["", "Stage timings (s):", "", "| View plan | render | features | matching | "
-              "mapping | evaluation | dense | total |",
-              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+              "mapping | evaluation | dense | OpenMVS | total |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, m in report["plans"].items():
         t = m.get("timings_s", {})
         lines.append(f"| {name} | " + " | ".join(
             f"{t[k]:.1f}" if k in t else "–" for k in ("render_s", "features_s", "matching_s",
-                                                       "mapping_s", "evaluation_s", "dense_s", "total_s"))
+                                                       "mapping_s", "evaluation_s", "dense_s", "openmvs_s",
+                                                       "total_s"))
             + " |")
     return "\n".join(lines) + "\n"
 

@@ -10,6 +10,8 @@ import click
 from flyplan.cli.options import json_option, site_argument
 from flyplan.cli.progress import ConsoleProgress
 
+DENSE_CHOICES = ("sgbm", "openmvs", "both", "none")
+
 
 @click.command()
 @site_argument()
@@ -35,21 +37,26 @@ from flyplan.cli.progress import ConsoleProgress
 @click.option("--seed", type=int, default=1, show_default=True,
               help="Seed of the truth's relief and albedo, the GPS error and the sensor "
                    "noise.")
-@click.option("--dense/--no-dense", default=True, show_default=True,
-              help="After the sparse cloud, a dense one: OpenCV semi-global matching on "
-                   "pairs rectified from the sparse model's poses, fused by depth "
-                   "consistency (CPU).")
+@click.option("--dense", type=click.Choice(DENSE_CHOICES), default="sgbm", show_default=True,
+              help="After the sparse cloud, a dense one: sgbm (OpenCV semi-global matching "
+                   "on pairs rectified from the sparse model's poses, fused by depth "
+                   "consistency), openmvs (OpenMVS PatchMatch at half size, from "
+                   "../shared/tools/openmvs), both (each in Table 11), none.")
+@click.option("--no-dense", is_flag=True, help="The same as --dense none.")
 @json_option("report.json")
 def simulate(site_file, out_dir, plans, flight_dir, fast, scale, detail_m, tolerance_m,
-             gps_noise_m, seed, dense, as_json) -> None:
+             gps_noise_m, seed, dense, no_dense, as_json) -> None:
     """Render every photo of each plan (or of a flight), rebuild the site with COLMAP and
     measure accuracy and completeness against the truth (the paper's Table 11)."""
     from flyplan.actions.simulate import simulate_command
     from reconstruction.options import SimOptions
     from reconstruction.pipeline import clean_json
 
+    engines = () if no_dense or dense == "none" else (
+        ("sgbm", "openmvs") if dense == "both" else (dense,))
     opts = SimOptions(scale=scale, detail_m=detail_m, tolerance_m=tolerance_m,
-                      gps_noise_m=gps_noise_m, fast=fast, seed=seed, dense=dense)
+                      gps_noise_m=gps_noise_m, fast=fast, seed=seed, dense=bool(engines),
+                      engines=engines or ("sgbm",))
     with ConsoleProgress(as_json, transient=False) as bar:
         tasks: dict[tuple[str, str], int] = {}
 
