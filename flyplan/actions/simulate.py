@@ -10,6 +10,7 @@ beside the paper's own numbers.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Callable
@@ -85,11 +86,30 @@ def simulate_site(bundle: SiteBundle, out_dir: str | Path, plans: list[str] | No
         results[name] = simulate_poses(bundle, truth, ref, poses, intr, out / "sim" / name,
                                        options, name, lambda s, k, n, nm=name: stage(nm, s, k, n),
                                        photo_dir)
+    _add_flight_times(out, results)
     report = {"site": bundle.site.name, "truth_s": round(truth_s, 3),
               "options": {k: v for k, v in options.__dict__.items()}, "plans": results}
     write_text_atomic(out / "sim" / "report.md", table11_markdown(bundle, report))
     write_json_atomic(out / "sim" / "report.json", clean_json(report))
     return report
+
+
+def _add_flight_times(out: Path, results: dict) -> None:
+    """Each plan's mission flight time and predicted dense completeness from the plan's
+    report.json beside plan.json (``fly-plan plan``), so that Table 11 shows what each
+    model costs in the air; nothing when there is none (a flight, another tool's plan)."""
+    path = out / "report.json"
+    try:
+        plans = json.loads(path.read_text()).get("plans", {}) if path.is_file() else {}
+    except (OSError, ValueError, AttributeError):
+        return
+    for name, m in results.items():
+        p = plans.get(name) if isinstance(plans, dict) else None
+        mission = p.get("mission") if isinstance(p, dict) else None
+        if isinstance(mission, dict) and isinstance(mission.get("flight_time_s"), (int, float)):
+            m["flight_time_s"] = float(mission["flight_time_s"])
+        if isinstance(p, dict) and isinstance(p.get("stereo_completeness"), (int, float)):
+            m["predicted_dense_completeness"] = float(p["stereo_completeness"])
 
 
 def _dense_text(opts: dict) -> str:
@@ -111,9 +131,9 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
              f"Completeness: share of the ROI's true surface area within the tolerance of a "
              f"reconstructed point; the paper's figures are dense.",
              "", "| View plan | Images (registered) | Points | Gaussian mean error (cm) | "
-             "Std (cm) | 95th pct (cm) | Completeness (%) | Steep faces (%) | paper: mean / "
-             "std / p95 (cm), completeness (%) |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+             "Std (cm) | 95th pct (cm) | Completeness (%) | Steep faces (%) | Flight (min) | "
+             "Predicted dense (%) | paper: mean / std / p95 (cm), completeness (%) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     dense_rows = []
     for name, m in report["plans"].items():
         def cm(key):
@@ -122,25 +142,28 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
         p = paper.get(name)
         ptxt = f"{p[0]} / {p[1]} / {p[2]}, {p[4]}" if p else "–"
         cs = m.get("completeness_steep")
+        fl = f"{m['flight_time_s'] / 60:.1f}" if m.get("flight_time_s") is not None else "–"
+        pd = cm("predicted_dense_completeness")
         lines.append(
             f"| {name} | {m['n_images']} ({m.get('registered_images', 0)}) | "
             f"{m.get('n_points', 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
             f"{cm('p95_error_m')} | {100 * (m.get('completeness') or 0):.2f} | "
-            f"{'–' if cs is None else f'{100 * cs:.2f}'} | {ptxt} |")
+            f"{'–' if cs is None else f'{100 * cs:.2f}'} | {fl} | {pd} | {ptxt} |")
         if "openmvs_points" in m:
             oc, os_ = m.get("openmvs_completeness"), m.get("openmvs_completeness_steep")
             dense_rows.append(
                 f"| {name} (OpenMVS) | {m['n_images']} ({m.get('registered_images', 0)}) | "
                 f"{m['openmvs_points']} | {cm('openmvs_mean_error_m')} | "
                 f"{cm('openmvs_std_error_m')} | {cm('openmvs_p95_error_m')} | "
-                f"{100 * (oc or 0):.2f} | {'–' if os_ is None else f'{100 * os_:.2f}'} | {ptxt} |")
+                f"{100 * (oc or 0):.2f} | {'–' if os_ is None else f'{100 * os_:.2f}'} | {fl} | {pd} | "
+                f"{ptxt} |")
         if "dense_points" in m:
             dc, ds = m.get("dense_completeness"), m.get("dense_completeness_steep")
             dense_rows.append(
                 f"| {name} (dense) | {m['n_images']} ({m.get('registered_images', 0)}) | "
                 f"{m['dense_points']} | {cm('dense_mean_error_m')} | {cm('dense_std_error_m')} | "
                 f"{cm('dense_p95_error_m')} | {100 * (dc or 0):.2f} | "
-                f"{'–' if ds is None else f'{100 * ds:.2f}'} | {ptxt} |")
+                f"{'–' if ds is None else f'{100 * ds:.2f}'} | {fl} | {pd} | {ptxt} |")
     lines += dense_rows
     lines += ["", "Stage timings (s):", "", "| View plan | render | features | matching | "
               "mapping | evaluation | dense | OpenMVS | total |",
