@@ -321,6 +321,10 @@ class Refiner:
             [self.fixed_lists, self.lists])
         self.state = self.scorer.plan_state(full)
 
+    @property
+    def fitness(self) -> float:
+        return self.state.fitness
+
     def refine(self, views: np.ndarray, rounds: int, rng: np.random.Generator) -> np.ndarray:
         """``views`` (n, 5) after ``rounds`` rounds of moves; the returned plan's fitness
         is ``self.state.fitness``."""
@@ -386,7 +390,7 @@ def _refine_best(refiner: Refiner, rounds: int, rng: np.random.Generator, pop: n
     before = refiner.passes
     refined = refiner.refine(pop[b], rounds, rng)
     if other_scorer is None:
-        pop[b], fit[b] = refined, refiner.state.fitness
+        pop[b], fit[b] = refined, refiner.fitness
         fcs[b] = refiner.state.functional_coverage
         return refiner.passes - before
     _, r_fc, r_fit = other_scorer.score_population(_with_fixed(refined[None], fixed))
@@ -432,10 +436,14 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     fc_hist = [float(fcs[int(np.argmax(fit))])]
     sec_hist, pass_hist = [time.perf_counter() - t0], [P * per_plan * copies]
     refiner = None
-    if params.method == "memetic":
+    own = getattr(scorer, "refiner", None)  # a scorer with moves on its own fitness
+    if params.method == "memetic" and own is not None:
+        refiner = own(site, params.refine_step_m, params.refine_step_deg, fixed)
+    elif params.method == "memetic":
         nominal = scorer if plain else getattr(scorer, "nominal", site.scorer())
         refiner = Refiner(site, nominal, params.refine_step_m, params.refine_step_deg,
                           nominal.image_lists(fixed) if n_fixed else None)
+    if refiner is not None:
         refiner.passes = n_fixed
         # The refinement's own stream, so that the GA's draws stay the paper's.
         ref_rng = np.random.default_rng([params.seed, 1])
@@ -464,7 +472,7 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
         pop, fit, fcs = children, child_fit, child_fc
         if refiner is not None and params.refine_rounds:
             passes += _refine_best(refiner, params.refine_rounds, ref_rng, pop, fit, fcs,
-                                   None if plain else scorer, fixed)
+                                   None if plain or own is not None else scorer, fixed)
         b = int(np.argmax(fit))
         best_hist.append(float(fit[b]))
         mean_hist.append(float(fit.mean()))

@@ -282,5 +282,175 @@ class StereoScorer:
     def points_seen_per_image(self, views: np.ndarray) -> np.ndarray:
         return self.nominal.points_seen_per_image(views)
 
+    def refiner(self, site, step_m: float, step_deg: float,
+                fixed_views: np.ndarray | None = None) -> "StereoRefiner":
+        """The memetic refinement on this fitness (:class:`StereoRefiner`)."""
+        return StereoRefiner(site, self, step_m, step_deg, fixed_views)
+
     def image_lists(self, views: np.ndarray, chunk: int = 64):
         return self.nominal.image_lists(views, chunk)
+
+
+# --- incremental moves: the memetic refinement on the stereo fitness -----------------
+
+@numba.njit(cache=True)
+def _row_remove(pv, pc, idx, i):
+    for e in range(idx.size):
+        p = idx[e]
+        for t in range(pc[p]):
+            if pv[p, t] == i:
+                pc[p] -= 1
+                pv[p, t] = pv[p, pc[p]]
+                break
+
+
+@numba.njit(cache=True)
+def _row_add(pv, pc, idx, i):
+    for e in range(idx.size):
+        p = idx[e]
+        if pc[p] < pv.shape[1]:  # a point past the cap keeps the views it has
+            pv[p, pc[p]] = i
+            pc[p] += 1
+
+
+@numba.njit(cache=True)
+def _rows_h(points, pv, pc, pts, nrm, cams, d_max, ifov, w13, inv_sin, gamma, m_best,
+            k_best, out):
+    """h of ``points`` (k,) from the per-point view rows ``pv`` (T, cap), ``pc`` (T,)."""
+    u = np.empty((m_best, 3))
+    d, c, qsel = np.empty(m_best), np.empty(m_best), np.empty(m_best)
+    vsel = np.empty(m_best, np.int64)
+    psel, perr = np.empty(k_best), np.empty(k_best)
+    ptr = np.zeros(2, np.int64)
+    for e in range(points.size):
+        p = points[e]
+        if pc[p] < 2:
+            out[e] = 0.0
+            continue
+        ptr[1] = pc[p]
+        # _one_point reads views as image[ptr[p]:ptr[p + 1]]: the row of p, as a CSR of one
+        out[e] = _one_point(0, pts[p:p + 1], nrm[p:p + 1], cams, ptr, pv[p], d_max, ifov,
+                            w13, inv_sin, gamma, u, d, c, qsel, vsel, psel, perr)[0]
+
+
+@numba.njit(cache=True)
+def _q_sum(points, h, area, tau):
+    s = 0.0
+    for e in range(points.size):
+        s += area[points[e]] * (1.0 - math.exp(-h[e] / tau))
+    return s
+
+
+@dataclass(eq=False)
+class StereoRefiner:
+    """:class:`planner.ga.Refiner` on the stereo fitness: the same candidate moves (one a
+    round per image, Gaussian steps, one in ten a jump to another image, the one-fifth
+    rule), each kept when it raises C + Fc + S (the scorer's weights) given the moves kept
+    before it. A move re-scores only the points the image saw before or sees after it,
+    from per-point view rows (at most ``cap`` views a point)."""
+
+    site: object
+    scorer: StereoScorer
+    step_m: float
+    step_deg: float
+    fixed_views: np.ndarray | None = None
+    cap: int = 64
+    passes: int = 0
+    scale: np.ndarray | None = None
+    views: np.ndarray | None = None
+    state: object = None
+
+    def _load(self, views: np.ndarray) -> None:
+        sc = self.scorer
+        n_fixed = 0 if self.fixed_views is None else len(self.fixed_views)
+        allv = views if not n_fixed else np.concatenate([self.fixed_views, views])
+        lists = sc.nominal.image_lists(allv)
+        self.passes += len(views)
+        T = sc.terrain.n_points
+        self._pv = np.zeros((T, self.cap), np.int32)
+        self._pc = np.zeros(T, np.int32)
+        for i in range(len(lists)):
+            _row_add(self._pv, self._pc, lists.get(i)[0], i)
+        self._lists = [lists.get(i) for i in range(len(lists))]
+        self._cams = np.ascontiguousarray(np.where(np.isfinite(allv[:, :3]), allv[:, :3], 0.0))
+        self._n_fixed = n_fixed
+        self.views = views.copy()
+        self.state = sc.nominal.plan_state(lists)
+        every = np.arange(T, dtype=np.int64)
+        self._h = np.zeros(T)
+        self._rows_h(every, self._h)
+        self._s = float(_q_sum(every, self._h, sc._area, sc.params.tau))
+
+    def _rows_h(self, points: np.ndarray, out: np.ndarray) -> None:
+        sc, t, pr = self.scorer, self.scorer.terrain, self.scorer.params
+        _rows_h(points, self._pv, self._pc, t.point_enu_m, t.normal_enu, self._cams,
+                float(sc.nominal.max_range_m), sc._ifov, *sc._tables, float(pr.gamma),
+                pr.m_best, pr.k_best, out)
+
+    @property
+    def fitness(self) -> float:
+        st = self.state
+        return float(self.scorer.nominal.fitness_of(st.coverage, st.functional_coverage)
+                     + self.scorer.nominal.weights.stereo * self._s)
+
+    def _try(self, k: int, cand: np.ndarray, new) -> bool:
+        """Move image ``k`` of the plan to ``cand`` (its lists ``new``) when that raises
+        the fitness; returns whether it did."""
+        sc, st = self.scorer, self.state
+        i = self._n_fixed + k
+        old = self._lists[i]
+        before = self.fitness
+        ds0, df0 = st.n_seen, st.n_functional
+        st.remove(*old)
+        st.add(*new)
+        _row_remove(self._pv, self._pc, old[0], i)
+        _row_add(self._pv, self._pc, new[0], i)
+        cam0 = self._cams[i].copy()
+        self._cams[i] = cand[:3]
+        pts = np.unique(np.concatenate([old[0], new[0]])).astype(np.int64)
+        h_new = np.empty(len(pts))
+        self._rows_h(pts, h_new)
+        area, tau = sc._area, sc.params.tau
+        d_s = _q_sum(pts, h_new, area, tau) - _q_sum(pts, self._h[pts], area, tau)
+        s_before = self._s
+        self._s += d_s
+        if self.fitness > before + 1e-12:
+            self._h[pts] = h_new
+            self._lists[i] = new
+            self.views[k] = cand
+            return True
+        self._s = s_before  # undo
+        _row_remove(self._pv, self._pc, new[0], i)
+        _row_add(self._pv, self._pc, old[0], i)
+        self._cams[i] = cam0
+        st.remove(*new)
+        st.add(*old)
+        assert st.n_seen == ds0 and st.n_functional == df0
+        return False
+
+    def refine(self, views: np.ndarray, rounds: int, rng: np.random.Generator) -> np.ndarray:
+        """``views`` (n, 5) after ``rounds`` rounds of moves; its fitness is
+        :attr:`fitness` (and ``state`` the nominal per-point bins)."""
+        from planner import baselines
+        from planner.ga import _clip
+        if self.views is None or not np.array_equal(self.views, views):
+            self._load(views)
+        n = len(self.views)
+        step0 = np.array([self.step_m] * 3 + [self.step_deg] * 2)
+        scale = step0.copy() if self.scale is None else self.scale
+        for _ in range(rounds):
+            cand = self.views + rng.normal(0.0, 1.0, (n, 5)) * scale
+            jump = rng.random(n) < 0.1
+            if jump.any():
+                src = self.views[rng.integers(0, n, int(jump.sum()))]
+                cand[jump] = src + rng.normal(0.0, 1.0, src.shape) * scale
+            cand[:, 3] %= 360.0
+            baselines.fold_elevation(cand)
+            cand = _clip(self.site, cand)
+            new = self.scorer.nominal.image_lists(cand)
+            self.passes += n
+            kept = sum(self._try(int(k), cand[k], new.get(int(k))) for k in rng.permutation(n))
+            scale = np.clip(scale * (1.25 if kept > 0.2 * n else 0.85), 0.05 * step0,
+                            4.0 * step0)
+        self.scale = scale
+        return self.views.copy()

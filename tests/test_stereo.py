@@ -106,3 +106,18 @@ def test_params_are_checked():
         StereoParams(tau=0.0)
     with pytest.raises(PlanError, match="m_best"):
         StereoParams(m_best=1)
+
+
+def test_refiner_keeps_its_incremental_fitness_equal_to_a_full_score(site):
+    from dataclasses import replace
+    s2 = replace(site, weights=Weights(coverage=1.0, functional=0.5, stereo=1.0))
+    obj = s2.objective()
+    views = baselines.grid(s2)[:12]
+    r = obj.refiner(s2, 1.0, 3.0)
+    rng = np.random.default_rng(5)
+    start = obj.score_population(views[None])[2][0]
+    out = r.refine(views, 4, rng)
+    full = obj.score_population(out[None])[2][0]
+    assert r.fitness == pytest.approx(full, abs=1e-9)
+    assert full >= start - 1e-12
+    assert not np.array_equal(out, views)  # some move was kept
