@@ -1,5 +1,6 @@
 """Does the objective predict the reconstruction? Predicted against measured, per plan.
 
+    python benchmarks/stereo_fit.py --time configs/case1_spillway.yaml
     python benchmarks/stereo_fit.py --runs configs/case1_spillway.yaml=out/v/case1 \\
         --runs configs/case2_levee_scaled.yaml=out/v/case2 ... \\
         [--fit case1_spillway,case2_levee_scaled] [--json]
@@ -99,12 +100,52 @@ def _fit(rows: list[dict], sites: dict, fit_sites: list[str]):
     return best_p, best
 
 
+def timing(site_file: str, population: int = 30, repeats: int = 5) -> dict:
+    """Median seconds to score a population of perturbed grids (the GA's first
+    population) with the nominal kernel and with the stereo objective, and of one
+    stereo refinement round of the best plan."""
+    import statistics
+    import time
+
+    import numpy as np
+
+    from mission.site import load_site
+    from planner import baselines, ga
+    from planner.stereo import StereoScorer
+    site = load_site(site_file).site
+    params = ga.GAParams(population=population, seed=1)
+    rng = np.random.default_rng(1)
+    pop = ga.initial_population(site, len(baselines.grid(site)), params, rng, site.bounds())
+    nominal, stereo = site.scorer(), StereoScorer(site.scorer())
+
+    def med(f):
+        f()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+        return round(statistics.median(ts), 4)
+    r = stereo.refiner(site, params.refine_step_m, params.refine_step_deg)
+    return {"site": Path(site_file).stem, "population": population, "n_images": pop.shape[1],
+            "nominal_s": med(lambda: nominal.score_population(pop)),
+            "stereo_s": med(lambda: stereo.score_population(pop)),
+            "stereo_refine_round_s": med(lambda: r.refine(pop[0], 1, rng))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", action="append", required=True, metavar="SITE.yaml=DIR")
+    ap.add_argument("--time", metavar="SITE.yaml",
+                    help="only the population timing of one site (no --runs needed)")
+    ap.add_argument("--runs", action="append", metavar="SITE.yaml=DIR")
     ap.add_argument("--fit", default="case1_spillway,case2_levee_scaled")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
+    if a.time:
+        print(json.dumps({"machine": machine(), **timing(a.time)}))
+        return
+    if not a.runs:
+        ap.error("--runs SITE.yaml=DIR is required (or --time SITE.yaml)")
     rows, sites = [], {}
     for spec in a.runs:
         site_file, _, out = spec.partition("=")

@@ -17,7 +17,8 @@ matcher's window is in pixels). Per point, its best ``m_best`` views (by cos(the
 d / d_max)) form the pairs and the ``k_best`` best pair terms add up to ``h``; the point's
 predicted dense completeness is q = 1 - exp(-h / tau). A plan's score is the area-weighted
 mean of q (all points, and the steep ones), and its predicted mean error is the q-weighted
-mean of each point's inverse-variance pair error (pixel footprint over sin(alpha)).
+mean of each point's inverse-variance pair error (the far photo's pixel footprint on
+the surface, over sin(alpha)).
 
 Visibility is the exact kernel's (:meth:`planner.scoring.Scorer.image_lists`): the same
 points, range, field of view and occlusion as the coverage figures.
@@ -156,9 +157,11 @@ def _one_point(p, pts, nrm, cams, ptr, image, d_max, ifov, w13, inv_sin, gamma,
                 v *= ds / dl
             elif gamma != 0.0:
                 v *= (ds / dl) ** gamma
-            # Depth error of the pair: the far photo's pixel footprint over sin(alpha).
+            # Error of the pair: the far photo's pixel footprint on the surface (1 / cos
+            # of the larger incidence) over sin(alpha).
             n = _insert_top(psel, perr, n, v, dl * ifov * ((1.0 - f) * inv_sin[b]
-                                                            + f * inv_sin[b + 1]))
+                                                            + f * inv_sin[b + 1])
+                            / max(min(c[i], c[j]), 0.1))
     tot, inv = 0.0, 0.0
     for z in range(n):
         tot += psel[z]
