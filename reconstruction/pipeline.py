@@ -112,14 +112,8 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
         "mean_reprojection_error_px": float(np.mean(model.error_px)) if len(model.error_px)
         else None,
         "timings_s": {**timings, "total_s": float(sum(timings.values()))}})
-    if "sgbm" in _engines(options):
-        stage("dense", 0, 0)
-        _dense_into(metrics, timings, cpu, out_dir, model, photo_dir, [p.name for p in reg],
-                    intr, full, truth, ref, gsd, tol)
-    if "openmvs" in _engines(options):
-        stage("dense (OpenMVS)", 0, 0)
-        _openmvs_into(metrics, timings, cpu, out_dir, photo_dir, full, truth, ref, gsd, tol,
-                      options.threads)
+    _dense_steps(metrics, timings, cpu, out_dir, model, photo_dir, [p.name for p in reg],
+                 intr, full, truth, ref, gsd, tol, options, stage)
     metrics["cpu_s"] = {**cpu.laps, "total_s": float(sum(cpu.laps.values()))}
     stage("maps", 0, 0)
     write_bytes_atomic(out_dir / "error.png", error_png(truth, pts, dist, label, gsd))
@@ -129,6 +123,21 @@ def simulate_poses(bundle: SiteBundle, truth: Truth, ref: ev.Reference, poses: l
     np.save(out_dir / "cloud_aligned.npy", pts.astype(np.float32))
     write_json_atomic(out_dir / "metrics.json", clean_json(metrics))
     return metrics
+
+
+def _dense_steps(metrics: dict, timings: dict, cpu: "_CpuClock", out_dir: Path, model,
+                 photo_dir: Path, names: list[str], intr: Intrinsics, align, truth: Truth,
+                 ref: ev.Reference, gsd: float, tol: float, options: SimOptions,
+                 stage: Callable[[str, int, int], None]) -> None:
+    """Each dense judge of ``options`` on the sparse model, its metrics added."""
+    for engine in _engines(options):
+        stage("dense" if engine == "sgbm" else f"dense ({ENGINE_TITLES[engine]})", 0, 0)
+        if engine == "sgbm":
+            _dense_into(metrics, timings, cpu, out_dir, model, photo_dir, names, intr, align,
+                        truth, ref, gsd, tol)
+        else:
+            _openmvs_into(metrics, timings, cpu, out_dir, photo_dir, align, truth, ref, gsd,
+                          tol, options.threads)
 
 
 def _dense_into(metrics: dict, timings: dict, cpu: "_CpuClock", out_dir: Path, model,
