@@ -33,9 +33,11 @@ from benchmarks._machine import machine  # noqa: E402
 
 GRID = {"gamma": (0.0, 1.0, 2.0, 4.0), "tau": (0.1, 0.25, 0.5, 1.0, 2.0),
         "m_best": (8, 12), "k_best": (4, 8)}
+# (measured, the stereo prediction of it, the sign that makes Fc's rho read "predicts
+# well" when positive: Fc is a quality score, so against an error it counts negated)
 METRICS = (("dense_completeness", "stereo_completeness", 1),
            ("dense_completeness_steep", "stereo_completeness_steep", 1),
-           ("dense_mean_error_m", "stereo_mean_error_m", 1))
+           ("dense_mean_error_m", "stereo_mean_error_m", -1))
 
 
 def _measured(out: Path) -> dict:
@@ -59,24 +61,25 @@ def _site_rows(site_file: str, out: Path) -> tuple[str, list[dict], object, dict
         if name not in plans or m.get("dense_completeness") is None:
             continue
         rows.append({"site": key, "plan": name, "n_images": len(plans[name]),
-                     **{k: m.get(k) for k, _, _ in METRICS}})
+                     **{k: m.get(k) for k, _, _ in METRICS}, "_views": plans[name]})
     return key, rows, bundle, plans
 
 
 def _predict(rows: list[dict], sites: dict, params) -> None:
     """Fills each row's Fc and stereo predictions under ``params``."""
     from planner.stereo import StereoScorer
-    for key, (bundle, plans) in sites.items():
+    for key, bundle in sites.items():
         nominal = bundle.site.scorer()
         sc = StereoScorer(nominal, params)
         for r in rows:
             if r["site"] == key:
-                v = plans[r["plan"]]
-                r["functional_coverage"] = nominal.score(v).functional_coverage
+                v = r["_views"]
+                if "functional_coverage" not in r:
+                    r["functional_coverage"] = nominal.score(v).functional_coverage
                 r.update(sc.stereo(v).summary())
 
 
-def _rho(rows: list[dict], measured: str, predicted: str) -> float | None:
+def _rho(rows: list[dict], measured: str, predicted: str, sign: int = 1) -> float | None:
     from scipy.stats import spearmanr
     pairs = [(r[measured], r[predicted]) for r in rows
              if r.get(measured) is not None and r.get(predicted) is not None]
@@ -84,7 +87,7 @@ def _rho(rows: list[dict], measured: str, predicted: str) -> float | None:
         return None
     a, b = zip(*pairs)
     rho = spearmanr(a, b).statistic
-    return None if rho != rho else round(float(rho), 3)
+    return None if rho != rho else round(sign * float(rho), 3)
 
 
 def _fit(rows: list[dict], sites: dict, fit_sites: list[str]):
@@ -138,6 +141,9 @@ def main() -> None:
     ap.add_argument("--time", metavar="SITE.yaml",
                     help="only the population timing of one site (no --runs needed)")
     ap.add_argument("--runs", action="append", metavar="SITE.yaml=DIR")
+    ap.add_argument("--extra", action="append", metavar="SITE.yaml=DIR",
+                    help="more simulated plans of a site (another objective's run); counted "
+                         "with the site in the validation unless --fit names it")
     ap.add_argument("--fit", default="case1_spillway,case2_levee_scaled")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
@@ -151,18 +157,28 @@ def main() -> None:
         site_file, _, out = spec.partition("=")
         key, site_rows, bundle, plans = _site_rows(site_file, Path(out))
         rows += site_rows
-        sites[key] = (bundle, plans)
+        sites[key] = bundle
+    for spec in a.extra or []:  # plans of another run (another objective) of a site above
+        site_file, _, out = spec.partition("=")
+        key, extra_rows, bundle, _ = _site_rows(site_file, Path(out))
+        tag = Path(out).parent.name
+        for r in extra_rows:
+            r["plan"] = f"{r['plan']}@{tag}"
+        rows += extra_rows
+        sites.setdefault(key, bundle)
     fit_sites = [s for s in a.fit.split(",") if s in sites]
     params, fit_rho = _fit(rows, sites, fit_sites)
     _predict(rows, sites, params)
     val = [r for r in rows if r["site"] not in fit_sites]
     table = {}
-    for measured, predicted, _ in METRICS:
+    for measured, predicted, sign in METRICS:
         table[measured] = {
             "stereo": {"validation": _rho(val, measured, predicted),
                        "all": _rho(rows, measured, predicted)},
-            "fc": {"validation": _rho(val, measured, "functional_coverage"),
-                   "all": _rho(rows, measured, "functional_coverage")}}
+            "fc": {"validation": _rho(val, measured, "functional_coverage", sign),
+                   "all": _rho(rows, measured, "functional_coverage", sign)}}
+    for r in rows:
+        r.pop("_views")
     result = {"machine": machine(), "fit_sites": fit_sites,
               "validation_sites": sorted({r["site"] for r in val}),
               "params": params.__dict__, "fit_rho": fit_rho, "rho": table, "rows": rows}
@@ -181,7 +197,8 @@ def main() -> None:
               f"{f(r['stereo_completeness_steep'])} {f(r['stereo_mean_error_m'])} | "
               f"{f(r['dense_completeness'])} {f(r['dense_completeness_steep'])} "
               f"{f(r['dense_mean_error_m'])}")
-    print("Spearman rho (validation sites / all):")
+    print("Spearman rho (validation sites / all), oriented so that +1 predicts perfectly "
+          "(Fc against the error: negated):")
     for measured, d in table.items():
         print(f"  {measured:26s} S {d['stereo']['validation']} / {d['stereo']['all']}   "
               f"Fc {d['fc']['validation']} / {d['fc']['all']}")
