@@ -94,6 +94,8 @@ class SiteConfig:
     scoring: ScoringConfig
     vehicle: "object" = None  # mission.build.VehicleConfig
     mqtt: "object" = None  # mission.flight.mqtt.MqttConfig or None
+    # the optimised plan's estimated flight time at most this multiple of the grid's
+    flight_time_budget: float | None = None
 
 
 class _Reader:
@@ -230,7 +232,7 @@ def parse_site_config(data: Any, path: Path) -> SiteConfig:
         path=path, name=name, terrain=_terrain(top), roi=_roi(top), home=_home(top),
         camera=_camera(top), survey=_survey(top), optimizer=ga, weights=weights,
         tsp_time_limit_s=tsp_s, optimizer_starts=starts, scoring=_scoring(top), vehicle=_vehicle(top),
-        mqtt=_mqtt(top))
+        mqtt=_mqtt(top), flight_time_budget=_flight_time_budget(top))
 
 
 def _existing_file(t: _Reader, key: str) -> Path:
@@ -472,7 +474,8 @@ def _survey(top: _Reader) -> Survey:
     return build_dataclass(Survey, top.sub("survey", tuple(_SURVEY_RULES)), _SURVEY_RULES)
 
 
-_OPTIMIZER_KEYS = tuple(_GA_RULES) + ("weights", "tsp_time_limit_s", "starts")
+_OPTIMIZER_KEYS = tuple(_GA_RULES) + ("weights", "tsp_time_limit_s", "starts",
+                                       "flight_time_budget")
 
 
 def _optimizer(top: _Reader) -> tuple[GAParams, Weights, float, int]:
@@ -485,6 +488,13 @@ def _optimizer(top: _Reader) -> tuple[GAParams, Weights, float, int]:
     tsp_s = o.number("tsp_time_limit_s", 30.0, lo=0, lo_open=True, hi=86400)
     starts = o.number("starts", DEFAULT_STARTS, integer=True, lo=1, hi=64)
     return build_dataclass(GAParams, o, _GA_RULES), weights, tsp_s, starts
+
+
+def _flight_time_budget(top: _Reader) -> float | None:
+    """``optimizer.flight_time_budget``: a multiple of the grid's estimated flight time
+    (e.g. 1.1), or absent / null for none."""
+    o = top.sub("optimizer", _OPTIMIZER_KEYS, {})
+    return o.number("flight_time_budget", None, lo=1.0, hi=100.0)
 
 
 def _scoring(top: _Reader) -> ScoringConfig:

@@ -259,6 +259,15 @@ def initial_population(site: Site, n: int, params: GAParams, rng: np.random.Gene
     return pop
 
 
+def _unperturbed_seed(site: Site, n: int, params: GAParams,
+                      seed_views: np.ndarray | None) -> np.ndarray:
+    """The grid (or ``seed_views``) at n images, unperturbed: a constrained scorer (a
+    flight-time budget) keeps it in the population, so the result is never worse than
+    the plan that meets the constraint. Its own random stream: the GA's stays the same."""
+    base = baselines.grid(site) if seed_views is None or not len(seed_views) else seed_views
+    return _clip(site, _fit_count(base, n, np.random.default_rng([params.seed, 2])))
+
+
 def clean_up(site: Site, views: np.ndarray, min_clearance_m: float = 0.0,
              fixed_views: np.ndarray | None = None) -> np.ndarray:
     """Drop images that see no terrain point or sit under the terrain (or closer to it
@@ -427,6 +436,8 @@ def optimise(site: Site, params: GAParams = GAParams(), n_images: int | None = N
     copies = int(getattr(scorer, "copies", 1))  # a robust scorer scores copies of a plan
     fixed = None if fixed_views is None else np.asarray(fixed_views, float).reshape(-1, 5)
     pop = initial_population(site, n, params, rng, bounds, seed_views)
+    if getattr(scorer, "keep_seed", False):
+        pop[0] = _unperturbed_seed(site, n, params, seed_views)
     cov, fcs, fit = scorer.score_population(_with_fixed(pop, fixed))
     P = params.population
     n_fixed = 0 if fixed is None else len(fixed)

@@ -87,3 +87,17 @@ def test_optimizer_starts_default_and_bounds():
     for bad in ("0", "2.5", "65", "many"):
         with pytest.raises(ConfigError, match=rf"optimizer.starts = '?{bad}'?: must be"):
             parse(SITE.replace("tsp_time_limit_s: 2}", f"tsp_time_limit_s: 2, starts: {bad}}}"))
+
+
+def test_flight_time_budget_and_stereo_weight():
+    c = parse(SITE)
+    assert c.flight_time_budget is None and c.weights.stereo == 0.0
+    c = parse(SITE.replace("tsp_time_limit_s: 2}", "tsp_time_limit_s: 2, flight_time_budget: 1.1,"
+                                                   " weights: {stereo: 2}}"))
+    assert c.flight_time_budget == 1.1 and c.weights.stereo == 2.0
+    for bad in ("0.9", "fast", "101"):
+        with pytest.raises(ConfigError, match=rf"optimizer.flight_time_budget = '?{bad}'?: must be"):
+            parse(SITE.replace("tsp_time_limit_s: 2}",
+                               f"tsp_time_limit_s: 2, flight_time_budget: {bad}}}"))
+    with pytest.raises(ConfigError, match="optimizer.weights.stereo = -1: must be"):
+        parse(SITE.replace("tsp_time_limit_s: 2}", "tsp_time_limit_s: 2, weights: {stereo: -1}}"))

@@ -32,6 +32,7 @@ from planner.errors import PlanError
 from planner.multistart import MultiStartResult, optimise_best_of
 from planner.robustness import robustness
 from planner.robustrefine import RobustRefineParams, RobustRefineResult, refine_robust
+from planner.flighttime import BudgetScorer, FlightModel, estimate_flight_s
 from planner.stereo import StereoScorer
 
 PLAN_ORDER = (*baselines.BASELINE_NAMES, "optimized")
@@ -194,10 +195,38 @@ def nominal_optimum(bundle: SiteBundle, params: ga.GAParams | None = None,
     count's comparison)."""
     site = bundle.site
     n = n_images or site.survey.n_images or len(baselines.grid(site))
+    budget = flight_budget(bundle)
     return optimise_best_of(site, ga_params(bundle) if params is None else params,
                             bundle.config.optimizer_starts if starts is None else starts,
                             progress, n_images=n,
-                            min_clearance_m=bundle.config.vehicle.min_clearance_m)
+                            min_clearance_m=bundle.config.vehicle.min_clearance_m,
+                            scorer=None if budget is None else BudgetScorer(
+                                site.objective(), site.home_enu_m, budget["budget_s"],
+                                flight_model(bundle)))
+
+
+def flight_model(bundle: SiteBundle) -> FlightModel:
+    """The vehicle's rates for the optimiser's flight-time estimate."""
+    v = bundle.config.vehicle
+    return FlightModel(v.cruise_speed_m_s, v.climb_rate_m_s, v.descent_rate_m_s,
+                       v.yaw_rate_deg_s, v.gimbal_rate_deg_s, v.settle_time_s,
+                       v.photo_time_s, v.gimbal == "three_axis")
+
+
+def flight_budget(bundle: SiteBundle, optimised: np.ndarray | None = None) -> dict | None:
+    """``optimizer.flight_time_budget`` in seconds: the multiple of the grid's estimated
+    flight time (planner.flighttime), with the optimised plan's estimate when given;
+    None without a budget."""
+    factor = bundle.config.flight_time_budget
+    if factor is None:
+        return None
+    model, home = flight_model(bundle), bundle.site.home_enu_m
+    grid_s = estimate_flight_s(baselines.grid(bundle.site), home, model)
+    out = {"factor": factor, "grid_estimate_s": round(grid_s, 1),
+           "budget_s": round(factor * grid_s, 1)}
+    if optimised is not None:
+        out["optimized_estimate_s"] = round(estimate_flight_s(optimised, home, model), 1)
+    return out
 
 
 def robust_optimum(bundle: SiteBundle, model: ErrorModel, nominal_views: np.ndarray,
@@ -338,7 +367,8 @@ def plan_report(bundle: SiteBundle, computed: dict, timings: dict[str, float]) -
                       "seconds": round(res.seconds, 3), "images_dropped": res.n_dropped,
                       "starts": computed["ga_starts"].as_dict(),
                       "history_best": [round(x, 6) for x in res.history_best],
-                      "history_mean": [round(x, 6) for x in res.history_mean]},
+                      "history_mean": [round(x, 6) for x in res.history_mean],
+                      "flight_time_budget": flight_budget(bundle, computed["views"]["optimized"])},
         "robustness": [r.as_dict() for r in computed["robustness"]],
         **_robust_report(computed),
         "timings_s": timings,

@@ -62,6 +62,7 @@ def plan_markdown(report: dict) -> str:
                         else f"{r['mission']['mission_items']} | {r['mission']['sorties']} | "
                         f"{r['mission']['flight_time_s'] / 60:.1f} | "
                         f"{r['mission']['min_clearance_m']:.1f} |"))
+    lines += _budget_lines(report)
     om = report["plans"]["optimized"]["mission"]
     lines += ["", f"Mission files (mission.plan, mission_{report['autopilot']}.waypoints, "
                   f"mission.kml, plan.geojson) are for the optimised plan, autopilot "
@@ -86,6 +87,23 @@ def plan_markdown(report: dict) -> str:
 
 
 MAX_LEG_ROWS = 12
+
+
+def _budget_lines(report: dict) -> list[str]:
+    """The flight-time budget, what the optimised plan's estimate came to and what its
+    quality is against the grid's: the quality the time buys."""
+    b = report["optimizer"].get("flight_time_budget")
+    if not b:
+        return []
+    o, g = report["plans"]["optimized"], report["plans"]["grid"]
+    return ["", f"Flight-time budget: {b['factor']:g} x the grid's estimated "
+                f"{b['grid_estimate_s'] / 60:.1f} min = {b['budget_s'] / 60:.1f} min (estimate: "
+                f"nearest-neighbour tour and the mission's holds); the optimised plan's estimate "
+                f"{b.get('optimized_estimate_s', 0) / 60:.1f} min buys fitness "
+                f"{o['fitness'] - g['fitness']:+.4f}, reconstructable "
+                f"{100 * (o['functional_coverage'] - g['functional_coverage']):+.2f} points and "
+                f"predicted dense {100 * ((o.get('stereo_completeness') or 0) - (g.get('stereo_completeness') or 0)):+.2f} "
+                f"points over the grid."]
 
 
 def _terrain_following_lines(mission: dict) -> list[str]:
