@@ -121,3 +121,16 @@ def test_refiner_keeps_its_incremental_fitness_equal_to_a_full_score(site):
     assert r.fitness == pytest.approx(full, abs=1e-9)
     assert full >= start - 1e-12
     assert not np.array_equal(out, views)  # some move was kept
+
+
+def test_refiner_with_fixed_photos_scores_them_with_the_plan(site):
+    from dataclasses import replace
+    s2 = replace(site, weights=Weights(coverage=1.0, functional=0.0, stereo=1.0))
+    obj = s2.objective()
+    g = baselines.grid(s2)
+    fixed, views = g[:6], g[6:14]
+    r = obj.refiner(s2, 1.0, 3.0, fixed)
+    out = r.refine(views, 3, np.random.default_rng(2))
+    assert np.array_equal(out.shape, views.shape)
+    full = obj.score_population(np.concatenate([fixed, out])[None])[2][0]
+    assert r.fitness == pytest.approx(full, abs=1e-9)
