@@ -344,14 +344,7 @@ class Refiner:
         w = self.scorer.weights
         st = self.state
         for _ in range(rounds):
-            cand = self.views + rng.normal(0.0, 1.0, (n, 5)) * scale
-            jump = rng.random(n) < 0.1
-            if jump.any():
-                src = self.views[rng.integers(0, n, int(jump.sum()))]
-                cand[jump] = src + rng.normal(0.0, 1.0, src.shape) * scale
-            cand[:, 3] %= 360.0
-            baselines.fold_elevation(cand)
-            cand = _clip(self.site, cand)
+            cand = move_candidates(self.site, self.views, scale, rng)
             new = self.scorer.image_lists(cand)
             self.passes += n
             old = self.lists
@@ -365,11 +358,29 @@ class Refiner:
             self.lists = ImageLists(*vl._take_lists(kept, old.idx, old.bits, old.offset,
                                                      old.length, new.idx, new.bits,
                                                      new.offset, new.length))
-            # One-fifth rule: widen the steps while moves succeed, narrow them when not.
-            scale = np.clip(scale * (1.25 if kept.sum() > 0.2 * n else 0.85), 0.05 * step0,
-                            4.0 * step0)
+            scale = one_fifth_rule(scale, int(kept.sum()), n, step0)
         self.scale = scale
         return self.views.copy()
+
+
+def move_candidates(site: Site, views: np.ndarray, scale: np.ndarray,
+                    rng: np.random.Generator) -> np.ndarray:
+    """One candidate move per image of ``views`` (n, 5): a Gaussian step of ``scale`` (5,),
+    or for one image in ten a copy of another image moved by a step; folded, clipped."""
+    n = len(views)
+    cand = views + rng.normal(0.0, 1.0, (n, 5)) * scale
+    jump = rng.random(n) < 0.1
+    if jump.any():
+        src = views[rng.integers(0, n, int(jump.sum()))]
+        cand[jump] = src + rng.normal(0.0, 1.0, src.shape) * scale
+    cand[:, 3] %= 360.0
+    baselines.fold_elevation(cand)
+    return _clip(site, cand)
+
+
+def one_fifth_rule(scale: np.ndarray, kept: int, n: int, step0: np.ndarray) -> np.ndarray:
+    """Widen the steps while moves succeed (more than a fifth kept), narrow them when not."""
+    return np.clip(scale * (1.25 if kept > 0.2 * n else 0.85), 0.05 * step0, 4.0 * step0)
 
 
 def _call_progress(progress: Callable | None, g: int, best: float, mean: float,

@@ -434,26 +434,17 @@ class StereoRefiner:
     def refine(self, views: np.ndarray, rounds: int, rng: np.random.Generator) -> np.ndarray:
         """``views`` (n, 5) after ``rounds`` rounds of moves; its fitness is
         :attr:`fitness` (and ``state`` the nominal per-point bins)."""
-        from planner import baselines
-        from planner.ga import _clip
+        from planner.ga import move_candidates, one_fifth_rule
         if self.views is None or not np.array_equal(self.views, views):
             self._load(views)
         n = len(self.views)
         step0 = np.array([self.step_m] * 3 + [self.step_deg] * 2)
         scale = step0.copy() if self.scale is None else self.scale
         for _ in range(rounds):
-            cand = self.views + rng.normal(0.0, 1.0, (n, 5)) * scale
-            jump = rng.random(n) < 0.1
-            if jump.any():
-                src = self.views[rng.integers(0, n, int(jump.sum()))]
-                cand[jump] = src + rng.normal(0.0, 1.0, src.shape) * scale
-            cand[:, 3] %= 360.0
-            baselines.fold_elevation(cand)
-            cand = _clip(self.site, cand)
+            cand = move_candidates(self.site, self.views, scale, rng)
             new = self.scorer.nominal.image_lists(cand)
             self.passes += n
             kept = sum(self._try(int(k), cand[k], new.get(int(k))) for k in rng.permutation(n))
-            scale = np.clip(scale * (1.25 if kept > 0.2 * n else 0.85), 0.05 * step0,
-                            4.0 * step0)
+            scale = one_fifth_rule(scale, kept, n, step0)
         self.scale = scale
         return self.views.copy()

@@ -119,6 +119,18 @@ def _dense_text(opts: dict) -> str:
     return "".join(f" and dense cloud ({texts[e]})" for e in engines)
 
 
+def _cloud_row(label: str, m: dict, prefix: str, points_key: str, tail: str) -> str:
+    """One Table 11 row of a cloud: the metrics ``prefix``+mean_error_m, ... of ``m``."""
+    def cm(key):
+        v = m.get(prefix + key)
+        return f"{100 * v:.2f}" if v is not None else "–"
+    steep = m.get(prefix + "completeness_steep")
+    return (f"| {label} | {m['n_images']} ({m.get('registered_images', 0)}) | "
+            f"{m.get(points_key, 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
+            f"{cm('p95_error_m')} | {100 * (m.get(prefix + 'completeness') or 0):.2f} | "
+            f"{'–' if steep is None else f'{100 * steep:.2f}'} | {tail} |")
+
+
 def table11_markdown(bundle: SiteBundle, report: dict) -> str:
     """The paper's Table 11 for this site, beside the paper's numbers where it has them."""
     case = _case_key(bundle)
@@ -136,34 +148,17 @@ def table11_markdown(bundle: SiteBundle, report: dict) -> str:
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     dense_rows = []
     for name, m in report["plans"].items():
-        def cm(key):
-            v = m.get(key)
-            return f"{100 * v:.2f}" if v is not None else "–"
         p = paper.get(name)
         ptxt = f"{p[0]} / {p[1]} / {p[2]}, {p[4]}" if p else "–"
-        cs = m.get("completeness_steep")
         fl = f"{m['flight_time_s'] / 60:.1f}" if m.get("flight_time_s") is not None else "–"
-        pd = cm("predicted_dense_completeness")
-        lines.append(
-            f"| {name} | {m['n_images']} ({m.get('registered_images', 0)}) | "
-            f"{m.get('n_points', 0)} | {cm('mean_error_m')} | {cm('std_error_m')} | "
-            f"{cm('p95_error_m')} | {100 * (m.get('completeness') or 0):.2f} | "
-            f"{'–' if cs is None else f'{100 * cs:.2f}'} | {fl} | {pd} | {ptxt} |")
+        pdc = m.get("predicted_dense_completeness")
+        pd = f"{100 * pdc:.2f}" if pdc is not None else "–"
+        tail = f"{fl} | {pd} | {ptxt}"
+        lines.append(_cloud_row(name, m, "", "n_points", tail))
         if "openmvs_points" in m:
-            oc, os_ = m.get("openmvs_completeness"), m.get("openmvs_completeness_steep")
-            dense_rows.append(
-                f"| {name} (OpenMVS) | {m['n_images']} ({m.get('registered_images', 0)}) | "
-                f"{m['openmvs_points']} | {cm('openmvs_mean_error_m')} | "
-                f"{cm('openmvs_std_error_m')} | {cm('openmvs_p95_error_m')} | "
-                f"{100 * (oc or 0):.2f} | {'–' if os_ is None else f'{100 * os_:.2f}'} | {fl} | {pd} | "
-                f"{ptxt} |")
+            dense_rows.append(_cloud_row(f"{name} (OpenMVS)", m, "openmvs_", "openmvs_points", tail))
         if "dense_points" in m:
-            dc, ds = m.get("dense_completeness"), m.get("dense_completeness_steep")
-            dense_rows.append(
-                f"| {name} (dense) | {m['n_images']} ({m.get('registered_images', 0)}) | "
-                f"{m['dense_points']} | {cm('dense_mean_error_m')} | {cm('dense_std_error_m')} | "
-                f"{cm('dense_p95_error_m')} | {100 * (dc or 0):.2f} | "
-                f"{'–' if ds is None else f'{100 * ds:.2f}'} | {fl} | {pd} | {ptxt} |")
+            dense_rows.append(_cloud_row(f"{name} (dense)", m, "dense_", "dense_points", tail))
     lines += dense_rows
     lines += ["", "Stage timings (s):", "", "| View plan | render | features | matching | "
               "mapping | evaluation | dense | OpenMVS | total |",
